@@ -1,0 +1,145 @@
+"""Suffix dispatch: ``read_point_cloud`` and ``write_point_cloud``."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from normalstitch.io.arrays import read_npy, read_npz, write_npy, write_npz
+from normalstitch.io.cloud import PointCloud, to_float32_points
+from normalstitch.io.errors import io_error
+from normalstitch.io.las import read_las, write_las
+from normalstitch.io.mesh import read_mesh_vertices
+from normalstitch.io.pcd import read_pcd, write_pcd
+from normalstitch.io.ply import read_ply_cloud, write_ply
+from normalstitch.io.text import read_text_matrix, write_text_matrix
+
+TEXT_SUFFIXES = (".xyz", ".txt", ".pwn", ".xyzn")
+SUPPORTED_READ_SUFFIXES: tuple[str, ...] = (
+    *TEXT_SUFFIXES, ".ply", ".off", ".obj", ".las", ".laz", ".pcd", ".npy", ".npz",
+)
+SUPPORTED_WRITE_SUFFIXES: tuple[str, ...] = (
+    ".ply", ".xyz", ".txt", ".npy", ".npz", ".pcd", ".las", ".laz",
+)
+
+
+def read_point_cloud(path: str | os.PathLike) -> PointCloud:
+    """Reads a point cloud, choosing the reader by suffix (case-insensitive).
+
+    - ``.xyz .txt .pwn .xyzn``: whitespace columns, 3 (points) or 6 (points + normals).
+    - ``.ply``: vertex x, y, z and optional nx, ny, nz (a mesh PLY gives its vertices).
+    - ``.off .obj``: mesh vertices in file order.
+    - ``.las .laz``: scaled x, y, z, always recentred (see :class:`PointCloud`).
+    - ``.pcd``: ascii/binary/binary_compressed; organised clouds flattened, NaNs kept.
+    - ``.npy``: (N, 3) or (N, 6); ``.npz``: ``points`` and optional ``normals``.
+
+    PCPNet side files (``.normals .pidx .curv``) are *not* picked up here; use
+    ``read_pcpnet_shape``. No row is dropped: NaN/inf rows stay (see ``drop_non_finite``).
+    Clouds with absolute coordinates above 1e5 are recentred in float64 and the centre is
+    stored in ``offset``, so ``points + offset`` is the file's content.
+
+    Args:
+        path: the file.
+
+    Returns:
+        The cloud, ``points`` (N, 3) float32, N >= 1.
+
+    Raises:
+        PointCloudError: unknown suffix (the message lists the supported ones), a missing,
+            empty, truncated or malformed file.
+    """
+    path = Path(path)
+    reader = _READERS.get(path.suffix.lower())
+    if reader is None:
+        raise io_error(path, f"unsupported point-cloud suffix {path.suffix!r}",
+                       f"Supported: {' '.join(SUPPORTED_READ_SUFFIXES)}.")
+    if not path.is_file():
+        raise io_error(path, "file not found", "Check the path.")
+    return reader(path)
+
+
+def write_point_cloud(
+    path: str | os.PathLike,
+    points: np.ndarray,
+    normals: np.ndarray | None = None,
+    *,
+    offset: np.ndarray | None = None,
+) -> None:
+    """Writes a point cloud atomically (a crash never leaves a partial file), by suffix.
+
+    ``.ply`` (binary little-endian float32), ``.xyz``/``.txt`` (3 or 6 ``%.6f`` columns),
+    ``.npy`` ((N, 3|6) float32), ``.npz`` (``points``, ``normals``, ``offset``), ``.pcd``
+    (binary float32, PCL ``normal_x`` fields), ``.las``/``.laz`` (``nx ny nz`` extra dims).
+
+    Args:
+        path: destination; its folder is created.
+        points: (N, 3) finite-or-not coordinates, N >= 1.
+        normals: (N, 3) or None.
+        offset: (3,) added back before writing (e.g. ``cloud.offset``) so that absolute
+            coordinates are restored; ``.npz`` stores it separately instead, keeping
+            float32 points.
+
+    Raises:
+        PointCloudError: unknown suffix or arrays of the wrong shape.
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in SUPPORTED_WRITE_SUFFIXES:
+        raise io_error(path, f"unsupported output suffix {path.suffix!r}",
+                       f"Supported: {' '.join(SUPPORTED_WRITE_SUFFIXES)}.")
+    points = np.asarray(points)
+    if points.ndim != 2 or points.shape[1] != 3 or points.shape[0] == 0:
+        raise io_error(path, f"points must have shape (N, 3) with N >= 1, got {points.shape}",
+                       "Pass an (N, 3) array.")
+    if normals is not None:
+        normals = np.asarray(normals, dtype=np.float32)
+        if normals.shape != points.shape:
+            raise io_error(path, f"normals have shape {normals.shape} but points have "
+                           f"{points.shape}", "Pass one (3,) normal per point.")
+    off = np.zeros(3) if offset is None else np.asarray(offset, dtype=np.float64).reshape(3)
+    if suffix == ".npz":
+        write_npz(path, points, normals, off)
+        return
+    absolute = points.astype(np.float64) + off
+    if suffix in (".las", ".laz"):
+        write_las(path, absolute, normals)
+    elif suffix == ".ply":
+        write_ply(path, absolute, normals)
+    elif suffix == ".pcd":
+        write_pcd(path, absolute, normals)
+    elif suffix == ".npy":
+        write_npy(path, absolute, normals)
+    else:
+        table = absolute if normals is None else np.concatenate([absolute, normals], axis=1)
+        write_text_matrix(path, table, fmt="%.6f")
+
+
+def _read_text(path: Path) -> PointCloud:
+    table = read_text_matrix(path, (3, 6), what="points")
+    points, offset = to_float32_points(table[:, :3])
+    normals = table[:, 3:6] if table.shape[1] == 6 else None
+    return PointCloud(points=points, normals=normals, path=str(path), offset=offset)
+
+
+def _read_mesh_as_cloud(path: Path) -> PointCloud:
+    vertices = read_mesh_vertices(path)
+    if vertices.shape[0] == 0:
+        raise io_error(path, "the file contains no vertices", "Give a non-empty file.")
+    points, offset = to_float32_points(vertices)
+    return PointCloud(points=points, normals=None, path=str(path), offset=offset)
+
+
+_READERS: dict[str, Callable[[Path], PointCloud]] = {
+    **{s: _read_text for s in TEXT_SUFFIXES},
+    ".ply": read_ply_cloud,
+    ".off": _read_mesh_as_cloud,
+    ".obj": _read_mesh_as_cloud,
+    ".las": read_las,
+    ".laz": read_las,
+    ".pcd": read_pcd,
+    ".npy": read_npy,
+    ".npz": read_npz,
+}
