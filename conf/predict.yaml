@@ -1,0 +1,24 @@
+# python -m normalstitch.predict input=cloud.ply output=cloud_normals.ply [ckpt=PATH]
+defaults:
+  - paths: default
+  - _self_
+
+input: ???            # any format normalstitch.io reads (.xyz .txt .ply .off .obj .las .laz .pcd .npy .npz .pwn)
+output: ???           # .ply (x y z nx ny nz), .xyz/.txt (six columns), .npy, .npz, .pcd, .las/.laz
+ckpt: null            # null: the model shipped with the package
+patch_size: null      # null: the checkpoint's
+overlap: null         # null: the checkpoint's
+num_patches: null     # M directly, overrides overlap
+batch_size: 64        # patches per network call (memory bound)
+sigma: null
+strategy: null        # select | mean (null: the checkpoint's)
+device: null          # null: cuda if available, else cpu
+seed: 0
+progress: true
+
+hydra:
+  run:
+    dir: ${paths.log_dir}/predict/${now:%Y-%m-%d_%H-%M-%S}
+  output_subdir: null
+  job:
+    chdir: false

@@ -1,0 +1,229 @@
+"""``python -m normalstitch.evaluate ckpt=... data=...``: the benchmark table, with baselines.
+
+Every method (the network and PCA/Jet at three scales) is scored on the same clouds with the
+benchmark's definitions (``normalstitch.metrics``): per shape RMSE / PGP5 / PGP10 over the
+shape's evaluation subset, a category's value the mean over its shapes, "Average" the mean of
+the six categories. Outputs (all written atomically) in the run directory:
+
+- ``results.md``: RMSE, PGP5 and PGP10 tables in the paper's layout (rows None, Low, Med,
+  High, Gradient, Stripes, Average; a column per method) and a timing table;
+- ``results.csv`` (per method and category) and ``per_shape.csv`` (per method and shape);
+- ``renders/``: angle-error renders, expert-weight renders, an error histogram.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import hydra
+import numpy as np
+from omegaconf import DictConfig
+
+from normalstitch.utils.atomic import atomic_write
+from normalstitch.utils.config import register_resolvers
+
+register_resolvers()
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class MethodResult:
+    """One method on one shape."""
+
+    method: str
+    shape: str
+    category: str
+    rmse: float
+    pgp5: float
+    pgp10: float
+    seconds: float
+    timed_points: int
+    angles: np.ndarray | None = None
+    normals: np.ndarray | None = None
+
+    @property
+    def ms_per_point(self) -> float:
+        """Milliseconds per estimated point."""
+        return 1000.0 * self.seconds / max(self.timed_points, 1)
+
+
+def score(method: str, shape, pred_eval: np.ndarray, seconds: float, timed_points: int,
+          keep: bool = False, normals: np.ndarray | None = None) -> MethodResult:
+    """Scores predicted normals on a shape's evaluation subset.
+
+    Args:
+        method: method name.
+        shape: a :class:`~normalstitch.data.Shape`.
+        pred_eval: (E, 3) predictions for ``shape.eval_idx``.
+        seconds: wall time the method took.
+        timed_points: how many points that time estimated (the whole cloud for the network,
+            the evaluation subset for the per-point baselines).
+        keep: keep the per-point angles (for renders).
+        normals: full-cloud predictions to keep for renders.
+    """
+    from normalstitch.metrics import angle_errors_deg, pgp, rmse_deg
+
+    angles = angle_errors_deg(pred_eval, shape.normals[shape.eval_idx])
+    angles = np.asarray(angles, dtype=np.float64)
+    return MethodResult(
+        method=method, shape=shape.name, category=shape.category,
+        rmse=float(rmse_deg(angles)), pgp5=float(pgp(angles, 5.0)), pgp10=float(pgp(angles, 10.0)),
+        seconds=seconds, timed_points=timed_points,
+        angles=angles if keep else None, normals=normals if keep else None,
+    )
+
+
+def summarise(results: list[MethodResult]) -> dict[str, dict[str, dict[str, float]]]:
+    """Per method, the category table: ``{method: {category|"average": {metric: value}}}``."""
+    from normalstitch.metrics import category_table
+
+    table: dict[str, dict[str, dict[str, float]]] = {}
+    for method in dict.fromkeys(r.method for r in results):
+        rows = [
+            {"name": r.shape, "category": r.category, "rmse": r.rmse, "pgp5": r.pgp5,
+             "pgp10": r.pgp10}
+            for r in results if r.method == method
+        ]
+        table[method] = category_table(rows)
+    return table
+
+
+def markdown_tables(results: list[MethodResult]) -> str:
+    """The paper's layout: one table per metric, rows = categories + Average, columns = methods."""
+    from normalstitch.data import CATEGORIES, CATEGORY_LABELS
+
+    summary = summarise(results)
+    methods = list(summary)
+    present = [c for c in CATEGORIES if any(c in summary[m] for m in methods)]
+    extra = sorted({c for m in methods for c in summary[m]} - set(CATEGORIES) - {"average"})
+    cats = present + extra
+    out = io.StringIO()
+    for metric, title, fmt in (
+        ("rmse", "RMSE (degrees, lower is better)", "{:.2f}"),
+        ("pgp5", "PGP5 (share of points under 5 degrees, higher is better)", "{:.4f}"),
+        ("pgp10", "PGP10 (share of points under 10 degrees, higher is better)", "{:.4f}"),
+    ):
+        out.write(f"### {title}\n\n| | " + " | ".join(methods) + " |\n")
+        out.write("|---|" + "---:|" * len(methods) + "\n")
+        for cat in [*cats, "average"]:
+            label = CATEGORY_LABELS.get(cat, "Average" if cat == "average" else cat)
+            cells = []
+            for m in methods:
+                value = summary[m].get(cat, {}).get(metric)
+                cells.append("" if value is None else fmt.format(value))
+            bold = "**" if cat == "average" else ""
+            out.write(f"| {bold}{label}{bold} | " + " | ".join(cells) + " |\n")
+        out.write("\n")
+    out.write("### Time per point (ms)\n\n| method | ms per point | points timed |\n|---|---:|---:|\n")
+    for m in methods:
+        rs = [r for r in results if r.method == m]
+        secs, pts = sum(r.seconds for r in rs), sum(r.timed_points for r in rs)
+        out.write(f"| {m} | {1000.0 * secs / max(pts, 1):.4f} | {pts} |\n")
+    out.write(
+        "\nThe network's time covers the whole cloud (patch set, network, stitching); "
+        "the baselines' covers their k-NN fits at the evaluated points only.\n"
+    )
+    return out.getvalue()
+
+
+def write_csvs(results: list[MethodResult], out_dir: Path) -> None:
+    """``results.csv`` (method x category) and ``per_shape.csv``, atomically."""
+    summary = summarise(results)
+    with atomic_write(out_dir / "results.csv", "w") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(["method", "category", "rmse", "pgp5", "pgp10"])
+        for method, cats in summary.items():
+            for cat, values in cats.items():
+                writer.writerow([method, cat, values.get("rmse"), values.get("pgp5"),
+                                 values.get("pgp10")])
+    with atomic_write(out_dir / "per_shape.csv", "w") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(["method", "shape", "category", "rmse", "pgp5", "pgp10", "seconds",
+                         "timed_points", "ms_per_point"])
+        for r in results:
+            writer.writerow([r.method, r.shape, r.category, r.rmse, r.pgp5, r.pgp10,
+                             r.seconds, r.timed_points, r.ms_per_point])
+
+
+def evaluate(cfg: DictConfig) -> list[MethodResult]:
+    """Runs the evaluation described by ``cfg`` (see ``conf/evaluate.yaml``)."""
+    from normalstitch.baselines import make_baselines
+
+    out_dir = Path(cfg.output_dir)
+    source_cfg = cfg.data.get(f"{cfg.split}_source") or cfg.data.get("val_source")
+    if source_cfg is None:
+        raise ValueError(f"data config has no {cfg.split}_source / val_source to evaluate on.")
+    shapes = hydra.utils.instantiate(source_cfg).shapes()
+    log.info("evaluating on %d shapes", len(shapes))
+
+    estimator = None
+    if cfg.network:
+        from normalstitch.inference import NormalEstimator, load_model
+
+        model = load_model(cfg.ckpt, device=cfg.device or "cpu")
+        estimator = NormalEstimator(
+            model, patch_size=cfg.patch_size, overlap=cfg.overlap, num_patches=cfg.num_patches,
+            batch_size=cfg.batch_size, sigma=cfg.sigma, strategy=cfg.strategy, device=cfg.device,
+            seed=cfg.seed,
+        )
+    baselines = make_baselines(methods=tuple(cfg.baselines.methods),
+                               scales=tuple(cfg.baselines.scales)) if cfg.baselines else []
+
+    results: list[MethodResult] = []
+    for i, shape in enumerate(shapes):
+        keep = bool(cfg.renders) and i < cfg.max_render_shapes
+        if estimator is not None:
+            t0 = time.perf_counter()
+            normals, _ = estimator.predict(shape.points)
+            secs = time.perf_counter() - t0
+            results.append(score("ours", shape, normals[shape.eval_idx], secs,
+                                 len(shape.points), keep=keep, normals=normals))
+        for baseline in baselines:
+            t0 = time.perf_counter()
+            pred = baseline.predict(shape.points, shape.eval_idx)
+            secs = time.perf_counter() - t0
+            results.append(score(baseline.name, shape, pred, secs, len(shape.eval_idx), keep=keep))
+        log.info("%s done", shape.name)
+
+    text = f"# Evaluation on {cfg.split} ({len(shapes)} shapes)\n\n" + markdown_tables(results)
+    with atomic_write(out_dir / "results.md", "w") as fh:
+        fh.write(text)
+    write_csvs(results, out_dir)
+    if cfg.renders:
+        _render(results, shapes, out_dir / "renders")
+    print(text)
+    print(f"results written to {out_dir}")
+    return results
+
+
+def _render(results: list[MethodResult], shapes, render_dir: Path) -> None:
+    from normalstitch.viz import render_angle_error, render_error_histogram
+
+    by_name = {s.name: s for s in shapes}
+    hist: dict[str, list[np.ndarray]] = {}
+    for r in results:
+        if r.angles is None:
+            continue
+        shape = by_name[r.shape]
+        render_angle_error(shape.points[shape.eval_idx], r.angles,
+                           render_dir / f"{r.shape}_{r.method}_error.png",
+                           title=f"{r.shape} — {r.method}: RMSE {r.rmse:.2f}°")
+        hist.setdefault(r.method, []).append(r.angles)
+    if hist:
+        render_error_histogram({m: np.concatenate(a) for m, a in hist.items()},
+                               render_dir / "error_histogram.png")
+
+
+@hydra.main(version_base="1.3", config_path="../../conf", config_name="evaluate")
+def main(cfg: DictConfig) -> None:
+    """Hydra app."""
+    evaluate(cfg)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,316 @@
+"""Normals for any point cloud: chunked patch set -> network -> streaming stitching.
+
+This is the one inference path: :func:`estimate_normals` (Python API), ``normalstitch.predict``
+(CLI) and ``normalstitch.evaluate`` all go through :class:`NormalEstimator`.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from normalstitch.geometry.patches import build_inference_patches, iter_patch_chunks
+from normalstitch.stitching import Stitcher, distance_weights
+
+log = logging.getLogger(__name__)
+
+#: Where the project's trained default model is shipped (inside the package).
+PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"
+DEFAULT_CHECKPOINT = PRETRAINED_DIR / "default.ckpt"
+
+
+class CheckpointError(ValueError):
+    """A checkpoint is missing, corrupt, or was made for an incompatible configuration."""
+
+
+class NoDefaultModelError(CheckpointError):
+    """``checkpoint=None`` was asked for, but no trained default model ships yet."""
+
+
+def default_checkpoint() -> Path:
+    """Path of the shipped default model.
+
+    Raises:
+        NoDefaultModelError: when the package does not contain one yet.
+    """
+    if not DEFAULT_CHECKPOINT.is_file():
+        raise NoDefaultModelError(
+            "No default model ships with this version of normalstitch "
+            f"(looked for {DEFAULT_CHECKPOINT}). Train one with "
+            "`python -m normalstitch.train` (checkpoints land in "
+            "<run dir>/checkpoints/) and pass it: estimate_normals(points, checkpoint=PATH) "
+            "or `python -m normalstitch.predict input=... output=... ckpt=PATH`."
+        )
+    return DEFAULT_CHECKPOINT
+
+
+def load_model(checkpoint: str | Path | None = None, device: str | torch.device = "cpu"):
+    """Loads a :class:`~normalstitch.models.module.NormalStitchModule` for inference.
+
+    Args:
+        checkpoint: a Lightning checkpoint written by ``normalstitch.train``; ``None`` for the
+            shipped default model.
+        device: where to put the network.
+
+    Returns:
+        The module in eval mode on ``device``.
+
+    Raises:
+        CheckpointError: missing, unreadable, or not a normalstitch checkpoint, or made for an
+            architecture this version cannot build (the message says which).
+    """
+    from normalstitch.models.module import NormalStitchModule
+
+    path = Path(checkpoint) if checkpoint is not None else default_checkpoint()
+    if not path.is_file():
+        raise CheckpointError(f"Checkpoint {path} does not exist (pass the .ckpt file of a run).")
+    try:
+        raw = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as exc:  # torch raises many types for damaged files
+        raise CheckpointError(
+            f"Checkpoint {path} could not be read ({type(exc).__name__}: {exc}); "
+            "the file is corrupt or truncated — use another checkpoint (e.g. last.ckpt)."
+        ) from exc
+    if not isinstance(raw, dict) or "state_dict" not in raw:
+        raise CheckpointError(f"{path} is not a Lightning checkpoint (no 'state_dict').")
+    hparams = raw.get("hyper_parameters") or {}
+    if "net" not in hparams:
+        raise CheckpointError(
+            f"{path} was not written by normalstitch.train (no 'net' hyper-parameters)."
+        )
+    try:
+        model = NormalStitchModule.load_from_checkpoint(path, map_location="cpu")
+    except RuntimeError as exc:  # state-dict mismatch: another architecture
+        raise CheckpointError(
+            f"Checkpoint {path} does not match the architecture it describes "
+            f"(net config {hparams.get('net')}): {str(exc).splitlines()[0]}"
+        ) from exc
+    except Exception as exc:
+        raise CheckpointError(
+            f"Checkpoint {path} could not be turned into a model ({type(exc).__name__}: {exc})."
+        ) from exc
+    return model.to(device).eval()
+
+
+@dataclass
+class InferenceReport:
+    """What one :meth:`NormalEstimator.predict` call did and how long each stage took."""
+
+    num_points: int
+    num_dropped: int
+    patch_size: int
+    num_patches: int
+    overlap: float
+    seconds: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def ms_per_point(self) -> float:
+        """End-to-end milliseconds per input point."""
+        return 1000.0 * sum(self.seconds.values()) / max(self.num_points, 1)
+
+
+class NormalEstimator:
+    """A loaded network plus its inference settings.
+
+    Args:
+        model: a :class:`NormalStitchModule` (its ``hparams.inference`` holds the defaults that
+            were saved with the checkpoint: patch size, overlap, sigma, strategy).
+        patch_size: K; default from the checkpoint.
+        overlap: target r = M K / N; default from the checkpoint.
+        num_patches: M directly (overrides ``overlap``).
+        batch_size: patches per network call; bounds memory.
+        sigma: distance-weight bandwidth in normalised patch units (patch radius 1).
+        strategy: ``"select"`` (the paper) or ``"mean"`` (sign-aligned weighted mean).
+        device: torch device.
+        seed: seeds farthest point sampling, so repeated calls give the same normals.
+    """
+
+    def __init__(
+        self,
+        model,
+        patch_size: int | None = None,
+        overlap: float | None = None,
+        num_patches: int | None = None,
+        batch_size: int | None = None,
+        sigma: float | None = None,
+        strategy: str | None = None,
+        device: str | torch.device | None = None,
+        seed: int = 0,
+    ) -> None:
+        defaults = dict(getattr(model.hparams, "inference", None) or {})
+        self.device = torch.device(device) if device else _default_device()
+        self.model = model.to(self.device).eval()
+        self.patch_size = int(patch_size or defaults.get("patch_size") or 256)
+        self.num_patches = num_patches
+        self.overlap = float(overlap or defaults.get("overlap") or 12.0)
+        self.batch_size = int(batch_size or defaults.get("batch_size") or 64)
+        self.sigma = float(sigma or defaults.get("sigma") or 0.5)
+        self.strategy = strategy or defaults.get("strategy") or "select"
+        self.seed = seed
+
+    @torch.inference_mode()
+    def predict(
+        self, points: np.ndarray, progress: Callable[[int], None] | None = None
+    ) -> tuple[np.ndarray, InferenceReport]:
+        """Estimates unoriented unit normals for every point of a cloud.
+
+        Args:
+            points: (N, 3) coordinates, any float dtype and any scale. Rows with NaN/inf are
+                dropped before estimation and get NaN normals, so the output stays aligned
+                with the input.
+            progress: called with the number of patches finished after each chunk.
+
+        Returns:
+            normals: (N, 3) float32 unit normals (NaN rows where the input row was not finite).
+            report: sizes and per-stage timings.
+
+        Raises:
+            ValueError: wrong shape, fewer finite points than the patch size, or a cloud whose
+                points are all (nearly) on one line or one point, where normals are undefined.
+        """
+        pts, finite = validate_cloud(points, self.patch_size)
+        n = pts.shape[0]
+        seconds: dict[str, float] = {}
+
+        t0 = time.perf_counter()
+        patches = build_inference_patches(
+            pts, self.patch_size, num_patches=self.num_patches,
+            overlap=None if self.num_patches else self.overlap, seed=self.seed,
+        )
+        seconds["patches"] = time.perf_counter() - t0
+
+        stitcher = Stitcher(n, strategy=self.strategy, device="cpu")
+        net_s = stitch_s = 0.0
+        done = 0
+        for start, idx_chunk, local_chunk in iter_patch_chunks(pts, patches, self.batch_size):
+            t1 = time.perf_counter()
+            local = torch.as_tensor(local_chunk, device=self.device)
+            normals, weights = self.model.predict_patches(local)
+            t2 = time.perf_counter()
+            scores = weights.float() * distance_weights(local.float(), self.sigma)
+            stitcher.update(
+                torch.as_tensor(idx_chunk), normals.float().cpu(), scores.cpu(),
+                slot_offset=start * self.patch_size,
+            )
+            t3 = time.perf_counter()
+            net_s += t2 - t1
+            stitch_s += t3 - t2
+            done += idx_chunk.shape[0]
+            if progress is not None:
+                progress(done)
+        seconds["network"] = net_s
+        t4 = time.perf_counter()
+        result = stitcher.result()
+        seconds["stitching"] = stitch_s + time.perf_counter() - t4
+        if not bool(result.covered.all()):
+            # build_inference_patches guarantees coverage; reaching this is a bug, never a
+            # reason to hand out a made-up normal.
+            missing = int((~result.covered).sum())
+            raise RuntimeError(f"{missing} points were covered by no patch (internal error).")
+
+        out = np.full((finite.shape[0], 3), np.nan, dtype=np.float32)
+        out[finite] = result.normals.numpy().astype(np.float32)
+        report = InferenceReport(
+            num_points=int(finite.shape[0]), num_dropped=int((~finite).sum()),
+            patch_size=self.patch_size, num_patches=int(patches.patch_idx.shape[0]),
+            overlap=float(patches.overlap), seconds=seconds,
+        )
+        return out, report
+
+
+def validate_cloud(points: np.ndarray, patch_size: int) -> tuple[np.ndarray, np.ndarray]:
+    """Checks a cloud and returns its finite points, centred, as float32.
+
+    Centring happens in float64 so that clouds far from the origin (geo-referenced scans,
+    kilometre coordinates) keep their local detail when cast to float32; patches are
+    normalised per patch afterwards, so the overall scale does not matter.
+
+    Args:
+        points: (N, 3) array-like.
+        patch_size: K, the number of points per patch.
+
+    Returns:
+        finite_points: (F, 3) float32, centred on their bounding-box centre.
+        finite_mask: (N,) bool, which input rows are kept.
+    """
+    arr = np.asarray(points)
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise ValueError(f"points must have shape (N, 3), got {arr.shape}.")
+    if not np.issubdtype(arr.dtype, np.number):
+        raise ValueError(f"points must be numeric, got dtype {arr.dtype}.")
+    arr = arr.astype(np.float64, copy=False)
+    finite = np.isfinite(arr).all(axis=1)
+    dropped = int((~finite).sum())
+    if dropped:
+        warnings.warn(
+            f"{dropped} of {arr.shape[0]} points have NaN/inf coordinates; they are skipped "
+            "and get NaN normals in the output.",
+            stacklevel=3,
+        )
+    pts = arr[finite]
+    if pts.shape[0] < patch_size:
+        raise ValueError(
+            f"The cloud has {pts.shape[0]} finite points, fewer than the patch size "
+            f"{patch_size}; pass a smaller patch_size (at most {pts.shape[0]})."
+        )
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    pts = pts - (lo + hi) / 2.0
+    extent = float(np.linalg.norm(hi - lo))
+    if extent == 0.0:
+        raise ValueError("All points of the cloud coincide: normals are undefined.")
+    # Collinear clouds have no surface, so no normal: the spread orthogonal to the main axis
+    # is then negligible against the extent.
+    sample = pts[:: max(1, pts.shape[0] // 200_000)]
+    sv = np.linalg.svd(sample - sample.mean(axis=0), compute_uv=False) / np.sqrt(len(sample))
+    if sv[1] <= 1e-6 * sv[0]:
+        raise ValueError(
+            "The cloud is collinear (all points on one line): normals are undefined."
+        )
+    return pts.astype(np.float32), finite
+
+
+def _default_device() -> torch.device:
+    return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+
+
+def estimate_normals(
+    points: np.ndarray,
+    checkpoint: str | Path | None = None,
+    patch_size: int | None = None,
+    overlap: float | None = None,
+    batch_size: int | None = None,
+    device: str | torch.device | None = None,
+) -> np.ndarray:
+    """Estimates unoriented unit normals of a point cloud with a trained patch-stitching model.
+
+    Args:
+        points: (N, 3) array of coordinates in any unit. Rows containing NaN/inf are skipped
+            and get NaN normals, so the result stays aligned with the input.
+        checkpoint: a ``.ckpt`` from ``normalstitch.train``; ``None`` uses the model shipped
+            with the package (a clear error says how to get one if none ships).
+        patch_size: K points per patch (default: the checkpoint's training patch size).
+        overlap: target mean number of patches covering a point, r = M K / N (default: the
+            checkpoint's, 12 unless changed).
+        batch_size: patches per network call; lower it to bound memory.
+        device: ``"cpu"``, ``"cuda"``, ...; default CUDA when available.
+
+    Returns:
+        (N, 3) float32 unit normals (sign arbitrary: the method is unoriented).
+    """
+    model = load_model(checkpoint, device=device or _default_device())
+    estimator = NormalEstimator(
+        model, patch_size=patch_size, overlap=overlap, batch_size=batch_size, device=device
+    )
+    normals, report = estimator.predict(points)
+    log.info(
+        "estimated %d normals with %d patches (r=%.1f) in %.2f ms/point",
+        report.num_points, report.num_patches, report.overlap, report.ms_per_point,
+    )
+    return normals

@@ -1,0 +1,74 @@
+"""``python -m normalstitch.predict input=FILE output=FILE [ckpt=...]``: normals for any cloud."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import hydra
+import numpy as np
+from omegaconf import DictConfig
+from tqdm import tqdm
+
+from normalstitch.utils.config import register_resolvers
+
+register_resolvers()
+log = logging.getLogger(__name__)
+
+
+def predict_file(cfg: DictConfig) -> dict:
+    """Reads ``cfg.input``, estimates normals, writes ``cfg.output`` atomically.
+
+    Non-finite input points keep their row and get NaN normals (the count is reported).
+
+    Returns:
+        A summary dict (points, dropped, patches, overlap, ms per point, output path).
+    """
+    from normalstitch.inference import NormalEstimator, load_model
+    from normalstitch.io import read_point_cloud, write_point_cloud
+
+    src, dst = Path(cfg.input), Path(cfg.output)
+    cloud = read_point_cloud(src)
+    model = load_model(cfg.ckpt, device=cfg.device or "cpu")
+    estimator = NormalEstimator(
+        model, patch_size=cfg.patch_size, overlap=cfg.overlap, num_patches=cfg.num_patches,
+        batch_size=cfg.batch_size, sigma=cfg.sigma, strategy=cfg.strategy, device=cfg.device,
+        seed=cfg.seed,
+    )
+    bar = tqdm(desc=f"patches of {src.name}", unit="patch", disable=not cfg.progress)
+
+    def _progress(done: int) -> None:
+        bar.update(done - bar.n)
+
+    normals, report = estimator.predict(cloud.points, progress=_progress)
+    bar.close()
+    points = cloud.points.astype(np.float64) + cloud.offset
+    write_point_cloud(dst, points, normals)
+    summary = {
+        "input": str(src), "output": str(dst), "points": report.num_points,
+        "dropped_non_finite": report.num_dropped, "patch_size": report.patch_size,
+        "patches": report.num_patches, "overlap": round(report.overlap, 2),
+        "ms_per_point": round(report.ms_per_point, 4),
+    }
+    log.info("wrote %s", summary)
+    if report.num_dropped:
+        log.warning(
+            "%d points had NaN/inf coordinates; their rows carry NaN normals in %s",
+            report.num_dropped, dst,
+        )
+    return summary
+
+
+@hydra.main(version_base="1.3", config_path="../../conf", config_name="predict")
+def main(cfg: DictConfig) -> None:
+    """Hydra app."""
+    summary = predict_file(cfg)
+    print(
+        f"{summary['points']} normals -> {summary['output']} "
+        f"({summary['patches']} patches, r={summary['overlap']}, "
+        f"{summary['ms_per_point']} ms/point)"
+    )
+
+
+if __name__ == "__main__":
+    main()
