@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from normalstitch.io.cloud import PointCloud, to_float32_points
-from normalstitch.io.errors import io_error
+from normalstitch.io.errors import io_error, library_error
 from normalstitch.utils.atomic import atomic_write
 
 
@@ -86,8 +86,7 @@ def _load(path: Path) -> np.ndarray | np.lib.npyio.NpzFile:
     try:
         return np.load(path, allow_pickle=False)
     except Exception as err:  # np.load raises ValueError, EOFError, zipfile.BadZipFile, ...
-        raise io_error(path, f"not a readable NumPy file ({type(err).__name__}: {err})",
-                       "The file may be truncated or corrupt; re-save it.") from err
+        raise library_error(path, "NumPy file", err) from err
 
 
 def _numeric(path: Path, array: np.ndarray, name: str) -> np.ndarray:

@@ -27,3 +27,22 @@ def io_error(path: str | os.PathLike | None, problem: str, fix: str) -> PointClo
     """
     where = f"{os.fspath(path)!r}" if path is not None else "<array>"
     return PointCloudError(f"{where}: {problem}. {fix}")
+
+
+def library_error(path: str | os.PathLike, kind: str, err: Exception) -> PointCloudError:
+    """Wraps a parsing library's exception (raise it ``from err``).
+
+    Only the first line of the library's message is kept (pydantic-style errors span many
+    lines), capped so that a message stays readable.
+
+    Args:
+        path: the file being read.
+        kind: what the file should have been, e.g. ``"PLY file"``.
+        err: the library's exception.
+
+    Returns:
+        The error, ready to ``raise ... from err``.
+    """
+    first = (str(err).strip().splitlines() or [""])[0][:200]
+    return io_error(path, f"not a readable {kind} ({type(err).__name__}: {first})",
+                    "The file may be truncated or corrupt; re-export it.")

@@ -58,6 +58,9 @@ def read_point_cloud(path: str | os.PathLike) -> PointCloud:
                        f"Supported: {' '.join(SUPPORTED_READ_SUFFIXES)}.")
     if not path.is_file():
         raise io_error(path, "file not found", "Check the path.")
+    if path.stat().st_size == 0:
+        # say so plainly instead of surfacing each library's own idea of an empty file
+        raise io_error(path, "the file is empty (0 bytes)", "Give a file with points.")
     return reader(path)
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from normalstitch.io.cloud import PointCloud, to_float32_points
-from normalstitch.io.errors import io_error
+from normalstitch.io.errors import io_error, library_error
 from normalstitch.utils.atomic import atomic_path
 
 _NORMAL_DIMS = ("nx", "ny", "nz")
@@ -36,8 +36,8 @@ def read_las(path: str | os.PathLike) -> PointCloud:
         if set(_NORMAL_DIMS) <= names:
             normals = np.stack([np.asarray(las[d], dtype=np.float32) for d in _NORMAL_DIMS], 1)
     except Exception as err:  # laspy raises LaspyException, ValueError, lazrs errors, ...
-        raise io_error(path, f"not a readable LAS/LAZ file ({type(err).__name__}: {err})",
-                       "The file may be truncated or corrupt (LAZ needs `laspy[lazrs]`).") from err
+        # LAZ decoding needs the lazrs backend (`laspy[lazrs]`); laspy names it if missing
+        raise library_error(path, "LAS/LAZ file", err) from err
     if points64.shape[0] == 0:
         raise io_error(path, "the file contains no points", "Give a non-empty file.")
     points, offset = to_float32_points(points64, recenter=True)

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from normalstitch.io.errors import io_error
+from normalstitch.io.errors import io_error, library_error
 from normalstitch.io.ply import ply_vertices
 
 MESH_SUFFIXES = (".off", ".obj", ".ply")
@@ -106,8 +106,7 @@ def _trimesh_load(path: Path) -> object:
     try:
         return trimesh.load(str(path), process=False, force="mesh", **kwargs)
     except Exception as err:  # trimesh raises many types (ValueError, IndexError, KeyError)
-        raise io_error(path, f"not a readable mesh ({type(err).__name__}: {err})",
-                       "The file may be truncated or corrupt; re-export it.") from err
+        raise library_error(path, f"{path.suffix.lstrip('.').upper()} mesh", err) from err
 
 
 def _read_trimesh(path: Path) -> tuple[np.ndarray, np.ndarray]:

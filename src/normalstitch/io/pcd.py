@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from normalstitch.io.cloud import PointCloud, to_float32_points
-from normalstitch.io.errors import io_error
+from normalstitch.io.errors import io_error, library_error
 from normalstitch.utils.atomic import atomic_path
 
 # PCL's field names for normals
@@ -33,8 +33,7 @@ def read_pcd(path: str | os.PathLike) -> PointCloud:
         pcd = pypcd4.PointCloud.from_path(path)
         fields = tuple(pcd.fields)
     except Exception as err:  # pypcd4 raises struct/lzf/index/value errors on damaged files
-        raise io_error(path, f"not a readable PCD file ({type(err).__name__}: {err})",
-                       "The file may be truncated or corrupt; re-export it.") from err
+        raise library_error(path, "PCD file", err) from err
     if not {"x", "y", "z"} <= set(fields):
         raise io_error(path, f"PCD has no x/y/z fields (fields: {fields})",
                        "Give a PCD with x, y, z fields.")

@@ -9,7 +9,7 @@ import numpy as np
 from plyfile import PlyData, PlyElement
 
 from normalstitch.io.cloud import PointCloud, to_float32_points
-from normalstitch.io.errors import io_error
+from normalstitch.io.errors import io_error, library_error
 from normalstitch.utils.atomic import atomic_write
 
 
@@ -28,10 +28,7 @@ def load_ply(path: str | os.PathLike) -> PlyData:
     try:
         return PlyData.read(str(path), mmap=False)
     except Exception as err:  # plyfile raises PlyParseError, ValueError, EOFError, ...
-        raise io_error(
-            path, f"not a readable PLY file ({type(err).__name__}: {err})",
-            "The file may be truncated or corrupt; re-export it.",
-        ) from err
+        raise library_error(path, "PLY file", err) from err
 
 
 def read_ply_cloud(path: str | os.PathLike) -> PointCloud:
