@@ -94,9 +94,18 @@ def test_suffix_dispatch_is_case_insensitive(tmp_path: Path) -> None:
 
 
 def test_ascii_ply_with_extra_properties(tmp_path: Path) -> None:
-    v = np.array([(0, 0, 1, 0, 0, 1, 7), (1, 0, 1, 0, 0, 1, 8)],
-                 dtype=[("x", "f8"), ("y", "f8"), ("z", "f8"), ("nx", "f4"), ("ny", "f4"),
-                        ("nz", "f4"), ("red", "u1")])
+    v = np.array(
+        [(0, 0, 1, 0, 0, 1, 7), (1, 0, 1, 0, 0, 1, 8)],
+        dtype=[
+            ("x", "f8"),
+            ("y", "f8"),
+            ("z", "f8"),
+            ("nx", "f4"),
+            ("ny", "f4"),
+            ("nz", "f4"),
+            ("red", "u1"),
+        ],
+    )
     path = tmp_path / "a.ply"
     PlyData([PlyElement.describe(v, "vertex")], text=True).write(str(path))
     cloud = read_point_cloud(path)
@@ -217,11 +226,15 @@ def test_read_mesh_triangulates_polygons_and_keeps_vertex_order(tmp_path: Path) 
     verts = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 0], [2, 2, 2]], float)
     off = tmp_path / "quad.off"
     # duplicate vertex 4 == vertex 0 must not be merged (process=False)
-    off.write_text("OFF\n6 2 0\n" + "".join(" ".join(map(str, v)) + "\n" for v in verts)
-                   + "4 0 1 2 3\n3 1 5 2\n")
+    off.write_text(
+        "OFF\n6 2 0\n"
+        + "".join(" ".join(map(str, v)) + "\n" for v in verts)
+        + "4 0 1 2 3\n3 1 5 2\n"
+    )
     obj = tmp_path / "quad.obj"
-    obj.write_text("".join("v " + " ".join(map(str, v)) + "\n" for v in verts)
-                   + "f 1 2 3 4\nf 2 6 3\n")
+    obj.write_text(
+        "".join("v " + " ".join(map(str, v)) + "\n" for v in verts) + "f 1 2 3 4\nf 2 6 3\n"
+    )
     ply = tmp_path / "quad.ply"
     v = np.array([tuple(r) for r in verts], dtype=[("x", "f4"), ("y", "f4"), ("z", "f4")])
     f = np.empty(2, dtype=[("vertex_indices", "O")])
@@ -237,7 +250,9 @@ def test_read_mesh_triangulates_polygons_and_keeps_vertex_order(tmp_path: Path) 
     # plane z=0 triangles: normals (0, 0, +-1)
     vertices, faces = read_mesh(off)
     quad = faces[:2] if set(faces[2]) == {1, 5, 2} else faces[-2:]
-    n = np.cross(vertices[quad[:, 1]] - vertices[quad[:, 0]], vertices[quad[:, 2]] - vertices[quad[:, 0]])
+    n = np.cross(
+        vertices[quad[:, 1]] - vertices[quad[:, 0]], vertices[quad[:, 2]] - vertices[quad[:, 0]]
+    )
     np.testing.assert_allclose(np.abs(n[:, 2]), 1.0)
 
 
@@ -501,7 +516,9 @@ finite32 = arrays(
 )
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(
+    max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
 @given(points=finite32)
 def test_property_round_trip_binary_is_exact(tmp_path: Path, points: np.ndarray) -> None:
     for suffix in (".ply", ".npy"):
@@ -511,9 +528,13 @@ def test_property_round_trip_binary_is_exact(tmp_path: Path, points: np.ndarray)
         np.testing.assert_array_equal(cloud.normals, points)
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(
+    max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
 @given(points=finite32)
-def test_property_round_trip_xyz_within_print_precision(tmp_path: Path, points: np.ndarray) -> None:
+def test_property_round_trip_xyz_within_print_precision(
+    tmp_path: Path, points: np.ndarray
+) -> None:
     write_point_cloud(tmp_path / "p.xyz", points)
     cloud = read_point_cloud(tmp_path / "p.xyz")
     # %.6f rounds to 5e-7; float32 spacing at 1e4 adds ~1e-3 relative to the printed digits

@@ -36,21 +36,30 @@ def read_npz(path: str | os.PathLike) -> PointCloud:
     try:
         keys = list(archive.keys())
         if "points" not in keys:
-            raise io_error(path, f"the archive has no 'points' array (keys: {keys})",
-                           "Save it with np.savez(path, points=..., normals=...).")
+            raise io_error(
+                path,
+                f"the archive has no 'points' array (keys: {keys})",
+                "Save it with np.savez(path, points=..., normals=...).",
+            )
         points = _numeric(path, archive["points"], "points")
         normals = _numeric(path, archive["normals"], "normals") if "normals" in keys else None
         stored_offset = archive["offset"] if "offset" in keys else None
     finally:
         archive.close()
     if points.ndim != 2 or points.shape[1] != 3:
-        raise io_error(path, f"'points' has shape {points.shape}, expected (N, 3)",
-                       "Store points as an (N, 3) array.")
+        raise io_error(
+            path,
+            f"'points' has shape {points.shape}, expected (N, 3)",
+            "Store points as an (N, 3) array.",
+        )
     if points.shape[0] == 0:
         raise io_error(path, "the file contains no points", "Give a non-empty file.")
     if normals is not None and normals.shape != points.shape:
-        raise io_error(path, f"'normals' has shape {normals.shape} but 'points' has "
-                       f"{points.shape}", "Store one (N, 3) normal per point.")
+        raise io_error(
+            path,
+            f"'normals' has shape {normals.shape} but 'points' has {points.shape}",
+            "Store one (N, 3) normal per point.",
+        )
     pts, offset = to_float32_points(points)
     if stored_offset is not None:
         offset = offset + np.asarray(stored_offset, dtype=np.float64).reshape(3)
@@ -91,8 +100,7 @@ def _load(path: Path) -> np.ndarray | np.lib.npyio.NpzFile:
 
 def _numeric(path: Path, array: np.ndarray, name: str) -> np.ndarray:
     if not np.issubdtype(array.dtype, np.number):
-        raise io_error(path, f"{name} has non-numeric dtype {array.dtype}",
-                       "Store a float array.")
+        raise io_error(path, f"{name} has non-numeric dtype {array.dtype}", "Store a float array.")
     return np.asarray(array, dtype=np.float64)
 
 
@@ -101,8 +109,11 @@ def _split(path: Path, array: np.ndarray, name: str) -> PointCloud:
         raise io_error(path, "is an .npz archive, not a single array", "Rename it to .npz.")
     array = _numeric(path, array, name)
     if array.ndim != 2 or array.shape[1] not in (3, 6):
-        raise io_error(path, f"{name} has shape {array.shape}, expected (N, 3) or (N, 6)",
-                       "Store points, or points and normals, as columns.")
+        raise io_error(
+            path,
+            f"{name} has shape {array.shape}, expected (N, 3) or (N, 6)",
+            "Store points, or points and normals, as columns.",
+        )
     if array.shape[0] == 0:
         raise io_error(path, "the file contains no points", "Give a non-empty file.")
     points, offset = to_float32_points(array[:, :3])

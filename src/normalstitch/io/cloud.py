@@ -47,7 +47,9 @@ class PointCloud:
         name = self.path or "<PointCloud>"
         self.points = np.ascontiguousarray(self.points, dtype=np.float32)
         if self.points.ndim != 2 or self.points.shape[1] != 3:
-            raise PointCloudError(f"{name}: points must have shape (N, 3), got {self.points.shape}")
+            raise PointCloudError(
+                f"{name}: points must have shape (N, 3), got {self.points.shape}"
+            )
         n = self.points.shape[0]
         if self.normals is not None:
             self.normals = np.ascontiguousarray(self.normals, dtype=np.float32)

@@ -44,5 +44,8 @@ def library_error(path: str | os.PathLike, kind: str, err: Exception) -> PointCl
         The error, ready to ``raise ... from err``.
     """
     first = (str(err).strip().splitlines() or [""])[0][:200]
-    return io_error(path, f"not a readable {kind} ({type(err).__name__}: {first})",
-                    "The file may be truncated or corrupt; re-export it.")
+    return io_error(
+        path,
+        f"not a readable {kind} ({type(err).__name__}: {first})",
+        "The file may be truncated or corrupt; re-export it.",
+    )

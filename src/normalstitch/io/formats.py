@@ -19,10 +19,25 @@ from normalstitch.io.text import read_text_matrix, write_text_matrix
 
 TEXT_SUFFIXES = (".xyz", ".txt", ".pwn", ".xyzn")
 SUPPORTED_READ_SUFFIXES: tuple[str, ...] = (
-    *TEXT_SUFFIXES, ".ply", ".off", ".obj", ".las", ".laz", ".pcd", ".npy", ".npz",
+    *TEXT_SUFFIXES,
+    ".ply",
+    ".off",
+    ".obj",
+    ".las",
+    ".laz",
+    ".pcd",
+    ".npy",
+    ".npz",
 )
 SUPPORTED_WRITE_SUFFIXES: tuple[str, ...] = (
-    ".ply", ".xyz", ".txt", ".npy", ".npz", ".pcd", ".las", ".laz",
+    ".ply",
+    ".xyz",
+    ".txt",
+    ".npy",
+    ".npz",
+    ".pcd",
+    ".las",
+    ".laz",
 )
 
 
@@ -54,8 +69,11 @@ def read_point_cloud(path: str | os.PathLike) -> PointCloud:
     path = Path(path)
     reader = _READERS.get(path.suffix.lower())
     if reader is None:
-        raise io_error(path, f"unsupported point-cloud suffix {path.suffix!r}",
-                       f"Supported: {' '.join(SUPPORTED_READ_SUFFIXES)}.")
+        raise io_error(
+            path,
+            f"unsupported point-cloud suffix {path.suffix!r}",
+            f"Supported: {' '.join(SUPPORTED_READ_SUFFIXES)}.",
+        )
     if not path.is_file():
         raise io_error(path, "file not found", "Check the path.")
     if path.stat().st_size == 0:
@@ -91,17 +109,26 @@ def write_point_cloud(
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in SUPPORTED_WRITE_SUFFIXES:
-        raise io_error(path, f"unsupported output suffix {path.suffix!r}",
-                       f"Supported: {' '.join(SUPPORTED_WRITE_SUFFIXES)}.")
+        raise io_error(
+            path,
+            f"unsupported output suffix {path.suffix!r}",
+            f"Supported: {' '.join(SUPPORTED_WRITE_SUFFIXES)}.",
+        )
     points = np.asarray(points)
     if points.ndim != 2 or points.shape[1] != 3 or points.shape[0] == 0:
-        raise io_error(path, f"points must have shape (N, 3) with N >= 1, got {points.shape}",
-                       "Pass an (N, 3) array.")
+        raise io_error(
+            path,
+            f"points must have shape (N, 3) with N >= 1, got {points.shape}",
+            "Pass an (N, 3) array.",
+        )
     if normals is not None:
         normals = np.asarray(normals, dtype=np.float32)
         if normals.shape != points.shape:
-            raise io_error(path, f"normals have shape {normals.shape} but points have "
-                           f"{points.shape}", "Pass one (3,) normal per point.")
+            raise io_error(
+                path,
+                f"normals have shape {normals.shape} but points have {points.shape}",
+                "Pass one (3,) normal per point.",
+            )
     off = np.zeros(3) if offset is None else np.asarray(offset, dtype=np.float64).reshape(3)
     if suffix == ".npz":
         write_npz(path, points, normals, off)

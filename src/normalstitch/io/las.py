@@ -44,9 +44,7 @@ def read_las(path: str | os.PathLike) -> PointCloud:
     return PointCloud(points=points, normals=normals, path=str(path), offset=offset)
 
 
-def write_las(
-    path: str | os.PathLike, points64: np.ndarray, normals: np.ndarray | None
-) -> None:
+def write_las(path: str | os.PathLike, points64: np.ndarray, normals: np.ndarray | None) -> None:
     """Writes LAS/LAZ (point format 0) with float32 ``nx ny nz`` extra dims, atomically.
 
     The integer grid is anchored at the bounding-box minimum with the finest power-of-ten
@@ -66,8 +64,9 @@ def write_las(
     header.offsets = lo
     header.scales = np.full(3, scale)
     if normals is not None:
-        header.add_extra_dims([laspy.ExtraBytesParams(name=d, type=np.float32)
-                               for d in _NORMAL_DIMS])
+        header.add_extra_dims(
+            [laspy.ExtraBytesParams(name=d, type=np.float32) for d in _NORMAL_DIMS]
+        )
     las = laspy.LasData(header)
     las.x, las.y, las.z = points64[:, 0], points64[:, 1], points64[:, 2]
     if normals is not None:

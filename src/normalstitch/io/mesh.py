@@ -76,8 +76,9 @@ def read_mesh(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in MESH_SUFFIXES:
-        raise io_error(path, f"unsupported mesh suffix {suffix!r}",
-                       f"Give one of {', '.join(MESH_SUFFIXES)}.")
+        raise io_error(
+            path, f"unsupported mesh suffix {suffix!r}", f"Give one of {', '.join(MESH_SUFFIXES)}."
+        )
     if not path.is_file():
         raise io_error(path, "file not found", "Check the path.")
     if suffix == ".ply":
@@ -85,12 +86,18 @@ def read_mesh(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     else:
         vertices, faces = _read_trimesh(path)
     if faces.shape[0] == 0:
-        raise io_error(path, "the mesh has no faces",
-                       "Give a mesh with faces, or read it as a point cloud with "
-                       "read_point_cloud.")
+        raise io_error(
+            path,
+            "the mesh has no faces",
+            "Give a mesh with faces, or read it as a point cloud with read_point_cloud.",
+        )
     if faces.min() < 0 or faces.max() >= vertices.shape[0]:
-        raise io_error(path, f"face indices span [{faces.min()}, {faces.max()}] but there are "
-                       f"{vertices.shape[0]} vertices", "The file is corrupt; re-export it.")
+        raise io_error(
+            path,
+            f"face indices span [{faces.min()}, {faces.max()}] but there are "
+            f"{vertices.shape[0]} vertices",
+            "The file is corrupt; re-export it.",
+        )
     return vertices, faces
 
 
@@ -124,8 +131,11 @@ def _read_ply_mesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
     names = [p.name for p in face.properties]
     key = next((n for n in ("vertex_indices", "vertex_index") if n in names), None)
     if key is None:
-        raise io_error(path, f"PLY faces have no vertex_indices list (properties: {names})",
-                       "Re-export the mesh with a vertex_indices face list.")
+        raise io_error(
+            path,
+            f"PLY faces have no vertex_indices list (properties: {names})",
+            "Re-export the mesh with a vertex_indices face list.",
+        )
     polys = face[key]
     if polys.size == 0:
         return vertices, np.zeros((0, 3), dtype=np.int64)

@@ -35,8 +35,9 @@ def read_pcd(path: str | os.PathLike) -> PointCloud:
     except Exception as err:  # pypcd4 raises struct/lzf/index/value errors on damaged files
         raise library_error(path, "PCD file", err) from err
     if not {"x", "y", "z"} <= set(fields):
-        raise io_error(path, f"PCD has no x/y/z fields (fields: {fields})",
-                       "Give a PCD with x, y, z fields.")
+        raise io_error(
+            path, f"PCD has no x/y/z fields (fields: {fields})", "Give a PCD with x, y, z fields."
+        )
     points64 = pcd.numpy(("x", "y", "z")).astype(np.float64)
     normals = None
     if set(_NORMAL_FIELDS) <= set(fields):
@@ -60,4 +61,3 @@ def write_pcd(path: str | os.PathLike, points: np.ndarray, normals: np.ndarray |
     pcd = pypcd4.PointCloud.from_points(table, fields, tuple([np.float32] * len(fields)))
     with atomic_path(path) as tmp:
         pcd.save(tmp, encoding=pypcd4.Encoding.BINARY)
-

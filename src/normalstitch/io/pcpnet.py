@@ -30,8 +30,11 @@ def read_pcpnet_shape(root: str | os.PathLike, name: str) -> PointCloud:
     root = Path(root)
     xyz = root / f"{name}.xyz"
     if not xyz.is_file():
-        raise io_error(xyz, f"PCPNet shape {name!r} not found in {str(root)!r}",
-                       "Check the dataset folder and the shape name (no suffix).")
+        raise io_error(
+            xyz,
+            f"PCPNet shape {name!r} not found in {str(root)!r}",
+            "Check the dataset folder and the shape name (no suffix).",
+        )
     points, offset = to_float32_points(read_text_matrix(xyz, (3,), what="points"))
     n = points.shape[0]
 
@@ -41,8 +44,11 @@ def read_pcpnet_shape(root: str | os.PathLike, name: str) -> PointCloud:
             return None
         table = read_text_matrix(file, (cols,), dtype=dtype, what=what)
         if suffix != ".pidx" and table.shape[0] != n:
-            raise io_error(file, f"has {table.shape[0]} rows but {xyz.name} has {n} points",
-                           f"Give one row of {what} per point.")
+            raise io_error(
+                file,
+                f"has {table.shape[0]} rows but {xyz.name} has {n} points",
+                f"Give one row of {what} per point.",
+            )
         return table
 
     normals = side(".normals", 3, np.float64, "normals")
@@ -52,12 +58,20 @@ def read_pcpnet_shape(root: str | os.PathLike, name: str) -> PointCloud:
     if pidx_table is not None:
         eval_idx = pidx_table[:, 0]
         if eval_idx.min() < 0 or eval_idx.max() >= n:
-            raise io_error(root / f"{name}.pidx",
-                           f"indices span [{eval_idx.min()}, {eval_idx.max()}] but "
-                           f"{xyz.name} has {n} points (valid: 0..{n - 1})",
-                           "Give 0-based indices into the .xyz file.")
-    return PointCloud(points=points, normals=normals, path=str(xyz), curvatures=curv,
-                      eval_idx=eval_idx, offset=offset)
+            raise io_error(
+                root / f"{name}.pidx",
+                f"indices span [{eval_idx.min()}, {eval_idx.max()}] but "
+                f"{xyz.name} has {n} points (valid: 0..{n - 1})",
+                "Give 0-based indices into the .xyz file.",
+            )
+    return PointCloud(
+        points=points,
+        normals=normals,
+        path=str(xyz),
+        curvatures=curv,
+        eval_idx=eval_idx,
+        offset=offset,
+    )
 
 
 def read_shape_list(path: str | os.PathLike) -> list[str]:
@@ -85,6 +99,9 @@ def write_pcpnet_normals(path: str | os.PathLike, normals: np.ndarray) -> None:
     """
     normals = np.asarray(normals)
     if normals.ndim != 2 or normals.shape[1] != 3 or normals.shape[0] == 0:
-        raise io_error(path, f"normals must have shape (N, 3) with N >= 1, got {normals.shape}",
-                       "Pass one normal per point.")
+        raise io_error(
+            path,
+            f"normals must have shape (N, 3) with N >= 1, got {normals.shape}",
+            "Pass one normal per point.",
+        )
     write_text_matrix(path, normals.astype(np.float64), fmt="%.6f")

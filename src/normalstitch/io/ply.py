@@ -49,7 +49,9 @@ def read_ply_cloud(path: str | os.PathLike) -> PointCloud:
     points64 = np.stack([np.asarray(vertex[c], dtype=np.float64) for c in "xyz"], axis=1)
     normals = None
     if {"nx", "ny", "nz"} <= names:
-        normals = np.stack([np.asarray(vertex[c], dtype=np.float32) for c in ("nx", "ny", "nz")], 1)
+        normals = np.stack(
+            [np.asarray(vertex[c], dtype=np.float32) for c in ("nx", "ny", "nz")], 1
+        )
     points, offset = to_float32_points(points64)
     return PointCloud(points=points, normals=normals, path=str(path), offset=offset)
 
@@ -86,13 +88,19 @@ def write_ply(path: str | os.PathLike, points: np.ndarray, normals: np.ndarray |
 def _vertex_element(ply: PlyData, path: str | os.PathLike) -> PlyElement:
     names = [e.name for e in ply.elements]
     if "vertex" not in names:
-        raise io_error(path, f"PLY has no 'vertex' element (elements: {names})",
-                       "Give a PLY point cloud or mesh.")
+        raise io_error(
+            path,
+            f"PLY has no 'vertex' element (elements: {names})",
+            "Give a PLY point cloud or mesh.",
+        )
     vertex = ply["vertex"]
     props = {p.name for p in vertex.properties}
     if not {"x", "y", "z"} <= props:
-        raise io_error(path, f"PLY vertices lack x/y/z (properties: {sorted(props)})",
-                       "Give vertices with x, y, z properties.")
+        raise io_error(
+            path,
+            f"PLY vertices lack x/y/z (properties: {sorted(props)})",
+            "Give vertices with x, y, z properties.",
+        )
     if vertex.count == 0:
         raise io_error(path, "the file contains no points", "Give a non-empty file.")
     return vertex
