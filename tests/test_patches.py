@@ -1,0 +1,139 @@
+"""Tests for normalstitch.geometry.patches."""
+
+import numpy as np
+import pytest
+
+from normalstitch.geometry import (
+    build_inference_patches,
+    iter_patch_chunks,
+    knn,
+    normalize_patches,
+    normalize_patches_naive,
+    sample_training_patches,
+)
+
+
+def _sphere(n: int, seed: int = 0) -> np.ndarray:
+    p = np.random.default_rng(seed).standard_normal((n, 3))
+    return (p / np.linalg.norm(p, axis=1, keepdims=True)).astype(np.float32)
+
+
+def _plane(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Points on a tilted plane and its unit normal."""
+    rng = np.random.default_rng(seed)
+    normal = np.array([1.0, 2.0, 2.0]) / 3.0
+    basis = np.linalg.svd(normal[None])[2][1:]  # two vectors orthogonal to the normal
+    uv = rng.uniform(-1, 1, (n, 2))
+    return (uv @ basis + 0.3).astype(np.float32), normal.astype(np.float32)
+
+
+def test_normalize_patches_matches_naive_and_unit_ball():
+    p = _sphere(800) * 7.0 + 3.0
+    centers = np.arange(0, 800, 20)
+    _, idx = knn(p, p[centers], 32)
+    local, scale = normalize_patches(p, idx, centers)
+    ln, sn = normalize_patches_naive(p, idx, centers)
+    assert local.shape == (40, 32, 3) and local.dtype == np.float32 and scale.dtype == np.float32
+    np.testing.assert_allclose(local, ln, atol=1e-5)
+    np.testing.assert_allclose(scale, sn, rtol=1e-5)
+    r = np.linalg.norm(local, axis=2)
+    np.testing.assert_allclose(r.max(axis=1), 1.0, atol=1e-5)  # farthest point at distance 1
+    np.testing.assert_allclose(local[:, 0], 0.0, atol=1e-7)  # the centre (own 1-NN) at 0
+
+
+def test_normalize_all_duplicate_patch_has_unit_scale():
+    p = np.zeros((10, 3), np.float32)
+    local, scale = normalize_patches(p, np.arange(10)[None], np.array([0]))
+    assert scale.tolist() == [1.0] and np.isfinite(local).all() and not local.any()
+    with pytest.raises(ValueError, match="out of range"):
+        normalize_patches(p, np.array([[0, 10]]), np.array([0]))
+
+
+def test_training_patches_shapes_and_normalisation():
+    p = _sphere(2000)
+    out = sample_training_patches(p, p.copy(), 16, 64, np.random.default_rng(0))
+    assert out["points"].shape == out["normals"].shape == (16, 64, 3)
+    assert out["points"].dtype == out["normals"].dtype == np.float32
+    np.testing.assert_allclose(np.linalg.norm(out["points"], axis=2).max(axis=1), 1, atol=1e-5)
+    np.testing.assert_allclose(out["points"][:, 0], 0, atol=1e-7)
+    again = sample_training_patches(p, p, 16, 64, np.random.default_rng(0))
+    np.testing.assert_array_equal(out["points"], again["points"])
+    with pytest.raises(ValueError, match="K=3000.*N=2000"):
+        sample_training_patches(p, p, 4, 3000, np.random.default_rng(0))
+
+
+def test_training_rotation_keeps_normals_with_points():
+    p, normal = _plane(3000)
+    nrm = np.broadcast_to(normal, p.shape)
+    out = sample_training_patches(p, nrm, 32, 50, np.random.default_rng(1), rotate=True)
+    pts, n = out["points"], out["normals"]
+    # the rotated normal stays orthogonal to the rotated plane: (p_i - p_0) . n_i == 0
+    np.testing.assert_allclose(np.einsum("bkd,bkd->bk", pts - pts[:, :1], n), 0, atol=1e-5)
+    np.testing.assert_allclose(np.linalg.norm(n, axis=2), 1, atol=1e-5)
+    # and the patches really were rotated: normals differ from the unrotated one
+    assert np.abs(n[:, 0] @ normal).min() < 0.99
+    # sphere: rotation preserves the radius structure, and the normal is still parallel to
+    # the (rotated) position relative to the sphere centre -> check via norms only
+    s = _sphere(2000)
+    plain = sample_training_patches(s, s, 8, 40, np.random.default_rng(2))
+    rot = sample_training_patches(s, s, 8, 40, np.random.default_rng(2), rotate=True)
+    np.testing.assert_allclose(np.linalg.norm(rot["points"], axis=2),
+                               np.linalg.norm(plain["points"], axis=2), atol=1e-5)
+
+
+def _awkward_clouds() -> dict[str, np.ndarray]:
+    rng = np.random.default_rng(0)
+    return {
+        "clusters": np.concatenate([
+            rng.random((3000, 3)), rng.random((70, 3)) * 0.01 + 100,
+            rng.random((400, 3)) * 5 - 300]),
+        "outliers": np.concatenate([_sphere(2000), rng.random((7, 3)) * 1e4 + 1e3]),
+        "n_equals_k": _sphere(64),
+        "line": np.linspace(0, 1, 1500)[:, None] * np.array([[1.0, -2.0, 0.5]]),
+        "duplicates": np.concatenate([np.zeros((900, 3)), np.ones((70, 3)), _sphere(500)]),
+        "all_same": np.full((300, 3), 2.0),
+    }
+
+
+@pytest.mark.parametrize("name", list(_awkward_clouds()))
+@pytest.mark.parametrize("m", [1, 5])
+def test_inference_patches_cover_awkward_clouds(name, m):
+    p = _awkward_clouds()[name].astype(np.float32)
+    k = 64
+    ps = build_inference_patches(p, k, num_patches=m, seed=1)
+    assert ps.patch_idx.dtype == np.int64 and ps.center_idx.dtype == np.int64
+    assert ps.patch_idx.shape[1] == k and ps.center_idx.shape == (ps.patch_idx.shape[0],)
+    covered = np.zeros(len(p), bool)
+    covered[ps.patch_idx.ravel()] = True
+    assert covered.all()
+    np.testing.assert_array_equal(ps.patch_idx[:, 0], ps.center_idx)
+    # no index repeats within a patch
+    s = np.sort(ps.patch_idx, axis=1)
+    assert (np.diff(s, axis=1) > 0).all()
+    assert ps.overlap == pytest.approx(ps.patch_idx.size / len(p))
+    # the fix does not flood: at most a few times the minimum ceil(N/K) patches
+    assert ps.num_patches <= max(m, 4 * int(np.ceil(len(p) / k)) + 8)
+
+
+def test_inference_patches_overlap_and_errors():
+    p = _sphere(5000)
+    ps = build_inference_patches(p, 100, overlap=6)
+    assert ps.num_patches >= 300 and ps.overlap >= 6
+    again = build_inference_patches(p, 100, overlap=6)
+    np.testing.assert_array_equal(ps.patch_idx, again.patch_idx)
+    with pytest.raises(ValueError, match="exactly one"):
+        build_inference_patches(p, 100)
+    with pytest.raises(ValueError, match="exactly one"):
+        build_inference_patches(p, 100, num_patches=3, overlap=2)
+    with pytest.raises(ValueError, match=r"N=50.*K=100.*lower the patch size"):
+        build_inference_patches(p[:50], 100, num_patches=2)
+
+
+def test_iter_patch_chunks_concatenate_to_full():
+    p = _sphere(3000)
+    ps = build_inference_patches(p, 32, num_patches=250)
+    local, _ = normalize_patches(p, ps.patch_idx, ps.center_idx)
+    chunks = list(iter_patch_chunks(p, ps, 64))
+    assert [c[0] for c in chunks] == list(range(0, ps.num_patches, 64))
+    np.testing.assert_array_equal(np.concatenate([c[1] for c in chunks]), ps.patch_idx)
+    np.testing.assert_array_equal(np.concatenate([c[2] for c in chunks]), local)
