@@ -540,3 +540,43 @@ def test_property_round_trip_xyz_within_print_precision(
     # %.6f rounds to 5e-7; float32 spacing at 1e4 adds ~1e-3 relative to the printed digits
     tol = 5e-7 + np.abs(points.astype(np.float64)) * 2**-23
     assert np.all(np.abs(cloud.absolute_points() - points) <= tol + 1e-12)
+
+
+# ---------------------------------------------------------------- NaN rows and atomicity
+
+
+@pytest.mark.parametrize("suffix", [".ply", ".xyz", ".npy", ".npz", ".pcd"])
+def test_nan_rows_survive_a_round_trip_in_place(tmp_path: Path, suffix: str) -> None:
+    points, _ = sphere(6)
+    points[2] = np.nan
+    points[4, 1] = np.inf
+    write_point_cloud(tmp_path / f"a{suffix}", points)
+    cloud = read_point_cloud(tmp_path / f"a{suffix}")
+    np.testing.assert_array_equal(finite_mask(cloud.points), [1, 1, 0, 1, 0, 1])
+    keep = finite_mask(points)
+    np.testing.assert_allclose(cloud.points[keep], points[keep], atol=1e-6)
+
+
+def test_las_writer_rejects_non_finite(tmp_path: Path) -> None:
+    points, _ = sphere(6)
+    points[3, 0] = np.nan
+    with pytest.raises(PointCloudError, match=r"1 points have NaN/inf.*row 3"):
+        write_point_cloud(tmp_path / "a.las", points)
+    assert not (tmp_path / "a.las").exists()
+
+
+def test_failed_write_keeps_the_old_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    points, _ = sphere(10)
+    path = tmp_path / "a.ply"
+    write_point_cloud(path, points)
+    before = path.read_bytes()
+
+    def crash(self: PlyData, stream: object) -> None:
+        stream.write(b"ply\npartial")
+        raise OSError("disk full")
+
+    monkeypatch.setattr(PlyData, "write", crash)
+    with pytest.raises(OSError, match="disk full"):
+        write_point_cloud(path, points * 2)
+    assert path.read_bytes() == before
+    assert no_temp_files(tmp_path)

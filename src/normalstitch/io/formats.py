@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from normalstitch.io.arrays import read_npy, read_npz, write_npy, write_npz
-from normalstitch.io.cloud import PointCloud, to_float32_points
+from normalstitch.io.cloud import PointCloud, finite_mask, to_float32_points
 from normalstitch.io.errors import io_error
 from normalstitch.io.las import read_las, write_las
 from normalstitch.io.mesh import read_mesh_vertices
@@ -135,6 +135,15 @@ def write_point_cloud(
         return
     absolute = points.astype(np.float64) + off
     if suffix in (".las", ".laz"):
+        # LAS stores coordinates as scaled integers: NaN/inf have no representation
+        bad = ~finite_mask(absolute)
+        if bad.any():
+            raise io_error(
+                path,
+                f"{int(bad.sum())} points have NaN/inf coordinates (first: row "
+                f"{int(np.argmax(bad))}), which LAS cannot store",
+                "Drop them first with drop_non_finite, or write .ply/.npy/.pcd.",
+            )
         write_las(path, absolute, normals)
     elif suffix == ".ply":
         write_ply(path, absolute, normals)
