@@ -334,10 +334,32 @@ def build_inference_patches(
         )
     if tree is None:
         tree = build_tree(points)
-    centers = [farthest_point_sample(points, m, seed=seed)]
-    patches = [_patches_at(points, centers[0], k, tree)]
+    fps_centers = farthest_point_sample(points, m, seed=seed)
+    patch_idx, center_idx = _complete_coverage(
+        points, _patches_at(points, fps_centers, k, tree), fps_centers, tree, seed
+    )
+    return InferencePatches(patch_idx, center_idx, float(patch_idx.size / n))
+
+
+def _complete_coverage(
+    points: np.ndarray, patch_idx: np.ndarray, center_idx: np.ndarray, tree: cKDTree, seed: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Append patches at uncovered points until every point is in some patch.
+
+    Args:
+        points: (N, 3) cloud.
+        patch_idx: (M, K) existing patches (centre in column 0).
+        center_idx: (M,) their centres.
+        tree: kd-tree of ``points``.
+        seed: base seed of the per-round FPS.
+
+    Returns:
+        ``(patch_idx (M', K), center_idx (M',))`` with ``M' >= M``, the input rows first.
+    """
+    n, k = points.shape[0], patch_idx.shape[1]
+    centers, patches = [center_idx], [patch_idx]
     covered = np.zeros(n, bool)
-    covered[patches[0].ravel()] = True
+    covered[patch_idx.ravel()] = True
     rounds = 0
     while not covered.all():
         uncovered = np.flatnonzero(~covered)
@@ -349,9 +371,10 @@ def build_inference_patches(
         patches.append(idx)
         covered[idx.ravel()] = True
         rounds += 1
-    patch_idx = np.concatenate(patches).astype(np.int64, copy=False)
-    center_idx = np.concatenate(centers).astype(np.int64, copy=False)
-    return InferencePatches(patch_idx, center_idx, float(patch_idx.size / n))
+    return (
+        np.concatenate(patches).astype(np.int64, copy=False),
+        np.concatenate(centers).astype(np.int64, copy=False),
+    )
 
 
 def iter_patch_chunks(
