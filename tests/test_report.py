@@ -1,0 +1,165 @@
+"""The report turns fake multirun folders into the paper's tables."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+import yaml
+
+from normalstitch import report
+from normalstitch.report import CATEGORIES, build_report, load_jobs, main, read_metrics_csv
+
+
+def _write_csv(path: Path, rows: list[dict[str, float | str]]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    keys = sorted({k for r in rows for k in r})
+    with open(path, "w", newline="") as h:
+        w = csv.DictWriter(h, fieldnames=keys)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: r.get(k, "") for k in keys})
+
+
+def _hydra_job(root: Path, num: int, config: dict, overrides: list[str], rows: list[dict]) -> Path:
+    job = root / str(num)
+    (job / ".hydra").mkdir(parents=True)
+    (job / ".hydra" / "config.yaml").write_text(yaml.safe_dump(config))
+    (job / ".hydra" / "overrides.yaml").write_text(yaml.safe_dump(overrides))
+    _write_csv(job / "csv" / "metrics.csv", rows)
+    return job
+
+
+def _val_row(base: float, epoch: int, suffix: str = "") -> dict[str, float]:
+    row = {f"val/rmse/{c}{suffix}": base + i for i, c in enumerate(CATEGORIES)}
+    row[f"val/rmse_avg{suffix}"] = base + 2.5
+    row["epoch"] = epoch
+    row["step"] = 10 * epoch
+    return row
+
+
+def test_read_metrics_csv_last_and_best(tmp_path):
+    path = tmp_path / "metrics.csv"
+    _write_csv(
+        path,
+        [
+            {"train/loss": 1.0, "step": 0, "epoch": 0},
+            {"val/rmse_avg": 20.0, "step": 1, "epoch": 0},
+            {"train/loss": 0.5, "step": 2, "epoch": 1},
+            {"val/rmse_avg": 10.0, "step": 3, "epoch": 1},
+            {"val/rmse_avg": 15.0, "step": 5, "epoch": 2},
+        ],
+    )
+    assert read_metrics_csv(path)["val/rmse_avg"] == 15.0
+    best = read_metrics_csv(path, select="best")
+    assert best["val/rmse_avg"] == 10.0 and best["epoch"] == 1.0
+    assert best["train/loss"] == 0.5
+
+
+def test_ablation_table_from_hydra_folders(tmp_path):
+    variants = ["basic", "multi_branch", "full"]
+    for i, v in enumerate(variants):
+        cfg = {"model": {"net": {"variant": v}}, "data": {"patch_size": 32, "num_patches": 40}}
+        rows = [
+            {"train/loss": 1.0, "step": 0, "epoch": 0},
+            _val_row(30.0, 0),
+            _val_row(10.0 - i, 1),
+        ]
+        _hydra_job(tmp_path, i, cfg, [f"model.net.variant={v}", "+experiment=ablation"], rows)
+    (tmp_path / "multirun.yaml").write_text("{}")
+    jobs = load_jobs(tmp_path)
+    assert [j.path.name for j in jobs] == ["0", "1", "2"]
+    text = build_report(jobs)
+    table = text.split("## Ablation")[1].split("##")[0]
+    lines = [ln for ln in table.splitlines() if ln.startswith("|")]
+    assert lines[0] == "| Category | Basic | Multi-Branch | Multi-Branch + Aggregation |"
+    assert [ln.split("|")[1].strip() for ln in lines[2:]] == [
+        "None",
+        "Low",
+        "Med",
+        "High",
+        "Gradient",
+        "Stripes",
+        "Average",
+    ]
+    assert lines[2] == "| None | 10.00 | 9.00 | 8.00 |"
+    assert lines[-1] == "| Average | 12.50 | 11.50 | 10.50 |"
+    # one model per variant, all with the same K and M: no patch table
+    assert "## Patch size" not in text
+    assert "`model.net.variant=basic`" in text
+
+
+def test_patch_table_from_metrics_json_with_several_counts(tmp_path):
+    grid = {1024: [1152, 2304], 512: [2304, 6144]}
+    for i, (k, counts) in enumerate(grid.items()):
+        metrics = {}
+        for j, m in enumerate(counts):
+            row = _val_row(7.0 + i + 0.1 * j, 0, f"@M{m}")
+            metrics.update({key: v for key, v in row.items() if "/" in key})
+            metrics[f"val/ms_per_point@M{m}"] = 0.08 * (j + 1)
+            metrics[f"val/overlap@M{m}"] = m * k / 100_000
+        metrics["val/rmse_avg"] = metrics[f"val/rmse_avg@M{counts[0]}"]
+        record = {
+            "format": 1,
+            "status": "completed",
+            "task_name": "patch_sweep",
+            "overrides": [f"data.patch_size={k}", "+experiment=patch_sweep"],
+            "config": {
+                "data": {"patch_size": k, "num_patches": counts[0]},
+                "model": {"net": {"variant": "full"}},
+            },
+            "metrics": metrics,
+        }
+        job = tmp_path / str(i)
+        job.mkdir()
+        (job / "metrics.json").write_text(json.dumps(record))
+    out = tmp_path / "report" / "table.md"
+    assert main([str(tmp_path), "--out", str(out)]) == 0
+    text = out.read_text()
+    table = text.split("## Patch size")[1].split("##")[0]
+    lines = [ln for ln in table.splitlines() if ln.startswith("|")]
+    assert lines[0] == "| Category | K=1024 M=1152 | K=1024 M=2304 | K=512 M=2304 | K=512 M=6144 |"
+    assert lines[2] == "| None | 7.00 | 7.10 | 8.00 | 8.10 |"
+    assert lines[-3].startswith("| Average | 9.50 | 9.60 |")
+    assert lines[-2] == "| Time (ms/p) | 0.080 | 0.160 | 0.080 | 0.160 |"
+    assert lines[-1] == "| Overlap | 11.8 | 23.6 | 11.8 | 31.5 |"
+    assert "## Ablation" not in text  # a single variant
+    assert "completed" in text
+    assert not [p for p in out.parent.iterdir() if p.name.startswith(".")]
+
+
+def test_interpolated_config_resolves_with_hydra_yaml(tmp_path):
+    """Presets pick sizes with ${hydra:runtime.choices.scale}; the report resolves them."""
+    cfg = {
+        "grid": {"table": {"cpu": {"patch_size": 32}, "paper": {"patch_size": 1024}}},
+        "data": {"patch_size": "${grid.table.${hydra:runtime.choices.scale}.patch_size}"},
+        "model": {"net": {"variant": "full"}},
+    }
+    job = _hydra_job(tmp_path, 0, cfg, [], [_val_row(5.0, 0)])
+    (job / ".hydra" / "hydra.yaml").write_text(
+        yaml.safe_dump({"hydra": {"runtime": {"choices": {"scale": "cpu"}}}})
+    )
+    (jobs,) = load_jobs(tmp_path)
+    assert jobs.get("data.patch_size") == 32
+
+
+def test_empty_folder_says_no_runs(tmp_path, capsys):
+    assert main([str(tmp_path)]) == 0
+    assert "no runs yet" in capsys.readouterr().out
+
+
+def test_missing_values_are_dashes(tmp_path):
+    for i, v in enumerate(["basic", "full"]):
+        row = {"val/rmse/none": 5.0 + i, "step": 0, "epoch": 0}
+        _hydra_job(tmp_path, i, {"model": {"net": {"variant": v}}}, [], [row])
+    text = build_report(load_jobs(tmp_path))
+    assert f"| Low | {report.MISSING} | {report.MISSING} |" in text
+    # the average falls back to the mean of the categories that are there
+    assert "| Average | 5.00 | 6.00 |" in text
+
+
+def test_not_a_folder(tmp_path):
+    with pytest.raises(SystemExit):
+        main([str(tmp_path / "nope")])
