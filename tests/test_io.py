@@ -169,9 +169,8 @@ def test_large_coordinates_are_recentred_in_float64(tmp_path: Path) -> None:
 def test_las_keeps_centimetres_and_is_always_recentred(tmp_path: Path, suffix: str) -> None:
     rng = np.random.default_rng(2)
     absolute = np.round(np.array([637000.0, 850000.0, 400.0]) + rng.uniform(0, 50, (64, 3)), 2)
-    cloud = PointCloud(*to_float32_points(absolute)[:1], normals=None)
-    _, offset = to_float32_points(absolute)
-    write_point_cloud(tmp_path / f"a{suffix}", cloud.points, offset=offset)
+    points, offset = to_float32_points(absolute)
+    write_point_cloud(tmp_path / f"a{suffix}", points, offset=offset)
     back = read_point_cloud(tmp_path / f"a{suffix}")
     np.testing.assert_allclose(back.absolute_points(), absolute, atol=1e-4, rtol=0)
     # small clouds are recentred too (LAS always is)
@@ -478,6 +477,8 @@ def test_pointcloud_validates_shapes() -> None:
         PointCloud(points=np.zeros((4, 3)), normals=np.zeros((3, 3)))
     with pytest.raises(PointCloudError, match="eval_idx must lie in"):
         PointCloud(points=np.zeros((4, 3)), normals=None, eval_idx=np.array([4]))
+    with pytest.raises(PointCloudError, match="to_float32_points"):
+        PointCloud(points=np.full((4, 3), 637000.01), normals=None)
     cloud = PointCloud(points=np.zeros((4, 3), dtype=np.float64), normals=None)
     assert cloud.points.dtype == np.float32 and cloud.offset.dtype == np.float64
 

@@ -45,7 +45,17 @@ class PointCloud:
     def __post_init__(self) -> None:
         """Checks shapes and coerces dtypes to the project's conventions."""
         name = self.path or "<PointCloud>"
-        self.points = np.ascontiguousarray(self.points, dtype=np.float32)
+        raw = np.asarray(self.points)
+        if raw.dtype == np.float64 and raw.size:
+            # a plain cast would silently drop the detail that `offset` exists to keep
+            finite = raw[np.isfinite(raw)]
+            if finite.size and np.abs(finite).max() > LARGE_COORDINATE:
+                raise PointCloudError(
+                    f"{name}: float64 points reach {np.abs(finite).max():.6g}, beyond "
+                    f"{LARGE_COORDINATE:.0e}, where float32 loses centimetres. Build the cloud "
+                    "from `points, offset = to_float32_points(points)`"
+                )
+        self.points = np.ascontiguousarray(raw, dtype=np.float32)
         if self.points.ndim != 2 or self.points.shape[1] != 3:
             raise PointCloudError(
                 f"{name}: points must have shape (N, 3), got {self.points.shape}"
