@@ -1,0 +1,160 @@
+"""``PatchDataModule``: training patches drawn per epoch, cached inference patch sets."""
+
+from __future__ import annotations
+
+from typing import Any, Protocol
+
+import lightning as L
+from torch.utils.data import DataLoader
+from typing_extensions import override
+
+from normalstitch.data.datasets import (
+    InferencePatchDataset,
+    TrainPatchDataset,
+    build_patch_sets,
+    check_shapes,
+)
+from normalstitch.data.shapes import Shape
+from normalstitch.geometry import InferencePatches
+
+__all__ = ["PatchDataModule", "ShapeSource"]
+
+
+class ShapeSource(Protocol):
+    """Anything with ``shapes() -> list[Shape]`` (SyntheticSource, MeshSource, PCPNetSource)."""
+
+    def shapes(self) -> list[Shape]:
+        """Return the source's shapes."""
+        ...
+
+
+class PatchDataModule(L.LightningDataModule):
+    """Patch batches for training, validation and testing.
+
+    Training batches are ``{"points", "normals"}`` (B, K, 3) float32, fresh random patches
+    every epoch (see :class:`~normalstitch.data.datasets.TrainPatchDataset`). Validation and
+    test batches add ``patch_idx`` (B, K) int64 and ``shape_id`` (B,) int64 indexing
+    :attr:`val_shapes` / :attr:`test_shapes`; their patch sets are built once in ``setup``
+    (complete coverage, FPS seeded by ``seed``) and cover every patch exactly once per epoch.
+
+    Args:
+        train_source: source of training shapes, or None (no training).
+        val_source: source of validation shapes, or None.
+        test_source: source of test shapes; None tests on the validation shapes.
+        patch_size: ``K`` points per patch.
+        num_patches: FPS centres per evaluation shape (exclusive with ``overlap``).
+        overlap: target patches per point ``r`` for evaluation (exclusive with
+            ``num_patches``; if both are given, ``num_patches`` wins, so a sweep over
+            ``data.num_patches`` overrides the default overlap).
+        batch_size: training batch size.
+        val_batch_size: evaluation batch size (default: ``batch_size``).
+        patches_per_shape: random training patches per shape per epoch.
+        augment_rotation: random rotation of training patches.
+        num_workers: DataLoader workers (0 = main process).
+        seed: base seed for training draws and evaluation FPS.
+        **kwargs: size keys that exist for config interpolation (``points_per_shape``,
+            ``eval_points``, ``cache_dir``, ``train_shapes``...); ignored.
+    """
+
+    def __init__(
+        self,
+        train_source: ShapeSource | None = None,
+        val_source: ShapeSource | None = None,
+        test_source: ShapeSource | None = None,
+        patch_size: int = 256,
+        num_patches: int | None = None,
+        overlap: float | None = 12.0,
+        batch_size: int = 128,
+        val_batch_size: int | None = None,
+        patches_per_shape: int = 3840,
+        augment_rotation: bool = False,
+        num_workers: int = 0,
+        seed: int = 0,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__()
+        if num_patches is None and overlap is None:
+            raise ValueError("PatchDataModule: set one of data.num_patches or data.overlap")
+        self.train_source = train_source
+        self.val_source = val_source
+        self.test_source = test_source
+        self.patch_size = int(patch_size)
+        self.num_patches = num_patches
+        self.overlap = None if num_patches is not None else overlap
+        self.batch_size = int(batch_size)
+        self.val_batch_size = int(val_batch_size or batch_size)
+        self.patches_per_shape = int(patches_per_shape)
+        self.augment_rotation = bool(augment_rotation)
+        self.num_workers = int(num_workers)
+        self.seed = int(seed)
+        self.train_shapes: list[Shape] = []
+        self.val_shapes: list[Shape] = []
+        self.test_shapes: list[Shape] = []
+        self.val_patch_sets: list[InferencePatches] = []
+        self.test_patch_sets: list[InferencePatches] = []
+        self._train_set: TrainPatchDataset | None = None
+
+    def _eval_split(self, source: ShapeSource, what: str) -> tuple[list, list]:
+        shapes = list(source.shapes())
+        check_shapes(shapes, self.patch_size, what)
+        sets = build_patch_sets(shapes, self.patch_size, self.num_patches, self.overlap,
+                                self.seed)
+        return shapes, sets
+
+    @override
+    def setup(self, stage: str | None = None) -> None:
+        # every split is loaded and its patch sets built once, then cached across stages
+        if stage in (None, "fit") and self._train_set is None and self.train_source:
+            self.train_shapes = list(self.train_source.shapes())
+            self._train_set = TrainPatchDataset(
+                self.train_shapes, self.patch_size, self.patches_per_shape, self.batch_size,
+                self.augment_rotation, self.seed,
+            )
+        if stage in (None, "fit", "validate") and not self.val_shapes and self.val_source:
+            self.val_shapes, self.val_patch_sets = self._eval_split(
+                self.val_source, "validation source"
+            )
+        if stage in (None, "test") and not self.test_shapes:
+            if self.test_source is not None:
+                self.test_shapes, self.test_patch_sets = self._eval_split(
+                    self.test_source, "test source"
+                )
+            else:
+                if not self.val_shapes and self.val_source:
+                    self.val_shapes, self.val_patch_sets = self._eval_split(
+                        self.val_source, "validation source"
+                    )
+                self.test_shapes, self.test_patch_sets = self.val_shapes, self.val_patch_sets
+
+    def _loader(self, dataset: Any, sampler: Any = None) -> DataLoader:
+        return DataLoader(
+            dataset,
+            batch_size=None,  # the datasets return whole batches
+            sampler=sampler,
+            shuffle=False,
+            num_workers=self.num_workers,
+            persistent_workers=self.num_workers > 0,
+            pin_memory=False,
+        )
+
+    @override
+    def train_dataloader(self) -> DataLoader:
+        if self._train_set is None:
+            raise ValueError("PatchDataModule: no training data (data.train_source is null)")
+        return self._loader(self._train_set, self._train_set.sampler())
+
+    @override
+    def val_dataloader(self) -> DataLoader:
+        if not self.val_shapes:
+            raise ValueError("PatchDataModule: no validation data (data.val_source is null)")
+        return self._loader(
+            InferencePatchDataset(self.val_shapes, self.val_patch_sets, self.val_batch_size)
+        )
+
+    @override
+    def test_dataloader(self) -> DataLoader:
+        if not self.test_shapes:
+            raise ValueError("PatchDataModule: no test data (test and val sources are null)")
+        return self._loader(
+            InferencePatchDataset(self.test_shapes, self.test_patch_sets, self.val_batch_size)
+        )

@@ -1,0 +1,237 @@
+"""Torch datasets over lists of :class:`~normalstitch.data.shapes.Shape`.
+
+Both datasets return whole batches from ``__getitem__`` (use ``DataLoader(batch_size=None)``)
+so patches are extracted vectorised, one kNN query per shape per batch, never one Python
+call per patch.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+from typing import Any
+
+import numpy as np
+import torch
+from scipy.spatial import cKDTree
+from torch.utils.data import Dataset, Sampler
+
+from normalstitch.data.shapes import Shape
+from normalstitch.geometry import (
+    InferencePatches,
+    build_inference_patches,
+    build_tree,
+    normalize_patches,
+    sample_training_patches,
+)
+
+__all__ = [
+    "EpochBatchSampler",
+    "InferencePatchDataset",
+    "TrainPatchDataset",
+    "build_patch_sets",
+    "check_shapes",
+]
+
+
+def check_shapes(shapes: Sequence[Shape], patch_size: int, what: str) -> None:
+    """Raise ``ValueError`` naming the first shape with fewer points than ``patch_size``."""
+    if len(shapes) == 0:
+        raise ValueError(f"{what}: the source returned no shapes")
+    for s in shapes:
+        if s.points.shape[0] < patch_size:
+            raise ValueError(
+                f"{what}: shape {s.name!r} has N={s.points.shape[0]} points, fewer than the "
+                f"patch size K={patch_size}; lower data.patch_size or sample more points"
+            )
+
+
+def build_patch_sets(
+    shapes: Sequence[Shape],
+    patch_size: int,
+    num_patches: int | None,
+    overlap: float | None,
+    seed: int,
+) -> list[InferencePatches]:
+    """One complete-coverage inference patch set per shape (seeded by ``seed``)."""
+    return [
+        build_inference_patches(s.points, patch_size, num_patches=num_patches,
+                                overlap=overlap, seed=seed)
+        for s in shapes
+    ]
+
+
+class EpochBatchSampler(Sampler):
+    """Yields ``(epoch, batch)`` keys so every batch is a pure function of its key.
+
+    Lightning calls :meth:`set_epoch` on a loader's sampler before each epoch; passing the
+    epoch inside the key (rather than in dataset state) keeps draws reproducible and
+    identical for any ``num_workers``, including persistent workers.
+
+    Args:
+        num_batches: batches per epoch.
+    """
+
+    def __init__(self, num_batches: int) -> None:
+        self.num_batches = num_batches
+        self.epoch = 0
+
+    def set_epoch(self, epoch: int) -> None:
+        """Select the epoch whose batches the next iteration yields."""
+        self.epoch = int(epoch)
+
+    def __iter__(self) -> Iterator[tuple[int, int]]:
+        """Yield ``(epoch, batch_index)`` for every batch of the current epoch."""
+        return iter([(self.epoch, b) for b in range(self.num_batches)])
+
+    def __len__(self) -> int:
+        """Batches per epoch."""
+        return self.num_batches
+
+
+class TrainPatchDataset(Dataset):
+    """Fresh random training patches every epoch.
+
+    An epoch holds ``patches_per_shape`` patches of every shape, shuffled across shapes and
+    cut into batches of ``batch_size`` (a final partial batch is dropped when at least one
+    full batch exists, so BatchNorm never sees a batch of one). Batch ``b`` of epoch ``e``
+    is drawn with ``numpy.random.default_rng([seed, e, b])``, so runs are reproducible and
+    independent of the number of workers.
+
+    Args:
+        shapes: training shapes (each with at least ``patch_size`` points).
+        patch_size: ``K``.
+        patches_per_shape: patches drawn per shape per epoch.
+        batch_size: ``B``.
+        augment_rotation: rotate each patch (points and normals) uniformly at random.
+        seed: base seed.
+    """
+
+    def __init__(
+        self,
+        shapes: Sequence[Shape],
+        patch_size: int,
+        patches_per_shape: int,
+        batch_size: int,
+        augment_rotation: bool = False,
+        seed: int = 0,
+    ) -> None:
+        if patches_per_shape < 1 or batch_size < 1:
+            raise ValueError(
+                f"TrainPatchDataset: patches_per_shape ({patches_per_shape}) and batch_size "
+                f"({batch_size}) must be >= 1"
+            )
+        check_shapes(shapes, patch_size, "TrainPatchDataset")
+        self.shapes = list(shapes)
+        self.patch_size = patch_size
+        self.patches_per_shape = patches_per_shape
+        self.batch_size = batch_size
+        self.augment_rotation = augment_rotation
+        self.seed = seed
+        total = len(self.shapes) * patches_per_shape
+        self.num_batches = max(1, total // batch_size)
+        self._trees: dict[int, cKDTree] = {}
+        self._plan: tuple[int, np.ndarray] | None = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        # trees and plans are rebuilt lazily in each worker instead of being pickled over
+        state = self.__dict__.copy()
+        state["_trees"], state["_plan"] = {}, None
+        return state
+
+    def __len__(self) -> int:
+        """Batches per epoch."""
+        return self.num_batches
+
+    def sampler(self) -> EpochBatchSampler:
+        """The matching sampler of ``(epoch, batch)`` keys."""
+        return EpochBatchSampler(self.num_batches)
+
+    def _tree(self, i: int) -> cKDTree:
+        if i not in self._trees:
+            self._trees[i] = build_tree(self.shapes[i].points)
+        return self._trees[i]
+
+    def _epoch_plan(self, epoch: int) -> np.ndarray:
+        """(S * patches_per_shape,) shuffled shape ids of one epoch (cached per epoch)."""
+        if self._plan is None or self._plan[0] != epoch:
+            ids = np.repeat(np.arange(len(self.shapes)), self.patches_per_shape)
+            np.random.default_rng([self.seed, epoch]).shuffle(ids)
+            self._plan = (epoch, ids)
+        return self._plan[1]
+
+    def __getitem__(self, key: tuple[int, int] | int) -> dict[str, torch.Tensor]:
+        """One batch ``{"points": (B, K, 3), "normals": (B, K, 3)}`` float32 tensors."""
+        epoch, b = key if isinstance(key, tuple) else (0, int(key))
+        if not 0 <= b < self.num_batches:
+            raise IndexError(f"batch {b} out of range [0, {self.num_batches})")
+        ids = self._epoch_plan(epoch)[b * self.batch_size : (b + 1) * self.batch_size]
+        rng = np.random.default_rng([self.seed, epoch, b])
+        shape_ids, counts = np.unique(ids, return_counts=True)
+        parts = [
+            sample_training_patches(
+                self.shapes[i].points, self.shapes[i].normals, int(c), self.patch_size, rng,
+                tree=self._tree(int(i)), rotate=self.augment_rotation,
+            )
+            for i, c in zip(shape_ids, counts)
+        ]
+        # shapes are grouped after np.unique; shuffle so a batch is not sorted by shape
+        order = rng.permutation(len(ids))
+        return {
+            key_: torch.from_numpy(np.concatenate([p[key_] for p in parts])[order])
+            for key_ in ("points", "normals")
+        }
+
+
+class InferencePatchDataset(Dataset):
+    """Every patch of every shape's patch set exactly once, in fixed order, batched.
+
+    Args:
+        shapes: the shapes.
+        patch_sets: one :class:`InferencePatches` per shape.
+        batch_size: patches per batch (the last batch may be smaller).
+    """
+
+    def __init__(
+        self, shapes: Sequence[Shape], patch_sets: Sequence[InferencePatches], batch_size: int
+    ) -> None:
+        if len(shapes) != len(patch_sets):
+            raise ValueError(
+                f"InferencePatchDataset: {len(shapes)} shapes but {len(patch_sets)} patch sets"
+            )
+        if batch_size < 1:
+            raise ValueError(f"InferencePatchDataset: batch_size must be >= 1, got {batch_size}")
+        self.shapes = list(shapes)
+        self.patch_sets = list(patch_sets)
+        self.batch_size = batch_size
+        counts = np.array([ps.num_patches for ps in self.patch_sets], np.int64)
+        self._shape_of = np.repeat(np.arange(len(counts), dtype=np.int64), counts)
+        self._row_of = np.arange(counts.sum(), dtype=np.int64) - np.repeat(
+            np.cumsum(counts) - counts, counts
+        )
+
+    def __len__(self) -> int:
+        """Number of batches."""
+        return -(-self._shape_of.size // self.batch_size)
+
+    def __getitem__(self, b: int) -> dict[str, torch.Tensor]:
+        """Batch ``b``: ``points``/``normals`` (B, K, 3) float32, ``patch_idx`` (B, K) int64,
+        ``shape_id`` (B,) int64."""
+        if not 0 <= b < len(self):
+            raise IndexError(f"batch {b} out of range [0, {len(self)})")
+        sl = slice(b * self.batch_size, (b + 1) * self.batch_size)
+        sid, rows = self._shape_of[sl], self._row_of[sl]
+        pts, nrm, idx = [], [], []
+        # a batch spans few shapes (consecutive runs), each gathered in one vectorised call
+        for s in np.unique(sid):
+            r = rows[sid == s]
+            ps, shape = self.patch_sets[s], self.shapes[s]
+            local, _ = normalize_patches(shape.points, ps.patch_idx[r], ps.center_idx[r])
+            pts.append(local)
+            nrm.append(shape.normals[ps.patch_idx[r]])
+            idx.append(ps.patch_idx[r])
+        return {
+            "points": torch.from_numpy(np.concatenate(pts)),
+            "normals": torch.from_numpy(np.concatenate(nrm).astype(np.float32, copy=False)),
+            "patch_idx": torch.from_numpy(np.concatenate(idx)),
+            "shape_id": torch.from_numpy(sid.copy()),
+        }

@@ -1,0 +1,118 @@
+"""Tests for normalstitch.data.datamodule / datasets and the conf/data group."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from normalstitch.data.datamodule import PatchDataModule
+from normalstitch.data.datasets import TrainPatchDataset
+from normalstitch.data.shapes import Shape
+
+CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
+
+
+def _sphere_shape(n: int, seed: int, name: str = "sphere") -> Shape:
+    p = np.random.default_rng(seed).standard_normal((n, 3))
+    p /= np.linalg.norm(p, axis=1, keepdims=True)
+    return Shape(name=name, category="none", points=p * 2.0, normals=p.copy(),
+                 eval_idx=np.arange(min(n, 100)), base_name="sphere")
+
+
+class _Source:
+    def __init__(self, shapes: list[Shape]) -> None:
+        self._shapes = shapes
+
+    def shapes(self) -> list[Shape]:
+        return self._shapes
+
+
+def _dm(**kw) -> PatchDataModule:
+    args = dict(
+        train_source=_Source([_sphere_shape(600, 0), _sphere_shape(500, 1, "s1")]),
+        val_source=_Source([_sphere_shape(700, 2, "v0"), _sphere_shape(400, 3, "v1")]),
+        patch_size=32, num_patches=None, overlap=3.0, batch_size=16, val_batch_size=20,
+        patches_per_shape=40, augment_rotation=False, num_workers=0, seed=7,
+        points_per_shape=123, eval_points=10, cache_dir="/nonexistent",
+    )
+    args.update(kw)
+    return PatchDataModule(**args)
+
+
+def test_train_batches_shapes_dtypes_and_reproducible():
+    dm = _dm()
+    dm.setup("fit")
+    loader = dm.train_dataloader()
+    batches = list(loader)
+    assert len(batches) == 80 // 16
+    for b in batches:
+        assert set(b) == {"points", "normals"}
+        assert b["points"].shape == b["normals"].shape == (16, 32, 3)
+        assert b["points"].dtype == b["normals"].dtype == torch.float32
+        r = b["points"].norm(dim=2)
+        torch.testing.assert_close(r.max(dim=1).values, torch.ones(16), atol=1e-5, rtol=0)
+        # sphere: the normal of a patch point is parallel to its direction from the origin,
+        # which normalisation does not rotate, so it stays a unit vector
+        torch.testing.assert_close(b["normals"].norm(dim=2), torch.ones(16, 32))
+    dm2 = _dm()
+    dm2.setup("fit")
+    torch.testing.assert_close(next(iter(dm2.train_dataloader()))["points"],
+                               batches[0]["points"])
+    loader.sampler.set_epoch(1)
+    assert not torch.equal(next(iter(loader))["points"], batches[0]["points"])
+
+
+def test_train_rotation_keeps_normals_orthogonal_to_plane():
+    rng = np.random.default_rng(0)
+    p = np.c_[rng.uniform(-1, 1, (800, 2)), np.zeros(800)]
+    plane = Shape("plane", "none", p, np.tile([0.0, 0.0, 1.0], (800, 1)), np.arange(10), "plane")
+    ds = TrainPatchDataset([plane], 24, 64, 32, augment_rotation=True, seed=0)
+    b = ds[(0, 0)]
+    pts, n = b["points"], b["normals"]
+    # every point of the rotated patch lies in the plane through the centre orthogonal to n
+    dots = torch.einsum("bkd,bkd->bk", pts - pts[:, :1], n)
+    torch.testing.assert_close(dots, torch.zeros_like(dots), atol=1e-5, rtol=0)
+    assert (n[:, 0, 2].abs() < 0.99).any()
+
+
+def test_val_every_patch_exactly_once_and_test_falls_back_to_val():
+    dm = _dm()
+    dm.setup("fit")
+    seen = [[] for _ in dm.val_shapes]
+    for b in dm.val_dataloader():
+        assert set(b) == {"points", "normals", "patch_idx", "shape_id"}
+        assert b["points"].dtype == torch.float32 and b["patch_idx"].dtype == torch.int64
+        assert b["shape_id"].dtype == torch.int64 and b["points"].shape[1:] == (32, 3)
+        for sid, idx in zip(b["shape_id"].tolist(), b["patch_idx"]):
+            seen[sid].append(idx.numpy())
+            # the GT normals in the batch are those of the indexed points
+        sh = dm.val_shapes[int(b["shape_id"][0])]
+        np.testing.assert_array_equal(b["normals"][0].numpy(), sh.normals[b["patch_idx"][0]])
+    for s, ps, got in zip(dm.val_shapes, dm.val_patch_sets, seen):
+        np.testing.assert_array_equal(np.stack(got), ps.patch_idx)  # each patch once, in order
+        assert np.unique(ps.patch_idx).size == len(s.points)  # complete coverage
+        assert ps.overlap >= 3.0
+    dm.setup("test")
+    assert dm.test_shapes is dm.val_shapes and dm.test_patch_sets is dm.val_patch_sets
+    assert sum(len(b["shape_id"]) for b in dm.test_dataloader()) == sum(
+        ps.num_patches for ps in dm.val_patch_sets)
+
+
+def test_too_small_shape_is_named():
+    dm = _dm(val_source=_Source([_sphere_shape(20, 0, "tiny_one")]))
+    with pytest.raises(ValueError, match=r"tiny_one.*N=20.*K=32"):
+        dm.setup("validate")
+
+
+def test_workers_give_same_batches():
+    dm0, dm2 = _dm(), _dm(num_workers=2)
+    dm0.setup("fit")
+    dm2.setup("fit")
+    a = [b["points"] for b in dm0.train_dataloader()]
+    b = [b["points"] for b in dm2.train_dataloader()]
+    for x, y in zip(a, b, strict=True):
+        torch.testing.assert_close(x, y)
+    va = [b["patch_idx"] for b in dm2.val_dataloader()]
+    vb = [b["patch_idx"] for b in dm0.val_dataloader()]
+    torch.testing.assert_close(torch.cat(va), torch.cat(vb))
