@@ -324,6 +324,27 @@ def test_stitcher_validates():
         st_.update(torch.tensor([[0]]), torch.ones(1, 1, 3), torch.ones(1, 1), slot_offset=-1)
 
 
+@pytest.mark.parametrize("strategy", ["select", "mean"])
+def test_stitcher_merge_state_equals_single_stitcher(strategy):
+    # Two "processes" see interleaved chunks (with their global slot offsets), then merge.
+    idx, normals, scores = random_candidates(9, m=16, k=5, n=40, tie_levels=2)
+    a, b = Stitcher(40, strategy), Stitcher(40, strategy)
+    for start in range(0, 16, 2):
+        target = a if (start // 2) % 2 else b
+        sl = slice(start, start + 2)
+        target.update(idx[sl], normals[sl], scores[sl], slot_offset=start * 5)
+    a.merge_state(b.state())
+    one = stitch(idx, normals, scores, 40, strategy=strategy)
+    if strategy == "select":
+        assert_same(a.result(), one)
+    else:
+        assert_same_axes(a.result(), one)
+    with pytest.raises(ValueError, match="cannot merge"):
+        a.merge_state(Stitcher(40, "select" if strategy == "mean" else "mean").state())
+    with pytest.raises(ValueError, match="num_points=40"):
+        a.merge_state(Stitcher(41, strategy).state())
+
+
 # -------------------------------------------------------------------------------- properties
 
 

@@ -103,6 +103,52 @@ class Stitcher:
         win = cand & (self._slot[idx] == slots)
         self._normal[idx[win]] = nrm[win]
 
+    def state(self) -> dict[str, torch.Tensor]:
+        """The accumulators, e.g. to all-gather them across processes.
+
+        Returns:
+            ``{"score" (N,), "slot" (N,), "normal" (N, 3)}`` for ``select``, ``{"sums6"
+            (N, 6), "oriented" (N, 3), "weight" (N,)}`` for ``mean`` (live tensors, no copy).
+        """
+        if self.strategy == "select":
+            return {"score": self._score, "slot": self._slot, "normal": self._normal}
+        return {"sums6": self._sums6, "oriented": self._oriented, "weight": self._weight}
+
+    def merge_state(self, other: dict[str, torch.Tensor]) -> None:
+        """Folds in another stitcher's :meth:`state` for the same cloud and strategy.
+
+        The result is that of one stitcher that saw both candidate sets, provided the two
+        used disjoint slot indices (equal slots on equal scores keep this stitcher's).
+
+        Args:
+            other: the other stitcher's :meth:`state`.
+
+        Raises:
+            ValueError: if the keys or shapes do not match this stitcher.
+        """
+        mine = self.state()
+        if set(other) != set(mine):
+            raise ValueError(
+                f"cannot merge a state with keys {sorted(other)} into a {self.strategy!r} "
+                f"stitcher (keys {sorted(mine)})"
+            )
+        for key, value in mine.items():
+            if tuple(other[key].shape) != tuple(value.shape):
+                raise ValueError(
+                    f"state {key!r} has shape {tuple(other[key].shape)}, expected "
+                    f"{tuple(value.shape)} (num_points={self.num_points})"
+                )
+        other = {k: v.to(self.device) for k, v in other.items()}
+        if self.strategy == "mean":
+            for key, value in mine.items():
+                value += other[key]
+            return
+        score, slot = other["score"], other["slot"]
+        take = (score > self._score) | ((score == self._score) & (slot < self._slot))
+        self._score[take] = score[take]
+        self._slot[take] = slot[take]
+        self._normal[take] = other["normal"][take]
+
     def result(self) -> StitchResult:
         """Stitches what has been seen so far (the accumulators are left untouched).
 
