@@ -1,0 +1,16 @@
+# @package _global_
+# The whole ablation table in one call: `python -m normalstitch.train -m +experiment=ablation`
+# trains the three variants (3 jobs), then `python -m normalstitch.report <sweep dir>`.
+# Each job equals the matching single preset (ablation_basic / _experts / _aggregation).
+defaults:
+  - sizes
+  - _self_
+
+task_name: ablation
+tags: [ablation]
+grid:
+  size: large
+hydra:
+  sweeper:
+    params:
+      model.net.variant: basic,multi_branch,full

@@ -1,0 +1,16 @@
+# @package _global_
+# Table "Effects of the basic network, multi-branch planar experts, and adaptive local
+# feature aggregation", column "Ours (Basic)": residual DGCNN with one regression branch.
+# The paper's setting K=1024, M=1152 is the `large` row of experiment/sizes.yaml
+# (scaled down with `scale=cpu`, the default).
+defaults:
+  - sizes
+  - _self_
+
+task_name: ablation_basic
+tags: [ablation, basic]
+grid:
+  size: large
+model:
+  net:
+    variant: basic

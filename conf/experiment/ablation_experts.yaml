@@ -1,0 +1,13 @@
+# @package _global_
+# Ablation table, column "Ours (Multi-Branch)": three planar experts, no aggregation layer.
+defaults:
+  - sizes
+  - _self_
+
+task_name: ablation_experts
+tags: [ablation, multi_branch]
+grid:
+  size: large
+model:
+  net:
+    variant: multi_branch
