@@ -116,3 +116,56 @@ def test_workers_give_same_batches():
     va = [b["patch_idx"] for b in dm2.val_dataloader()]
     vb = [b["patch_idx"] for b in dm0.val_dataloader()]
     torch.testing.assert_close(torch.cat(va), torch.cat(vb))
+
+
+def _compose_data(*overrides: str):
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    import normalstitch  # noqa: F401 - registers the ${ns_root:} resolver
+
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        try:
+            cfg = compose("train", overrides=list(overrides))
+        except Exception:  # other groups (scale/callbacks/model) may not have landed yet
+            defaults = {"scale": "cpu", "callbacks": "default", "model": "patch_net"}
+            drop = [f"~{g}" for g, f in defaults.items()
+                    if not (CONF_DIR / g / f"{f}.yaml").exists()]
+            cfg = compose("train", overrides=[*drop, *overrides])
+    GlobalHydra.instance().clear()
+    return cfg
+
+
+@pytest.mark.parametrize("name", ["synthetic", "meshes", "pcpnet"])
+def test_data_configs_compose_and_instantiate(name):
+    from hydra.utils import instantiate
+
+    cfg = _compose_data(f"data={name}", "data.points_per_shape=321", "data.patch_size=16")
+    d = cfg.data
+    assert d.train_source.num_points == 321  # sources interpolate the top-level keys
+    assert d.val_source.eval_points == d.eval_points
+    if name == "synthetic":
+        assert set(d.train_shapes).isdisjoint(d.val_shapes)
+        assert d.val_source.seed != d.train_source.seed
+        assert list(d.train_source.categories) == ["none", "low", "med", "high"]
+        assert len(d.val_source.categories) == 6
+    if name == "pcpnet":
+        assert d.test_source._target_.endswith("PCPNetSource") and "list_file" in d.val_source
+    dm = instantiate(d, train_source=None, val_source=None, test_source=None)
+    assert isinstance(dm, PatchDataModule) and dm.patch_size == 16 and dm.overlap == 12
+
+
+def test_synthetic_config_end_to_end():
+    pytest.importorskip("normalstitch.data.sources", reason="data.sources not landed yet")
+    from hydra.utils import instantiate
+
+    cfg = _compose_data("data=synthetic", "data.points_per_shape=400", "data.eval_points=50",
+                        "data.patch_size=16", "data.patches_per_shape=8", "data.batch_size=8",
+                        "data.train_shapes=[sphere]", "data.val_shapes=[ellipsoid]",
+                        "data.val_categories=[none]", "data.train_categories=[none]")
+    dm = instantiate(cfg.data)
+    dm.setup("fit")
+    b = next(iter(dm.train_dataloader()))
+    assert b["points"].shape == (8, 16, 3)
+    assert len(dm.val_shapes) == 1 and dm.val_patch_sets[0].overlap >= 12
