@@ -1,0 +1,21 @@
+# Default callbacks. Disable one with `callbacks.<name>=null`.
+stitch_eval:
+  _target_: normalstitch.callbacks.StitchEvalCallback
+  sigma: 0.5            # distance weight, relative to the unit patch radius
+  strategy: select      # the paper's best candidate; `mean` = sign-invariant weighted mean
+  log_per_shape: true
+
+# Runs in on_validation_end, after stitch_eval has logged ${monitor} in on_validation_epoch_end.
+model_checkpoint:
+  _target_: lightning.pytorch.callbacks.ModelCheckpoint
+  dirpath: ${paths.output_dir}/checkpoints
+  monitor: ${monitor}
+  mode: min
+  save_last: true
+  save_top_k: 1
+  filename: "epoch{epoch:03d}-rmse{val/rmse_avg:.2f}"
+  auto_insert_metric_name: false
+
+progress_bar:
+  _target_: lightning.pytorch.callbacks.TQDMProgressBar
+  refresh_rate: 10
