@@ -330,3 +330,13 @@ def test_category_names():
     assert CATEGORIES == ("none", "low", "med", "high", "gradient", "stripes")
     assert [CATEGORY_LABELS[c] for c in CATEGORIES] == ["None", "Low", "Med", "High",
                                                         "Gradient", "Stripes"]
+
+
+def test_shape_rescales_near_unit_normals_without_touching_the_input():
+    pts, nrm = _draw("sphere", 100)
+    given = nrm * 1.0004
+    s = _shape(normals=given)
+    np.testing.assert_allclose(np.linalg.norm(s.normals, axis=1), 1.0, atol=1e-6)
+    np.testing.assert_array_equal(given, nrm * 1.0004)  # caller's array unchanged
+    again = _shape(normals=s.normals)  # float32 unit normals pass through bit for bit
+    np.testing.assert_array_equal(again.normals, s.normals)

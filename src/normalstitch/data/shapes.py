@@ -26,13 +26,16 @@ UNKNOWN_CATEGORY = "unknown"
 #: about 6 digits, so their normals are off by ~1e-6; anything far beyond is a bug.
 UNIT_TOLERANCE = 1e-3
 
+#: Normals farther than this from unit length are rescaled; float32 rounding stays below it.
+_RESCALE_ABOVE = 1e-6
+
 
 @dataclass
 class Shape:
     """One evaluation or training cloud with ground-truth normals.
 
     ``__post_init__`` coerces dtypes (float32 coordinates, int64 indices), rescales normals
-    to exact unit length when they are within :data:`UNIT_TOLERANCE` of it, and raises
+    to unit length when they are within :data:`UNIT_TOLERANCE` of it, and raises
     ``ValueError`` naming the shape for anything else that is wrong.
 
     Attributes:
@@ -63,7 +66,7 @@ class Shape:
         if points.ndim != 2 or points.shape[1] != 3 or points.shape[0] == 0:
             raise ValueError(f"{where}: points must have shape (N, 3) with N >= 1, got {points.shape}")
         n = points.shape[0]
-        normals = np.asarray(self.normals, dtype=np.float64)
+        normals = np.array(self.normals, dtype=np.float64)  # a copy: rescaled in place below
         if normals.shape != (n, 3):
             raise ValueError(
                 f"{where}: normals must have shape ({n}, 3) like the points, got {normals.shape}"
@@ -93,7 +96,12 @@ class Shape:
                 f"{where}: eval_idx must lie in [0, {n}), got range [{eval_idx.min()}, {eval_idx.max()}]"
             )
         self.points = points
-        self.normals = (normals / length[:, None]).astype(np.float32)
+        # only rows visibly off unit length are rescaled, so that a float32 normal that is
+        # already unit to float32 precision passes through bit for bit (cache round trips)
+        rescale = off > _RESCALE_ABOVE
+        if rescale.any():
+            normals[rescale] /= length[rescale, None]
+        self.normals = normals.astype(np.float32)
         self.eval_idx = eval_idx
 
     def __len__(self) -> int:
