@@ -1,0 +1,271 @@
+"""Tests for StitchEvalCallback with a real Trainer on a tiny fake module and datamodule."""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import lightning as L
+import numpy as np
+import pytest
+import torch
+from hydra.utils import instantiate
+from lightning.pytorch.callbacks import ModelCheckpoint
+from omegaconf import OmegaConf
+from scipy.spatial import cKDTree
+from torch.utils.data import DataLoader
+
+from normalstitch.callbacks import StitchEvalCallback
+
+K = 16
+CONF = Path(__file__).resolve().parents[1] / "conf"
+
+
+@dataclass
+class FakeShape:
+    name: str
+    category: str
+    points: np.ndarray
+    normals: np.ndarray
+    eval_idx: np.ndarray
+
+
+def sphere_shape(n: int, seed: int) -> FakeShape:
+    rng = np.random.default_rng(seed)
+    p = rng.normal(size=(n, 3))
+    p /= np.linalg.norm(p, axis=1, keepdims=True)
+    return FakeShape("sphere", "none", p.astype(np.float32), p.astype(np.float32),
+                     rng.choice(n, n // 2, replace=False).astype(np.int64))  # fmt: skip
+
+
+def cylinder_shape(n: int, seed: int) -> FakeShape:
+    rng = np.random.default_rng(seed)
+    t, h = rng.uniform(0, 2 * np.pi, n), rng.uniform(-1, 1, n)
+    pts = np.stack([np.cos(t), np.sin(t), h], 1).astype(np.float32)
+    nrm = np.stack([np.cos(t), np.sin(t), 0 * t], 1).astype(np.float32)
+    return FakeShape("cylinder", "high", pts, nrm, np.arange(0, n, 3, dtype=np.int64))
+
+
+def covering_patches(points: np.ndarray, num: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """kNN patches around random centres, plus patches at uncovered points until all are covered."""
+    rng = np.random.default_rng(seed)
+    tree = cKDTree(points)
+    centres = list(rng.choice(len(points), num, replace=False))
+    covered = np.zeros(len(points), bool)
+    covered[tree.query(points[centres], k=K)[1].ravel()] = True
+    while not covered.all():
+        c = int(np.flatnonzero(~covered)[0])
+        centres.append(c)
+        covered[tree.query(points[c], k=K)[1]] = True
+    centres = np.array(centres)
+    return tree.query(points[centres], k=K)[1].astype(np.int64), centres
+
+
+class FakeDataModule(L.LightningDataModule):
+    """Two shapes; validation patches of both, shuffled together so batches mix shapes."""
+
+    def __init__(self, batch_size: int = 8) -> None:
+        super().__init__()
+        self.batch_size = batch_size
+        self.val_shapes = [sphere_shape(160, 0), cylinder_shape(140, 1)]
+        self.test_shapes = self.val_shapes[::-1]
+        self.val_items = self._items(self.val_shapes)
+        self.test_items = self._items(self.test_shapes)
+
+    @staticmethod
+    def _items(shapes: list[FakeShape]) -> list[dict[str, torch.Tensor]]:
+        items = []
+        for sid, shape in enumerate(shapes):
+            idx, centres = covering_patches(shape.points, 10, seed=sid)
+            local = shape.points[idx] - shape.points[centres][:, None]
+            local /= np.linalg.norm(local, axis=-1).max(1)[:, None, None]
+            for m in range(len(idx)):
+                items.append({"points": torch.from_numpy(local[m]),
+                              "normals": torch.from_numpy(shape.normals[idx[m]]),
+                              "patch_idx": torch.from_numpy(idx[m]),
+                              "shape_id": torch.tensor(sid)})  # fmt: skip
+        order = np.random.default_rng(0).permutation(len(items))
+        return [items[i] for i in order]
+
+    def train_dataloader(self) -> DataLoader:
+        return DataLoader(self.val_items[:8], batch_size=self.batch_size)
+
+    def val_dataloader(self) -> DataLoader:
+        return DataLoader(self.val_items, batch_size=self.batch_size)
+
+    def test_dataloader(self) -> DataLoader:
+        return DataLoader(self.test_items, batch_size=self.batch_size)
+
+
+class FakeModule(L.LightningModule):
+    """Returns the ground truth (``mode="gt"``), flipped GT or random normals as predictions."""
+
+    def __init__(self, mode: str = "gt") -> None:
+        super().__init__()
+        self.mode = mode
+        self.w = torch.nn.Parameter(torch.zeros(1))
+
+    def training_step(self, batch, batch_idx):
+        return (self.w - 1).square().sum()
+
+    def _eval(self, batch):
+        normals = batch["normals"]
+        weights = torch.ones(normals.shape[:2])
+        if self._trainer is not None and self.trainer.sanity_checking:
+            # Confidently wrong during the sanity check: leaks if the state is not cleared.
+            normals = torch.nn.functional.normalize(torch.ones_like(normals), dim=-1)
+            weights = weights * 100
+        elif self.mode == "flipped":
+            normals = -normals
+        elif self.mode == "random":
+            g = torch.Generator().manual_seed(int(batch["patch_idx"].sum()))
+            normals = torch.nn.functional.normalize(
+                torch.randn(normals.shape, generator=g), dim=-1
+            )
+        return {"patch_normals": normals, "patch_weights": weights,
+                "patch_idx": batch["patch_idx"], "shape_id": batch["shape_id"],
+                "points": batch["points"]}  # fmt: skip
+
+    def validation_step(self, batch, batch_idx):
+        return self._eval(batch)
+
+    def test_step(self, batch, batch_idx):
+        return self._eval(batch)
+
+    def configure_optimizers(self):
+        return torch.optim.SGD(self.parameters(), lr=0.1)
+
+
+def make_trainer(cb, **kwargs) -> L.Trainer:
+    opts = dict(max_epochs=1, limit_train_batches=1, logger=False, enable_checkpointing=False,
+                enable_progress_bar=False, enable_model_summary=False, accelerator="cpu",
+                num_sanity_val_steps=0)  # fmt: skip
+    opts.update(kwargs)
+    return L.Trainer(callbacks=[cb, *opts.pop("extra", [])], **opts)
+
+
+@pytest.mark.parametrize("mode", ["gt", "flipped"])
+def test_ground_truth_predictions_give_zero_rmse(mode):
+    cb = StitchEvalCallback()
+    trainer = make_trainer(cb)
+    trainer.fit(FakeModule(mode), datamodule=FakeDataModule())
+    m = trainer.callback_metrics
+    for key in ("val/rmse_avg", "val/rmse/none", "val/rmse/high", "val/rmse/shape/sphere"):
+        assert float(m[key]) < 1e-3, key
+    assert float(m["val/pgp5_avg"]) == 1.0 and float(m["val/pgp10/high"]) == 1.0
+    assert float(m["val/uncovered"]) == 0
+    res = cb.last_results["cylinder"]
+    assert res["category"] == "high" and res["angles"].shape == (len(res["eval_idx"]),)
+    shape = trainer.datamodule.val_shapes[1]
+    np.testing.assert_array_equal(np.sort(res["eval_idx"]), np.sort(shape.eval_idx))
+    np.testing.assert_allclose(np.abs(res["normals"]), np.abs(shape.normals), atol=1e-6)
+    assert cb.last_table["average"]["num_shapes"] == 2
+
+
+def test_random_predictions_give_large_rmse_and_category_average():
+    cb = StitchEvalCallback(log_per_shape=False)
+    trainer = make_trainer(cb)
+    trainer.fit(FakeModule("random"), datamodule=FakeDataModule())
+    m = trainer.callback_metrics
+    # Uniform random directions: mean unoriented angle about 57 degrees, RMSE about 62.
+    assert 45 < float(m["val/rmse_avg"]) < 75
+    assert float(m["val/pgp10_avg"]) < 0.1
+    expect = (float(m["val/rmse/none"]) + float(m["val/rmse/high"])) / 2
+    assert float(m["val/rmse_avg"]) == pytest.approx(expect)
+    assert not any(k.startswith("val/rmse/shape/") for k in m)
+
+
+def test_checkpoint_monitors_rmse_avg(tmp_path):
+    cb = StitchEvalCallback()
+    ckpt = ModelCheckpoint(dirpath=tmp_path, monitor="val/rmse_avg", mode="min", save_top_k=1,
+                           save_last=True, filename="epoch{epoch:03d}-rmse{val/rmse_avg:.2f}",
+                           auto_insert_metric_name=False)  # fmt: skip
+    trainer = make_trainer(cb, max_epochs=2, enable_checkpointing=True, extra=[ckpt])
+    trainer.fit(FakeModule("random"), datamodule=FakeDataModule())
+    assert ckpt.best_model_score is not None and math.isfinite(float(ckpt.best_model_score))
+    best = Path(ckpt.best_model_path).name
+    assert best.startswith("epoch00") and f"rmse{float(ckpt.best_model_score):.2f}" in best
+    assert (tmp_path / "last.ckpt").is_file()
+
+
+def test_fast_dev_run_and_sanity_check_evaluate_covered_points_only():
+    cb = StitchEvalCallback()
+    trainer = L.Trainer(fast_dev_run=True, logger=False, callbacks=[cb], accelerator="cpu",
+                        enable_progress_bar=False, enable_model_summary=False)  # fmt: skip
+    with pytest.warns(UserWarning, match="partial coverage"):
+        trainer.fit(FakeModule("gt"), datamodule=FakeDataModule())
+    m = trainer.callback_metrics
+    assert float(m["val/rmse_avg"]) < 1e-3
+    assert float(m["val/uncovered"]) > 0
+    seen = sum(len(r["eval_idx"]) for r in cb.last_results.values())
+    total = sum(len(s.eval_idx) for s in trainer.datamodule.val_shapes)
+    assert 0 < seen < total
+    for r in cb.last_results.values():
+        assert r["covered"][r["eval_idx"]].all()
+
+
+def test_sanity_check_state_is_cleared_before_the_epoch():
+    cb = StitchEvalCallback()
+    trainer = make_trainer(cb, num_sanity_val_steps=2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)  # sanity-check partial coverage is quiet
+        warnings.filterwarnings("ignore", message=".*(workers|GPU|log_every_n_steps).*")
+        trainer.fit(FakeModule("gt"), datamodule=FakeDataModule())
+    assert float(trainer.callback_metrics["val/uncovered"]) == 0
+    assert float(trainer.callback_metrics["val/rmse_avg"]) < 1e-3
+    total = sum(len(s.eval_idx) for s in trainer.datamodule.val_shapes)
+    assert sum(len(r["eval_idx"]) for r in cb.last_results.values()) == total
+
+
+def test_test_loop_logs_test_keys():
+    cb = StitchEvalCallback()
+    trainer = make_trainer(cb)
+    trainer.test(FakeModule("gt"), datamodule=FakeDataModule())
+    m = trainer.callback_metrics
+    assert float(m["test/rmse_avg"]) < 1e-3 and "test/pgp5/high" in m
+    assert not any(k.startswith("val/") for k in m)
+
+
+def test_mean_strategy_recovers_ground_truth():
+    cb = StitchEvalCallback(strategy="mean", sigma=0.3)
+    trainer = make_trainer(cb)
+    trainer.fit(FakeModule("flipped"), datamodule=FakeDataModule())
+    assert float(trainer.callback_metrics["val/rmse_avg"]) < 1e-2
+
+
+def test_state_is_reset_between_epochs():
+    cb = StitchEvalCallback()
+    dm = FakeDataModule()
+    cb.accumulate(FakeModule("random")._eval(next(iter(dm.val_dataloader()))), dm.val_shapes)
+    cb.on_validation_epoch_start(None, None)
+    assert cb._stitchers == {}
+
+
+def test_bad_outputs_raise():
+    cb = StitchEvalCallback()
+    shapes = FakeDataModule().val_shapes
+    with pytest.raises(ValueError, match="lacks"):
+        cb.accumulate({"patch_normals": torch.zeros(1, K, 3)}, shapes)
+    with pytest.raises(ValueError, match="return a dict"):
+        cb.accumulate(None, shapes)
+    out = {"patch_normals": torch.zeros(2, K, 3), "patch_weights": torch.ones(2, K),
+           "patch_idx": torch.zeros(2, K, dtype=torch.int64), "points": torch.zeros(2, K, 3),
+           "shape_id": torch.tensor([0, 5])}  # fmt: skip
+    with pytest.raises(ValueError, match="shape_id 5 out of range for 2"):
+        cb.accumulate(out, shapes)
+    with pytest.raises(ValueError, match="strategy"):
+        StitchEvalCallback(strategy="vote")
+
+
+def test_default_callbacks_config_instantiates():
+    cfg = OmegaConf.load(CONF / "callbacks" / "default.yaml")
+    cfg = OmegaConf.merge(
+        {"paths": {"output_dir": "/tmp/x"}, "monitor": "val/rmse_avg", "cb": cfg}
+    ).cb
+    built = {name: instantiate(node) for name, node in cfg.items()}
+    assert isinstance(built["stitch_eval"], StitchEvalCallback)
+    assert built["stitch_eval"].sigma == 0.5 and built["stitch_eval"].strategy == "select"
+    assert built["model_checkpoint"].monitor == "val/rmse_avg"
+    assert built["model_checkpoint"].dirpath.endswith("/tmp/x/checkpoints")
