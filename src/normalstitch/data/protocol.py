@@ -197,9 +197,12 @@ def _density_sample(
     """
     kept_p, kept_n, have = [], [], 0
     frame: np.ndarray | None = None
-    rate = 0.5
+    # mean keep-probability of an area-uniform sample is about (1 + ratio) / 2 for both
+    # variants; a small margin makes a second (top-up) round rare and cheap
+    ratio = options.gradient_ratio if category == "gradient" else options.stripes_ratio
+    rate = (1.0 + ratio) / 2.0
     while have < num_points:
-        m = int((num_points - have) / rate * 1.2) + 256
+        m = int((num_points - have) / rate * 1.08) + 256
         pts, nrm = sample(m, rng)
         if frame is None:
             frame = np.stack([pts.min(axis=0), pts.max(axis=0)])
