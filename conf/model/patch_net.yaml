@@ -1,0 +1,51 @@
+# The patch-level network and its training (normalstitch.models.module.NormalStitchModule).
+# `_recursive_: false`: the module instantiates net/loss/optimizer/scheduler itself and saves
+# them as plain hyper-parameters, so checkpoints load without Hydra.
+# Ablations: `model.net.variant=basic|multi_branch|full`; every other net key overrides the
+# variant's choice (`model.net.use_attention=false`, `model.net.num_experts=5`).
+# No scheduler: `model/scheduler=none`; SGD as in the authors' code: `model/optimizer=sgd`.
+defaults:
+  - optimizer: adam
+  - scheduler: step
+  - _self_
+
+_target_: normalstitch.models.module.NormalStitchModule
+_recursive_: false
+scheduler_interval: epoch
+
+net:
+  _target_: normalstitch.models.patch_net.PatchNet
+  variant: full              # basic | multi_branch | full (Table 1 columns)
+  num_experts: null          # null = the variant's (1 basic, 3 otherwise)
+  use_qst: true
+  use_attention: null        # null = the variant's (only `full`)
+  k: 20                      # EdgeConv neighbours (clamped to the patch size)
+  dilations: [1, 1, 4, 4]    # one per EdgeConv layer; 4 = take 80 neighbours, keep every 4th
+  edge_channels: 64
+  num_concat: 3              # per-point feature = last 3 layers -> 192 channels
+  head_widths: [64, 32]      # experts and weight branch
+  dropout: 0.3
+  qst_k: null                # null = k
+  qst_edge_widths: [64, 128]
+  qst_point_width: 1024
+  qst_fc_widths: [512, 256]
+  num_heads: 8
+  attention_scale: learnable # sqrt_k (paper) | sqrt_d | learnable (authors); docs/model.md
+  feedforward_dim: 0         # 2048 = the authors' encoder layer (about 0.8 M MACs per point)
+  residual_norm: true        # residual + post-LayerNorm around the attention (authors)
+  attention_dropout: 0.0
+  validate_input: true
+
+loss:
+  _target_: normalstitch.models.loss.PatchNormalLoss
+  squared: true              # authors' |.|^2; false = the paper's L2 norm
+  normalize: true            # unit-normalise expert outputs inside the loss
+  spatial_weight: true       # authors' exp(-(d^2/max d^2)/0.8) centre weighting
+  spatial_temperature: 0.8
+
+# saved with every checkpoint: the defaults of normalstitch.inference
+inference:
+  patch_size: ${data.patch_size}
+  overlap: ${data.overlap}
+  sigma: 0.5
+  strategy: select
