@@ -12,6 +12,7 @@
 # Used by the other presets through their defaults list; alone, `+experiment=sizes` trains
 # the default model at the large size. Override a single value as usual
 # (`grid.size=small`, or `data.patch_size=96` to leave the table entirely).
+task_name: sizes
 grid:
   size: large                         # large | medium | small (the paper's K = 1024 | 512 | 256)
   table:

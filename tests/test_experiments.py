@@ -1,0 +1,340 @@
+"""Experiment presets, trainer presets and the launcher compose; presets run; a multirun reports.
+
+Every file of ``conf/experiment/`` is composed at both scales (``scale=cpu`` and
+``scale=paper``) and then run with ``fast_dev_run`` at tiny sizes. Parts of the pipeline
+that have not landed yet (scale files, datamodule, module, stitching callback) make the
+affected tests skip with the missing piece named.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import inspect
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+from hydra.core.hydra_config import HydraConfig
+from hydra.core.override_parser.overrides_parser import OverridesParser
+from omegaconf import OmegaConf, open_dict
+
+from normalstitch.utils.config import register_resolvers
+
+ROOT = Path(__file__).resolve().parents[1]
+CONF_DIR = ROOT / "conf"
+EXPERIMENTS = sorted(p.stem for p in (CONF_DIR / "experiment").glob("*.yaml"))
+SCALES = ("cpu", "paper")
+# Tiny sizes for runs: they override the preset's size table on purpose (the table itself
+# is checked by the compose tests).
+TINY = [
+    "data.points_per_shape=256",
+    "data.eval_points=64",
+    "data.patch_size=32",
+    "data.num_patches=16",
+    "data.batch_size=8",
+    "data.val_batch_size=32",
+    "data.patches_per_shape=8",
+    "data.train_shapes=[sphere]",
+    "data.val_shapes=[ellipsoid]",
+    "data.train_categories=[none]",
+    "data.val_categories=[none,high]",
+    "model.net.edge_channels=8",
+    "model.net.qst_point_width=32",
+    "model.net.qst_fc_widths=[16,8]",
+    "model.net.qst_edge_widths=[8,16]",
+    "model.net.head_widths=[8,8]",
+    "model.net.k=8",
+    "trainer.max_epochs=1",
+    "trainer.accelerator=cpu",
+    "callbacks.progress_bar=null",
+    "trainer.enable_model_summary=false",
+]
+PIPELINE_CONFIGS = [
+    "scale/cpu.yaml",
+    "scale/paper.yaml",
+    "data/synthetic.yaml",
+    "model/patch_net.yaml",
+    "callbacks/default.yaml",
+]
+PIPELINE_MODULES = [
+    "normalstitch.data.datamodule",
+    "normalstitch.models.module",
+    "normalstitch.callbacks.stitch_eval",
+]
+
+
+def _missing_configs() -> list[str]:
+    return [c for c in PIPELINE_CONFIGS if not (CONF_DIR / c).is_file()]
+
+
+def _missing_modules() -> list[str]:
+    missing = []
+    for name in PIPELINE_MODULES:
+        try:
+            importlib.import_module(name)
+        except ImportError:
+            missing.append(name)
+    return missing
+
+
+def _need_configs() -> None:
+    missing = _missing_configs()
+    if missing:
+        pytest.skip(f"pipeline configs not landed yet: {', '.join('conf/' + m for m in missing)}")
+
+
+def _need_pipeline() -> None:
+    _need_configs()
+    missing = _missing_modules()
+    if missing:
+        pytest.skip(f"pipeline modules not landed yet: {', '.join(missing)}")
+
+
+def _datamodule_supports(key: str) -> bool:
+    from normalstitch.data.datamodule import PatchDataModule
+
+    return key in inspect.signature(PatchDataModule).parameters
+
+
+@pytest.fixture
+def compose_cfg(tmp_path):
+    """Composes ``train.yaml`` with the hydra node set, as a Hydra app would see it."""
+    register_resolvers()
+
+    def _compose(*overrides: str):
+        GlobalHydra.instance().clear()
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+            cfg = compose("train", overrides=list(overrides), return_hydra_config=True)
+        HydraConfig().set_config(cfg)  # resolves ${hydra:...}, as inside a job
+        with open_dict(cfg):
+            cfg.paths.output_dir = cfg.paths.log_dir = str(tmp_path)
+        return cfg
+
+    yield _compose
+    GlobalHydra.instance().clear()
+
+
+def _sweep_jobs(cfg) -> list[dict[str, str]]:
+    """The jobs the basic sweeper would start for ``cfg`` (no command-line sweeps)."""
+    params = OmegaConf.to_container(cfg.hydra.sweeper.params or {}, resolve=True)
+    jobs: list[dict[str, str]] = [{}]
+    for override in OverridesParser.create().parse_overrides(
+        [f"{k}={v}" for k, v in params.items()]
+    ):
+        values = (
+            [str(v) for v in override.sweep_iterator()]
+            if override.is_sweep_override()
+            else [str(override.value())]
+        )
+        jobs = [{**j, override.key_or_group: v} for j in jobs for v in values]
+    return jobs
+
+
+def test_presets_exist():
+    assert {
+        "ablation_basic",
+        "ablation_experts",
+        "ablation_aggregation",
+        "ablation",
+        "patch_sweep",
+    } <= set(EXPERIMENTS)
+    for name in EXPERIMENTS:
+        text = (CONF_DIR / "experiment" / f"{name}.yaml").read_text()
+        assert text.startswith("# @package _global_"), name
+
+
+@pytest.mark.parametrize("scale", SCALES)
+@pytest.mark.parametrize("name", EXPERIMENTS)
+def test_experiment_composes(compose_cfg, name, scale):
+    _need_configs()
+    cfg = compose_cfg(f"+experiment={name}", f"scale={scale}")
+    OmegaConf.to_container(cfg.data, resolve=True)  # every interpolation resolves
+    OmegaConf.to_container(cfg.model, resolve=True)
+    assert cfg.task_name == name
+    k, m = cfg.data.patch_size, cfg.data.num_patches
+    assert isinstance(k, int) and isinstance(m, int) and 0 < k and 0 < m
+    if scale == "cpu":
+        # the CPU scale keeps every patch set within a cloud and small
+        assert k <= 128 and m <= cfg.data.points_per_shape
+    variant = {
+        "ablation_basic": "basic",
+        "ablation_experts": "multi_branch",
+        "ablation_aggregation": "full",
+    }.get(name)
+    if variant:
+        assert cfg.model.net.variant == variant
+    if name.startswith("ablation") and scale == "paper":
+        assert (k, m) == (1024, 1152)  # the ablation table's setting
+
+
+def test_ablation_sweeps_the_three_variants(compose_cfg):
+    _need_configs()
+    jobs = _sweep_jobs(compose_cfg("+experiment=ablation"))
+    assert [j["model.net.variant"] for j in jobs] == ["basic", "multi_branch", "full"]
+
+
+@pytest.mark.parametrize("scale", SCALES)
+def test_patch_sweep_grid(compose_cfg, scale):
+    """One job per patch size; each job stitches with the table's patch counts."""
+    _need_configs()
+    jobs = _sweep_jobs(compose_cfg("+experiment=patch_sweep", f"scale={scale}"))
+    assert [j["grid.size"] for j in jobs] == ["large", "medium", "small"]
+    grid = []
+    for size in ("large", "medium", "small"):
+        cfg = compose_cfg("+experiment=patch_sweep", f"scale={scale}", f"grid.size={size}")
+        counts = list(cfg.data.val_num_patches)
+        assert counts[0] == cfg.data.num_patches  # the monitored metric uses the first count
+        grid.append((cfg.data.patch_size, counts))
+    if scale == "paper":
+        assert grid == [(1024, [1152, 2304]), (512, [2304, 6144]), (256, [4608, 9216])]
+    else:
+        n = compose_cfg(f"scale={scale}").data.points_per_shape
+        assert [k for k, _ in grid] == sorted([k for k, _ in grid], reverse=True)
+        assert all(m <= n for _, counts in grid for m in counts)
+
+
+def test_sizes_follow_command_line(compose_cfg):
+    _need_configs()
+    cfg = compose_cfg("+experiment=ablation_experts", "scale=paper", "data.patch_size=96")
+    assert cfg.data.patch_size == 96 and cfg.data.num_patches == 1152
+    cfg = compose_cfg("+experiment=ablation_experts", "scale=paper", "grid.size=small")
+    assert (cfg.data.patch_size, cfg.data.num_patches) == (256, 4608)
+
+
+@pytest.mark.parametrize("name", EXPERIMENTS)
+def test_experiment_fast_dev_run(compose_cfg, name):
+    _need_pipeline()
+    if name == "patch_sweep" and not _datamodule_supports("val_num_patches"):
+        pytest.skip("PatchDataModule has no val_num_patches yet (several stitched patch counts)")
+    from normalstitch.train import train
+
+    extra = ["data.val_num_patches=[16,24]"] if name == "patch_sweep" else []
+    cfg = compose_cfg(
+        f"+experiment={name}", *TINY, *extra, "trainer.fast_dev_run=true", "logger=[]"
+    )
+    metrics = train(cfg)
+    assert "val/rmse_avg" in metrics
+    if name == "patch_sweep":
+        assert "val/rmse_avg@M16" in metrics and "val/rmse_avg@M24" in metrics
+
+
+# ----------------------------------------------------------------------------- trainers
+
+
+def test_trainer_presets_compose(compose_cfg, monkeypatch):
+    _need_configs()
+    import hydra
+
+    cfg = compose_cfg("trainer=ddp")
+    assert (cfg.trainer.strategy, cfg.trainer.devices, cfg.trainer.sync_batchnorm) == (
+        "ddp",
+        "auto",
+        True,
+    )
+    cfg = compose_cfg("trainer=ddp_cpu")
+    strategy = hydra.utils.instantiate(cfg.trainer.strategy)
+    assert type(strategy).__name__ == "DDPStrategy"
+    assert strategy._process_group_backend == "gloo"
+    assert (cfg.trainer.accelerator, cfg.trainer.devices) == ("cpu", 2)
+    for var in ("NUM_NODES", "SLURM_NNODES", "GPUS_PER_NODE", "SLURM_NTASKS_PER_NODE"):
+        monkeypatch.delenv(var, raising=False)
+    cfg = compose_cfg("trainer=multinode")
+    assert (cfg.trainer.num_nodes, cfg.trainer.devices) == (1, "auto")
+    monkeypatch.setenv("SLURM_NNODES", "4")
+    monkeypatch.setenv("SLURM_NTASKS_PER_NODE", "8")
+    cfg = compose_cfg("trainer=multinode")
+    assert (cfg.trainer.num_nodes, cfg.trainer.devices) == (4, 8)
+    monkeypatch.setenv("NUM_NODES", "2")
+    assert compose_cfg("trainer=multinode").trainer.num_nodes == 2
+
+
+def test_slurm_launcher_composes_with_plugin(compose_cfg):
+    try:
+        found = importlib.util.find_spec("hydra_plugins.hydra_submitit_launcher") is not None
+    except ImportError:  # not even the hydra_plugins namespace exists
+        found = False
+    if not found:
+        pytest.skip("hydra-submitit-launcher is not installed (optional extra `cluster`)")
+    _need_configs()
+    cfg = compose_cfg("hydra/launcher=slurm", "hydra.launcher.gpus_per_node=4")
+    assert cfg.hydra.launcher.tasks_per_node == 4
+    assert "SlurmLauncher" in cfg.hydra.launcher._target_
+
+
+# ----------------------------------------------------------------------------- CLI (slow)
+
+
+def _cli(args: list[str], cwd: Path, timeout: int = 600) -> subprocess.CompletedProcess:
+    env = {
+        **os.environ,
+        "WANDB_MODE": "offline",
+        "HYDRA_FULL_ERROR": "1",
+        "NORMALSTITCH_CACHE": str(cwd / "cache"),
+    }
+    proc = subprocess.run(
+        [sys.executable, "-m", *args],
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-5000:]
+    return proc
+
+
+@pytest.mark.slow
+def test_multirun_cli_and_report(tmp_path):
+    """Two real jobs (two variants) through the CLI, then the report makes the ablation table."""
+    _need_pipeline()
+    sweep = tmp_path / "sweep"
+    _cli(
+        [
+            "normalstitch.train",
+            "-m",
+            "+experiment=ablation",
+            *TINY,
+            "logger=csv",
+            "model.net.variant=basic,full",
+            f"hydra.sweep.dir={sweep}",
+        ],
+        cwd=tmp_path,
+    )
+    jobs = sorted(p.name for p in sweep.iterdir() if p.is_dir())
+    assert jobs == ["0", "1"]
+    for job in jobs:
+        assert (sweep / job / ".hydra" / "config.yaml").is_file()
+        assert (sweep / job / "csv" / "metrics.csv").is_file()
+    out = tmp_path / "report.md"
+    _cli(["normalstitch.report", str(sweep), "--out", str(out)], cwd=tmp_path)
+    text = out.read_text()
+    assert "| Category | Basic | Multi-Branch + Aggregation |" in text
+    average = next(ln for ln in text.splitlines() if ln.startswith("| Average"))
+    assert "—" not in average
+
+
+@pytest.mark.slow
+def test_ddp_cpu_fit_two_processes(tmp_path):
+    """A real two-process gloo DDP fit through the CLI."""
+    _need_pipeline()
+    run_dir = tmp_path / "run"
+    proc = _cli(
+        [
+            "normalstitch.train",
+            "trainer=ddp_cpu",
+            *TINY,
+            "trainer.max_epochs=1",
+            "logger=csv",
+            f"hydra.run.dir={run_dir}",
+        ],
+        cwd=tmp_path,
+    )
+    assert (run_dir / "csv" / "metrics.csv").is_file()
+    assert "val/rmse_avg" in (run_dir / "csv" / "metrics.csv").read_text().splitlines()[0] or (
+        "val/rmse_avg" in proc.stdout
+    )
