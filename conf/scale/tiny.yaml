@@ -1,0 +1,27 @@
+# @package _global_
+# For tests: seconds on CPU. Tiny clouds and patches, a narrow network, one short epoch.
+data:
+  points_per_shape: 256
+  eval_points: 64
+  patch_size: 16
+  overlap: 3
+  batch_size: 8
+  val_batch_size: 32
+  patches_per_shape: 8
+  train_shapes: [sphere, box]
+  val_shapes: [ellipsoid]
+  val_categories: [none, high]
+model:
+  net:
+    k: 6
+    dilations: [1, 1, 2, 2]
+    edge_channels: 8
+    head_widths: [8, 8]
+    qst_edge_widths: [8, 8]
+    qst_point_width: 16
+    qst_fc_widths: [16, 8]
+    num_heads: 2
+trainer:
+  max_epochs: 1
+  limit_train_batches: 2
+  log_every_n_steps: 1

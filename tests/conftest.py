@@ -1,0 +1,53 @@
+"""Shared fixtures: Hydra composition with tiny sizes, and the shared data folder."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+os.environ.setdefault("WANDB_MODE", "offline")
+os.environ.setdefault("WANDB_SILENT", "true")
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+import normalstitch  # noqa: E402,F401  (registers the ${ns_root:} resolver)
+
+CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
+
+#: Overrides that make any training config finish in seconds on CPU.
+TINY = [
+    "scale=tiny",
+    "trainer.accelerator=cpu",
+    "callbacks.progress_bar=null",
+    "trainer.enable_model_summary=false",
+    "logger=[]",
+]
+
+
+@pytest.fixture
+def compose_cfg(tmp_path, monkeypatch):
+    """Composes ``conf/train.yaml`` with :data:`TINY` plus the given overrides.
+
+    Output and cache folders point into ``tmp_path`` so tests never touch the repository.
+    """
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+    from hydra.core.hydra_config import HydraConfig
+    from omegaconf import open_dict
+
+    monkeypatch.setenv("NORMALSTITCH_CACHE", str(tmp_path / "cache"))
+
+    def _compose(*overrides: str, config_name: str = "train"):
+        GlobalHydra.instance().clear()
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+            cfg = compose(config_name, overrides=[*TINY, *overrides] if config_name == "train"
+                          else list(overrides), return_hydra_config=True)
+        HydraConfig().set_config(cfg)
+        with open_dict(cfg):
+            cfg.paths.output_dir = str(tmp_path / "out")
+            cfg.paths.log_dir = str(tmp_path / "logs")
+        return cfg
+
+    yield _compose
+    GlobalHydra.instance().clear()
