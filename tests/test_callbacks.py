@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import math
+import threading
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
+from types import SimpleNamespace
 
 import lightning as L
 import numpy as np
@@ -269,3 +271,62 @@ def test_default_callbacks_config_instantiates():
     assert built["stitch_eval"].sigma == 0.5 and built["stitch_eval"].strategy == "select"
     assert built["model_checkpoint"].monitor == "val/rmse_avg"
     assert built["model_checkpoint"].dirpath.endswith("/tmp/x/checkpoints")
+
+
+class ThreadCollective:
+    """all_gather across threads (one per fake rank), called in the same order by each."""
+
+    def __init__(self, world: int) -> None:
+        self.world = world
+        self.barrier = threading.Barrier(world)
+        self.slots: dict[int, list] = {}
+        self.calls = [0] * world
+
+    def strategy(self, rank: int) -> SimpleNamespace:
+        def all_gather(t: torch.Tensor) -> torch.Tensor:
+            n = self.calls[rank]
+            self.calls[rank] += 1
+            self.slots.setdefault(n, [None] * self.world)[rank] = t.clone()
+            self.barrier.wait()
+            return torch.stack(self.slots[n])
+
+        return SimpleNamespace(all_gather=all_gather)
+
+
+def test_ddp_merge_gives_every_rank_the_full_result():
+    dm = FakeDataModule()
+    batches = list(dm.val_dataloader())
+    module = FakeModule("gt")
+    world = 2
+    coll = ThreadCollective(world)
+    cbs = [StitchEvalCallback() for _ in range(world)]
+    logged: list[dict[str, float]] = [{} for _ in range(world)]
+    errors: list[BaseException] = []
+
+    def run(rank: int) -> None:
+        try:
+            _run(rank)
+        except BaseException as exc:  # surfaced below; a thread would swallow it
+            errors.append(exc)
+            coll.barrier.abort()
+
+    def _run(rank: int) -> None:
+        for b in batches[rank::world]:  # a DistributedSampler-like split of the patches
+            cbs[rank].accumulate(module._eval(b), dm.val_shapes)
+        trainer = SimpleNamespace(world_size=world, global_rank=rank, datamodule=dm,
+                                  sanity_checking=False, strategy=coll.strategy(rank))  # fmt: skip
+        pl = SimpleNamespace(device=torch.device("cpu"),
+                             log=lambda k, v, **kw: logged[rank].__setitem__(k, v))  # fmt: skip
+        cbs[rank]._finish(trainer, pl, "val")
+
+    threads = [threading.Thread(target=run, args=(r,)) for r in range(world)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=60)
+    if errors:
+        raise errors[0]
+    for rank in range(world):
+        assert logged[rank]["val/uncovered"] == 0  # each rank alone covers about half
+        assert logged[rank]["val/rmse_avg"] < 1e-3
+    assert logged[0] == logged[1]

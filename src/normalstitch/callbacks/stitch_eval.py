@@ -222,7 +222,7 @@ class StitchEvalCallback(L.Callback):
         seen[list(self._stitchers)] = True
         seen = trainer.strategy.all_gather(seen).reshape(-1, len(shapes)).any(0)
         rank = trainer.global_rank
-        for sid in torch.flatnonzero(seen).tolist():
+        for sid in torch.nonzero(seen).flatten().tolist():
             stitcher = self._stitchers.get(sid) or Stitcher(
                 len(shapes[sid].points), self.strategy, device=pl_module.device
             )
