@@ -28,28 +28,10 @@ from normalstitch.utils.config import register_resolvers
 ROOT = Path(__file__).resolve().parents[1]
 CONF_DIR = ROOT / "conf"
 EXPERIMENTS = sorted(p.stem for p in (CONF_DIR / "experiment").glob("*.yaml"))
-SCALES = ("cpu", "paper")
-# Tiny sizes for runs: they override the preset's size table on purpose (the table itself
-# is checked by the compose tests).
+SCALES = ("cpu", "paper", "tiny")
+# Runs use the tiny scale (seconds on CPU); experiment/sizes.yaml has a `tiny` column.
 TINY = [
-    "data.points_per_shape=256",
-    "data.eval_points=64",
-    "data.patch_size=32",
-    "data.num_patches=16",
-    "data.batch_size=8",
-    "data.val_batch_size=32",
-    "data.patches_per_shape=8",
-    "data.train_shapes=[sphere]",
-    "data.val_shapes=[ellipsoid]",
-    "data.train_categories=[none]",
-    "data.val_categories=[none,high]",
-    "model.net.edge_channels=8",
-    "model.net.qst_point_width=32",
-    "model.net.qst_fc_widths=[16,8]",
-    "model.net.qst_edge_widths=[8,16]",
-    "model.net.head_widths=[8,8]",
-    "model.net.k=8",
-    "trainer.max_epochs=1",
+    "scale=tiny",
     "trainer.accelerator=cpu",
     "callbacks.progress_bar=null",
     "trainer.enable_model_summary=false",
@@ -213,14 +195,15 @@ def test_experiment_fast_dev_run(compose_cfg, name):
         pytest.skip("PatchDataModule has no val_num_patches yet (several stitched patch counts)")
     from normalstitch.train import train
 
-    extra = ["data.val_num_patches=[16,24]"] if name == "patch_sweep" else []
+    extra = []
     cfg = compose_cfg(
         f"+experiment={name}", *TINY, *extra, "trainer.fast_dev_run=true", "logger=[]"
     )
     metrics = train(cfg)
     assert "val/rmse_avg" in metrics
     if name == "patch_sweep":
-        assert "val/rmse_avg@M16" in metrics and "val/rmse_avg@M24" in metrics
+        # the tiny row of experiment/sizes.yaml: K=32 stitched with M=24 and M=48
+        assert "val/rmse_avg@M24" in metrics and "val/rmse_avg@M48" in metrics
 
 
 # ----------------------------------------------------------------------------- trainers

@@ -5,7 +5,7 @@
 # shape, shapes, epochs, batch); an experiment says *which of the paper's settings* it
 # reproduces. The paper's K=1024/512/256 are named large/medium/small; each scale maps a
 # name to real numbers (paper: the paper's own; cpu: the same K ratios 4:2:1 and overlaps
-# r = M K / N of 12/24/32 on the CPU scale's small clouds). `grid.size` picks the row, the
+# r = M K / N of 12/24/32 on the CPU scale's 2,048-point clouds; tiny: seconds, for tests). `grid.size` picks the row, the
 # active scale (`${hydra:runtime.choices.scale}`) picks the column, so every preset runs at
 # both scales with no copies of files. A new scale adds one entry under `grid.table`.
 #
@@ -24,6 +24,10 @@ grid:
       large: {patch_size: 128, num_patches: 192, val_num_patches: [192, 384]}
       medium: {patch_size: 64, num_patches: 384, val_num_patches: [384, 1024]}
       small: {patch_size: 32, num_patches: 768, val_num_patches: [768, 1536]}
+    tiny:                             # tests: N = 256, overlaps 3/6/8
+      large: {patch_size: 32, num_patches: 24, val_num_patches: [24, 48]}
+      medium: {patch_size: 16, num_patches: 48, val_num_patches: [48, 128]}
+      small: {patch_size: 8, num_patches: 96, val_num_patches: [96, 192]}
   selected: ${grid.table.${hydra:runtime.choices.scale}.${grid.size}}
 
 data:

@@ -12,4 +12,5 @@ strategy:
   # Lightning starts the other rank as a copy of this command line (no fork, no spawn
   # pickling), which is what Hydra apps need.
   start_method: popen
-sync_batchnorm: true
+# SyncBatchNorm is CUDA-only in torch ("SyncBatchNorm layers only work with GPU modules").
+sync_batchnorm: false
