@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import json
 import logging
 import math
+from pathlib import Path
 
 import hydra
 import lightning as L
 from omegaconf import DictConfig, OmegaConf
 
+from normalstitch.utils.atomic import atomic_write
 from normalstitch.utils.config import instantiate_dict, register_resolvers
 
 register_resolvers()
@@ -46,8 +49,6 @@ def _resume_path(cfg: DictConfig, trainer: L.Trainer) -> str | None:
     cb = trainer.checkpoint_callback
     if cb is None or cb.dirpath is None:
         return None
-    from pathlib import Path
-
     last = Path(cb.dirpath) / f"{cb.CHECKPOINT_NAME_LAST}{cb.FILE_EXTENSION}"
     if last.is_file():
         log.info("Resuming from %s", last)
@@ -67,10 +68,39 @@ def print_summary(metrics: dict[str, float], monitor: str) -> None:
         print(f"{monitor} = {metrics[monitor]:.3f}")
 
 
+def write_run_summary(cfg: DictConfig, status: str, metrics: dict[str, float]) -> Path:
+    """Writes ``<output_dir>/metrics.json`` atomically (read by ``normalstitch.report``).
+
+    The config is stored resolved: the saved ``.hydra/config.yaml`` still holds
+    ``${hydra:...}`` interpolations that only resolve inside the original run.
+    """
+    from hydra.core.hydra_config import HydraConfig
+
+    hydra_cfg = HydraConfig.get()
+    payload = {
+        "format": 1,
+        "status": status,
+        "task_name": cfg.get("task_name"),
+        "overrides": list(hydra_cfg.overrides.task),
+        "choices": OmegaConf.to_container(hydra_cfg.runtime.choices),
+        "config": OmegaConf.to_container(cfg, resolve=True),
+        "metrics": metrics,
+    }
+    path = Path(cfg.paths.output_dir) / "metrics.json"
+    with atomic_write(path, "w") as fh:
+        json.dump(payload, fh, indent=2, default=str)
+    return path
+
+
 @hydra.main(version_base="1.3", config_path="../../conf", config_name="train")
 def main(cfg: DictConfig) -> float | None:
     """Hydra app; returns the monitored metric so sweepers can optimise it."""
-    metrics = train(cfg)
+    try:
+        metrics = train(cfg)
+    except BaseException:
+        write_run_summary(cfg, "failed", {})
+        raise
+    write_run_summary(cfg, "completed", metrics)
     print_summary(metrics, cfg.monitor)
     value = metrics.get(cfg.monitor)
     return None if value is None or math.isnan(value) else value
