@@ -35,14 +35,6 @@ def _gen(seed: int = 0) -> torch.Generator:
     return torch.Generator().manual_seed(seed)
 
 
-def _random_rotation(gen: torch.Generator) -> torch.Tensor:
-    q, r = torch.linalg.qr(torch.randn(3, 3, generator=gen, dtype=torch.float64))
-    q = q * torch.sign(torch.diagonal(r))
-    if torch.det(q) < 0:
-        q[:, 0] = -q[:, 0]
-    return q.float()
-
-
 # --------------------------------------------------------------------------- kNN, EdgeConv
 
 
@@ -114,6 +106,13 @@ def test_residual_dgcnn_shapes_and_residual_structure() -> None:
 
 
 # --------------------------------------------------------------------------- QST
+
+
+def test_qst_training_batch_of_one_is_a_clear_error() -> None:
+    qst = QuaternionSpatialTransformer(k=3, edge_widths=[4], point_width=8, fc_widths=[4]).train()
+    with pytest.raises(ValueError, match=r"B >= 2.*\(1, 9, 3\)"):
+        qst(torch.randn(1, 9, 3, generator=_gen()))
+    qst.eval()(torch.randn(1, 9, 3, generator=_gen()))  # fine at inference
 
 
 def test_qst_starts_at_identity_and_is_orthonormal() -> None:
@@ -265,7 +264,7 @@ def test_predictions_rotate_back_to_the_input_frame() -> None:
                                rtol=1e-4, atol=1e-5)
 
 
-def test_no_qst_is_rotation_equivariant_only_with_identity() -> None:
+def test_without_qst_the_rotation_is_the_identity() -> None:
     net = PatchNet("basic", use_qst=False, **TINY).eval()
     out = net(torch.randn(2, 10, 3, generator=_gen()))
     assert torch.equal(out["rotation"], torch.eye(3).expand(2, 3, 3))

@@ -300,7 +300,18 @@ def test_checkpoint_round_trip_gives_identical_outputs(tmp_path: Path) -> None:
 # --------------------------------------------------------------------------- learning
 
 
+@pytest.fixture
+def single_thread():
+    """One intra-op thread: these ops are tiny, and on a busy 2-core machine two spinning
+    OpenMP threads made this test 30x slower (90 s instead of 3 s)."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
 @pytest.mark.parametrize("variant", ["basic", "full"])
+@pytest.mark.usefixtures("single_thread")
 def test_tiny_model_overfits_planes_and_spheres(variant: str) -> None:
     torch.manual_seed(0)
     cfg = compose_model(f"net.variant={variant}", "net.dropout=0.0", "optimizer.lr=0.01",

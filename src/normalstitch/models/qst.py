@@ -76,6 +76,11 @@ class QuaternionSpatialTransformer(nn.Module):
             ``(canonical, rotation)``: (B, K, 3) rotated points ``points @ R`` and the
             (B, 3, 3) float32 rotation ``R`` (orthonormal, determinant +1).
         """
+        if self.training and points.shape[0] < 2:
+            raise ValueError(
+                "QuaternionSpatialTransformer: training needs B >= 2 patches per batch (its "
+                f"fully connected BatchNorm sees one value per patch), got {tuple(points.shape)}"
+            )
         x = points.transpose(1, 2)  # (B, 3, K)
         idx = feature_knn(x, self.k)
         neighbors = gather_neighbors(x, idx)
