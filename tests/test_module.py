@@ -207,7 +207,9 @@ def test_variant_override_through_the_training_config(compose_cfg) -> None:
     except Exception as exc:  # the rest of the tree is still being written by others
         pytest.skip(f"conf/train.yaml does not compose yet: {exc}")
     assert cfg.model.net.variant == "multi_branch"
-    assert cfg.model._target_ == "normalstitch.models.module.NormalStitchModule"
+    model = hydra.utils.instantiate(cfg.model)
+    assert isinstance(model, NormalStitchModule) and model.net.attention is None
+    assert model.hparams.inference["patch_size"] == cfg.data.patch_size  # interpolated
 
 
 # --------------------------------------------------------------------------- steps
