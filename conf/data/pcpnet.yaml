@@ -17,15 +17,21 @@ train_source:
 
 pcpnet_root: ${paths.shared_data_dir}/pcpnet
 list_file: testset_all.txt   # a file in <pcpnet_root>/lists/ (or a path)
+# true: shapes of the list whose files are absent are skipped with a warning (the shared
+# folder holds only armadillo100k: `data.list_file=trainingset_no_noise.txt
+# data.skip_missing=true` evaluates on it); false: a clear error names them.
+skip_missing: false
 
 val_source:
   _target_: normalstitch.data.sources.PCPNetSource
   root: ${data.pcpnet_root}
   list_file: ${data.list_file}
   eval_points: ${data.eval_points}
+  skip_missing: ${data.skip_missing}
 
 test_source:
   _target_: normalstitch.data.sources.PCPNetSource
   root: ${data.pcpnet_root}
   list_file: ${data.list_file}
   eval_points: ${data.eval_points}
+  skip_missing: ${data.skip_missing}

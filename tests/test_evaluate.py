@@ -1,0 +1,117 @@
+"""``normalstitch.evaluate``: the paper's table for the network and the baselines."""
+
+from __future__ import annotations
+
+import csv
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from normalstitch.evaluate import MethodResult, evaluate, markdown_tables
+from normalstitch.io import shared_data_dir
+from normalstitch.train import train
+
+TINY_EVAL = [
+    "data.points_per_shape=600", "data.eval_points=100", "data.val_shapes=[sphere,box]",
+    "baselines.scales=[small]", "max_render_shapes=1",
+]
+
+
+@pytest.fixture(scope="module")
+def tiny_checkpoint(tmp_path_factory):
+    """A checkpoint of the tiny config (trained for two batches)."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+    from hydra.core.hydra_config import HydraConfig
+    from omegaconf import open_dict
+
+    from tests.conftest import CONF_DIR, TINY
+
+    out = tmp_path_factory.mktemp("ckpt")
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose("train", overrides=[*TINY, f"paths.cache_dir={out / 'cache'}"],
+                      return_hydra_config=True)
+    HydraConfig().set_config(cfg)
+    with open_dict(cfg):
+        cfg.paths.output_dir = str(out)
+    train(cfg)
+    GlobalHydra.instance().clear()
+    return out / "checkpoints" / "last.ckpt"
+
+
+def test_markdown_table_layout_matches_the_paper():
+    results = [
+        MethodResult("ours", "a", "none", 2.0, 0.9, 0.95, 1.0, 100),
+        MethodResult("ours", "a_noise_white_1.00e-01", "high", 4.0, 0.5, 0.7, 1.0, 100),
+        MethodResult("pca_small", "a", "none", 3.0, 0.8, 0.9, 0.5, 10),
+        MethodResult("pca_small", "a_noise_white_1.00e-01", "high", 9.0, 0.1, 0.2, 0.5, 10),
+    ]
+    text = markdown_tables(results)
+    rmse = text.split("### PGP5")[0]
+    lines = [ln for ln in rmse.splitlines() if ln.startswith("| ")]
+    assert lines[0] == "| | ours | pca_small |"
+    assert lines[1].startswith("| None | 2.00 | 3.00")
+    assert lines[2].startswith("| High | 4.00 | 9.00")
+    assert lines[3].startswith("| **Average** | 3.00 | 6.00")   # mean of the categories
+    assert "| pca_small | 50.0000 | 20 |" in text                  # ms per point
+
+
+def test_evaluate_network_and_baselines_on_generated_clouds(compose_cfg, tiny_checkpoint, tmp_path):
+    cfg = compose_cfg(f"ckpt={tiny_checkpoint}", *TINY_EVAL, "data.val_categories=[none,med]",
+                      config_name="evaluate")
+    cfg.output_dir = str(tmp_path / "eval")
+    results = evaluate(cfg)
+    methods = {r.method for r in results}
+    assert methods == {"ours", "pca_small", "jet_small"}
+    assert len(results) == 3 * 4                     # 3 methods x (2 shapes x 2 categories)
+    for r in results:
+        assert 0.0 <= r.rmse <= 90.0 and 0.0 <= r.pgp5 <= r.pgp10 <= 1.0
+    out = tmp_path / "eval"
+    md = (out / "results.md").read_text()
+    assert "| **Average** |" in md and "Time per point" in md
+    rows = list(csv.DictReader((out / "results.csv").open()))
+    assert {row["category"] for row in rows} == {"none", "med", "average"}
+    assert (out / "per_shape.csv").is_file()
+    assert (out / "renders" / "error_histogram.png").stat().st_size > 1000
+    # the clean sphere: small-scale PCA is accurate there, so scoring is wired correctly
+    (pca_sphere,) = [r for r in results if r.method == "pca_small" and r.shape == "sphere"]
+    assert pca_sphere.rmse < 5.0
+
+
+def test_evaluate_baselines_only_needs_no_checkpoint(compose_cfg, tmp_path):
+    cfg = compose_cfg("network=false", *TINY_EVAL, "data.val_categories=[high]", "renders=false",
+                      config_name="evaluate")
+    cfg.output_dir = str(tmp_path / "eval")
+    results = evaluate(cfg)
+    assert {r.method for r in results} == {"pca_small", "jet_small"}
+
+
+@pytest.mark.skipif(shared_data_dir() is None, reason="../shared/data is absent")
+def test_evaluate_on_the_genuine_pcpnet_shape_with_its_pidx(compose_cfg, tmp_path):
+    cfg = compose_cfg("data=pcpnet", "network=false", "data.list_file=trainingset_no_noise.txt",
+                      "data.skip_missing=true", "baselines.methods=[pca]",
+                      "baselines.scales=[small]", "renders=false", config_name="evaluate")
+    cfg.output_dir = str(tmp_path / "eval")
+    results = evaluate(cfg)
+    (armadillo,) = results
+    assert armadillo.shape == "armadillo100k" and armadillo.category == "none"
+    assert armadillo.timed_points == 5000             # the .pidx subset
+    # PCA at 18 neighbours on the clean benchmark shape: a few degrees, far from random (~60)
+    assert 2.0 < armadillo.rmse < 20.0
+
+
+def test_evaluate_cli_writes_tables(tmp_path):
+    cmd = [sys.executable, "-m", "normalstitch.evaluate", "network=false", *TINY_EVAL,
+           "data.val_categories=[none]", "renders=false", f"hydra.run.dir={tmp_path / 'run'}",
+           f"paths.cache_dir={tmp_path / 'cache'}"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "RMSE" in proc.stdout
+    assert (tmp_path / "run" / "results.md").is_file()
+    values = np.loadtxt(tmp_path / "run" / "results.csv", delimiter=",", skiprows=1,
+                        usecols=2)
+    assert np.all((values >= 0) & (values <= 90))
