@@ -43,7 +43,6 @@ def _model(ckpt: str | None):
 
 def run_one(n: int, args: argparse.Namespace) -> dict:
     """Times every stage for one cloud of ``n`` points (run in a fresh process)."""
-    import numpy as np
     import torch
 
     from normalstitch.baselines import PCANormals
