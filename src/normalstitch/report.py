@@ -35,18 +35,10 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
+from normalstitch.data.shapes import CATEGORIES, CATEGORY_LABELS
 from normalstitch.utils.atomic import atomic_write
 from normalstitch.utils.config import register_resolvers
 
-CATEGORIES: tuple[str, ...] = ("none", "low", "med", "high", "gradient", "stripes")
-CATEGORY_LABELS: dict[str, str] = {
-    "none": "None",
-    "low": "Low",
-    "med": "Med",
-    "high": "High",
-    "gradient": "Gradient",
-    "stripes": "Stripes",
-}
 VARIANT_LABELS: dict[str, str] = {
     "basic": "Basic",
     "multi_branch": "Multi-Branch",
