@@ -153,7 +153,8 @@ def test_data_configs_compose_and_instantiate(name):
     if name == "pcpnet":
         assert d.test_source._target_.endswith("PCPNetSource") and "list_file" in d.val_source
     dm = instantiate(d, train_source=None, val_source=None, test_source=None)
-    assert isinstance(dm, PatchDataModule) and dm.patch_size == 16 and dm.overlap == 12
+    assert isinstance(dm, PatchDataModule) and dm.patch_size == 16 and dm.overlap == d.overlap
+    assert dm.val_num_patches is None and dm.val_patch_sets_by_count == {}
 
 
 def test_synthetic_config_end_to_end():
@@ -168,4 +169,4 @@ def test_synthetic_config_end_to_end():
     dm.setup("fit")
     b = next(iter(dm.train_dataloader()))
     assert b["points"].shape == (8, 16, 3)
-    assert len(dm.val_shapes) == 1 and dm.val_patch_sets[0].overlap >= 12
+    assert len(dm.val_shapes) == 1 and dm.val_patch_sets[0].overlap >= cfg.data.overlap

@@ -8,6 +8,8 @@ eval_points: 5000          # PCPNet evaluates 5,000 points per shape
 patch_size: 256            # K
 num_patches: null          # M FPS centres per eval shape; when set, it wins over overlap
 overlap: 12                # target r = M K / N (paper: 12-24)
+val_num_patches: null      # [M1, M2, ...]: stitch val/test with each count (keys @M<count>);
+                           # null: the one set of num_patches/overlap
 batch_size: 128            # paper/code: 128 for K=256
 val_batch_size: 256
 patches_per_shape: 3840    # code: 3,840 random patches per shape per epoch for K=256

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any, Protocol
 
 import lightning as L
@@ -37,6 +38,15 @@ class PatchDataModule(L.LightningDataModule):
     :attr:`val_shapes` / :attr:`test_shapes`; their patch sets are built once in ``setup``
     (complete coverage, FPS seeded by ``seed``) and cover every patch exactly once per epoch.
 
+    With ``val_num_patches = [M1, M2, ...]`` one model is stitched with several patch counts
+    (the paper's patch size x count table without retraining): every evaluation shape gets
+    one patch set per count (:attr:`val_patch_sets_by_count`, :attr:`test_patch_sets_by_count`),
+    the single evaluation loader serves all of them, every patch of every set exactly once
+    per epoch, and its batches carry ``set_id`` (B,) int64, the position of the count in
+    ``val_num_patches``. :attr:`val_patch_sets` / :attr:`test_patch_sets` are then the first
+    count's sets. One loader rather than one per count keeps ``validation_step`` free of a
+    ``dataloader_idx`` and the logged keys free of Lightning's ``/dataloader_idx_<i>``.
+
     Args:
         train_source: source of training shapes, or None (no training).
         val_source: source of validation shapes, or None.
@@ -46,6 +56,8 @@ class PatchDataModule(L.LightningDataModule):
         overlap: target patches per point ``r`` for evaluation (exclusive with
             ``num_patches``; if both are given, ``num_patches`` wins, so a sweep over
             ``data.num_patches`` overrides the default overlap).
+        val_num_patches: patch counts to evaluate (validation and test) with, each a full
+            patch set per shape; None evaluates the one set of ``num_patches``/``overlap``.
         batch_size: training batch size.
         val_batch_size: evaluation batch size (default: ``batch_size``).
         patches_per_shape: random training patches per shape per epoch.
@@ -64,6 +76,7 @@ class PatchDataModule(L.LightningDataModule):
         patch_size: int = 256,
         num_patches: int | None = None,
         overlap: float | None = 12.0,
+        val_num_patches: Sequence[int] | None = None,
         batch_size: int = 128,
         val_batch_size: int | None = None,
         patches_per_shape: int = 3840,
@@ -81,6 +94,7 @@ class PatchDataModule(L.LightningDataModule):
         self.patch_size = int(patch_size)
         self.num_patches = num_patches
         self.overlap = None if num_patches is not None else overlap
+        self.val_num_patches = _check_counts(val_num_patches)
         self.batch_size = int(batch_size)
         self.val_batch_size = int(val_batch_size or batch_size)
         self.patches_per_shape = int(patches_per_shape)
@@ -92,14 +106,31 @@ class PatchDataModule(L.LightningDataModule):
         self.test_shapes: list[Shape] = []
         self.val_patch_sets: list[InferencePatches] = []
         self.test_patch_sets: list[InferencePatches] = []
+        self.val_patch_sets_by_count: dict[int, list[InferencePatches]] = {}
+        self.test_patch_sets_by_count: dict[int, list[InferencePatches]] = {}
         self._train_set: TrainPatchDataset | None = None
 
-    def _eval_split(self, source: ShapeSource, what: str) -> tuple[list, list]:
+    def _eval_split(
+        self, source: ShapeSource, what: str
+    ) -> tuple[list[Shape], dict[int, list[InferencePatches]], list[InferencePatches]]:
+        """Shapes, patch sets per count (empty without ``val_num_patches``), first sets."""
         shapes = list(source.shapes())
         check_shapes(shapes, self.patch_size, what)
-        sets = build_patch_sets(shapes, self.patch_size, self.num_patches, self.overlap,
-                                self.seed)
-        return shapes, sets
+        if self.val_num_patches is None:
+            sets = build_patch_sets(shapes, self.patch_size, self.num_patches, self.overlap,
+                                    self.seed)
+            return shapes, {}, sets
+        by_count = {
+            m: build_patch_sets(shapes, self.patch_size, m, None, self.seed)
+            for m in self.val_num_patches
+        }
+        return shapes, by_count, by_count[self.val_num_patches[0]]
+
+    def _setup_val(self) -> None:
+        if not self.val_shapes and self.val_source:
+            self.val_shapes, self.val_patch_sets_by_count, self.val_patch_sets = (
+                self._eval_split(self.val_source, "validation source")
+            )
 
     @override
     def setup(self, stage: str | None = None) -> None:
@@ -110,21 +141,17 @@ class PatchDataModule(L.LightningDataModule):
                 self.train_shapes, self.patch_size, self.patches_per_shape, self.batch_size,
                 self.augment_rotation, self.seed,
             )
-        if stage in (None, "fit", "validate") and not self.val_shapes and self.val_source:
-            self.val_shapes, self.val_patch_sets = self._eval_split(
-                self.val_source, "validation source"
-            )
+        if stage in (None, "fit", "validate"):
+            self._setup_val()
         if stage in (None, "test") and not self.test_shapes:
             if self.test_source is not None:
-                self.test_shapes, self.test_patch_sets = self._eval_split(
-                    self.test_source, "test source"
+                self.test_shapes, self.test_patch_sets_by_count, self.test_patch_sets = (
+                    self._eval_split(self.test_source, "test source")
                 )
             else:
-                if not self.val_shapes and self.val_source:
-                    self.val_shapes, self.val_patch_sets = self._eval_split(
-                        self.val_source, "validation source"
-                    )
+                self._setup_val()
                 self.test_shapes, self.test_patch_sets = self.val_shapes, self.val_patch_sets
+                self.test_patch_sets_by_count = self.val_patch_sets_by_count
 
     def _loader(self, dataset: Any, sampler: Any = None) -> DataLoader:
         return DataLoader(
@@ -147,14 +174,29 @@ class PatchDataModule(L.LightningDataModule):
     def val_dataloader(self) -> DataLoader:
         if not self.val_shapes:
             raise ValueError("PatchDataModule: no validation data (data.val_source is null)")
-        return self._loader(
-            InferencePatchDataset(self.val_shapes, self.val_patch_sets, self.val_batch_size)
-        )
+        sets = self.val_patch_sets_by_count or self.val_patch_sets
+        return self._loader(InferencePatchDataset(self.val_shapes, sets, self.val_batch_size))
 
     @override
     def test_dataloader(self) -> DataLoader:
         if not self.test_shapes:
             raise ValueError("PatchDataModule: no test data (test and val sources are null)")
-        return self._loader(
-            InferencePatchDataset(self.test_shapes, self.test_patch_sets, self.val_batch_size)
+        sets = self.test_patch_sets_by_count or self.test_patch_sets
+        return self._loader(InferencePatchDataset(self.test_shapes, sets, self.val_batch_size))
+
+
+def _check_counts(counts: Sequence[int] | None) -> list[int] | None:
+    """``data.val_num_patches`` as a list of distinct positive ints (None stays None)."""
+    if counts is None:
+        return None
+    if isinstance(counts, (int, str)):
+        raise ValueError(
+            f"PatchDataModule: val_num_patches must be a list of patch counts, got {counts!r}"
         )
+    out = [int(m) for m in counts]
+    if not out or min(out) < 1 or len(set(out)) != len(out):
+        raise ValueError(
+            "PatchDataModule: val_num_patches must be a non-empty list of distinct positive "
+            f"patch counts, got {out}"
+        )
+    return out

@@ -7,7 +7,7 @@ call per patch.
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -183,55 +183,90 @@ class TrainPatchDataset(Dataset):
 
 
 class InferencePatchDataset(Dataset):
-    """Every patch of every shape's patch set exactly once, in fixed order, batched.
+    """Every patch of every shape's patch set(s) exactly once, in fixed order, batched.
+
+    With one patch set per shape (a sequence), batches are cut from the patches in shape
+    order. With several sets per shape (a mapping ``count -> one set per shape``, as built
+    for ``data.val_num_patches``), each batch also carries ``set_id`` (B,) int64, the
+    position of the set's key in the mapping, and the sets are interleaved in proportion to
+    their sizes: patch ``j`` of a set with ``T`` patches sits at ``(j + 0.5) / T`` of the
+    epoch. So every batch samples every set (``fast_dev_run`` and ``limit_val_batches`` see
+    all of them), while each set's patches keep their order and appear exactly once.
 
     Args:
         shapes: the shapes.
-        patch_sets: one :class:`InferencePatches` per shape.
+        patch_sets: one :class:`InferencePatches` per shape, or a mapping from a label (the
+            patch count) to one such list per shape.
         batch_size: patches per batch (the last batch may be smaller).
     """
 
     def __init__(
-        self, shapes: Sequence[Shape], patch_sets: Sequence[InferencePatches], batch_size: int
+        self,
+        shapes: Sequence[Shape],
+        patch_sets: Sequence[InferencePatches] | Mapping[Any, Sequence[InferencePatches]],
+        batch_size: int,
     ) -> None:
-        if len(shapes) != len(patch_sets):
-            raise ValueError(
-                f"InferencePatchDataset: {len(shapes)} shapes but {len(patch_sets)} patch sets"
-            )
+        self.multi_set = isinstance(patch_sets, Mapping)
+        sets = [list(v) for v in patch_sets.values()] if self.multi_set else [list(patch_sets)]
+        if not sets:
+            raise ValueError("InferencePatchDataset: the mapping of patch sets is empty")
+        for ps in sets:
+            if len(shapes) != len(ps):
+                raise ValueError(
+                    f"InferencePatchDataset: {len(shapes)} shapes but {len(ps)} patch sets"
+                )
         if batch_size < 1:
             raise ValueError(f"InferencePatchDataset: batch_size must be >= 1, got {batch_size}")
         self.shapes = list(shapes)
-        self.patch_sets = list(patch_sets)
+        self.sets = sets
+        self.patch_sets = sets[0]
         self.batch_size = batch_size
-        counts = np.array([ps.num_patches for ps in self.patch_sets], np.int64)
-        self._shape_of = np.repeat(np.arange(len(counts), dtype=np.int64), counts)
-        self._row_of = np.arange(counts.sum(), dtype=np.int64) - np.repeat(
-            np.cumsum(counts) - counts, counts
+        # (S, num_shapes) patches per set and shape; the flat index g runs set-major, then
+        # shape, then patch row, so sorting a batch's g groups it by (set, shape) in order.
+        counts = np.array([[ps.num_patches for ps in s] for s in sets], np.int64)
+        flat = counts.ravel()
+        group = np.repeat(np.arange(flat.size, dtype=np.int64), flat)
+        self._set_of, self._shape_of = np.divmod(group, len(self.shapes))
+        self._row_of = np.arange(flat.sum(), dtype=np.int64) - np.repeat(
+            np.cumsum(flat) - flat, flat
         )
+        per_set = counts.sum(1)
+        pos = np.arange(flat.sum(), dtype=np.int64) - np.repeat(
+            np.cumsum(per_set) - per_set, per_set
+        )
+        frac = (pos + 0.5) / per_set[self._set_of]
+        # interleave the sets by relative position; ties go to the lower set id
+        self._order = np.lexsort((self._set_of, frac)) if len(sets) > 1 else np.arange(pos.size)
 
     def __len__(self) -> int:
         """Number of batches."""
-        return -(-self._shape_of.size // self.batch_size)
+        return -(-self._order.size // self.batch_size)
 
     def __getitem__(self, b: int) -> dict[str, torch.Tensor]:
         """Batch ``b``: ``points``/``normals`` (B, K, 3) float32, ``patch_idx`` (B, K) int64,
-        ``shape_id`` (B,) int64."""
+        ``shape_id`` (B,) int64, and with several sets ``set_id`` (B,) int64."""
         if not 0 <= b < len(self):
             raise IndexError(f"batch {b} out of range [0, {len(self)})")
-        sl = slice(b * self.batch_size, (b + 1) * self.batch_size)
-        sid, rows = self._shape_of[sl], self._row_of[sl]
+        g = np.sort(self._order[b * self.batch_size : (b + 1) * self.batch_size])
+        set_id, sid, rows = self._set_of[g], self._shape_of[g], self._row_of[g]
+        group = set_id * len(self.shapes) + sid
         pts, nrm, idx = [], [], []
-        # a batch spans few shapes (consecutive runs), each gathered in one vectorised call
-        for s in np.unique(sid):
-            r = rows[sid == s]
-            ps, shape = self.patch_sets[s], self.shapes[s]
+        # a batch spans few (set, shape) groups (consecutive runs after the sort above),
+        # each gathered in one vectorised call
+        for key in np.unique(group):
+            r = rows[group == key]
+            s, i = divmod(int(key), len(self.shapes))
+            ps, shape = self.sets[s][i], self.shapes[i]
             local, _ = normalize_patches(shape.points, ps.patch_idx[r], ps.center_idx[r])
             pts.append(local)
             nrm.append(shape.normals[ps.patch_idx[r]])
             idx.append(ps.patch_idx[r])
-        return {
+        batch = {
             "points": torch.from_numpy(np.concatenate(pts)),
             "normals": torch.from_numpy(np.concatenate(nrm).astype(np.float32, copy=False)),
             "patch_idx": torch.from_numpy(np.concatenate(idx)),
             "shape_id": torch.from_numpy(sid.copy()),
         }
+        if self.multi_set:
+            batch["set_id"] = torch.from_numpy(set_id.copy())
+        return batch
