@@ -101,6 +101,38 @@ class FakeDataModule(L.LightningDataModule):
         return DataLoader(self.test_items, batch_size=self.batch_size)
 
 
+class MultiCountDataModule(FakeDataModule):
+    """The same shapes with one covering patch set per count; batches mix sets and shapes."""
+
+    COUNTS = (10, 30)
+
+    def __init__(self, batch_size: int = 8) -> None:
+        super().__init__(batch_size)
+        self.val_patch_sets_by_count, self.val_items = self._sets(self.val_shapes)
+        self.test_patch_sets_by_count, self.test_items = self._sets(self.test_shapes)
+        self.val_patch_sets = self.val_patch_sets_by_count[self.COUNTS[0]]
+        self.test_patch_sets = self.test_patch_sets_by_count[self.COUNTS[0]]
+
+    def _sets(self, shapes: list[FakeShape]) -> tuple[dict[int, list], list[dict]]:
+        by_count, items = {}, []
+        for set_id, count in enumerate(self.COUNTS):
+            by_count[count] = []
+            for sid, shape in enumerate(shapes):
+                idx, centres = covering_patches(shape.points, count, seed=sid + 7 * set_id)
+                by_count[count].append(SimpleNamespace(
+                    num_patches=len(idx), overlap=idx.size / len(shape.points)))  # fmt: skip
+                local = shape.points[idx] - shape.points[centres][:, None]
+                local /= np.linalg.norm(local, axis=-1).max(1)[:, None, None]
+                for m in range(len(idx)):
+                    items.append({"points": torch.from_numpy(local[m]),
+                                  "normals": torch.from_numpy(shape.normals[idx[m]]),
+                                  "patch_idx": torch.from_numpy(idx[m]),
+                                  "shape_id": torch.tensor(sid),
+                                  "set_id": torch.tensor(set_id)})  # fmt: skip
+        order = np.random.default_rng(1).permutation(len(items))
+        return by_count, [items[i] for i in order]
+
+
 class FakeModule(L.LightningModule):
     """Returns the ground truth (``mode="gt"``), flipped GT or random normals as predictions."""
 
@@ -158,12 +190,74 @@ def test_ground_truth_predictions_give_zero_rmse(mode):
         assert float(m[key]) < 1e-3, key
     assert float(m["val/pgp5_avg"]) == 1.0 and float(m["val/pgp10/high"]) == 1.0
     assert float(m["val/uncovered"]) == 0
+    # one patch set: timing without suffix; no overlap without the datamodule's patch sets
+    assert float(m["val/ms_per_point"]) > 0 and "val/overlap" not in m
+    assert not any("@M" in k for k in m) and cb.last_results_by_count == {}
     res = cb.last_results["cylinder"]
     assert res["category"] == "high" and res["angles"].shape == (len(res["eval_idx"]),)
     shape = trainer.datamodule.val_shapes[1]
     np.testing.assert_array_equal(np.sort(res["eval_idx"]), np.sort(shape.eval_idx))
     np.testing.assert_allclose(np.abs(res["normals"]), np.abs(shape.normals), atol=1e-6)
     assert cb.last_table["average"]["num_shapes"] == 2
+
+
+@pytest.mark.parametrize("mode", ["gt", "flipped"])
+def test_several_patch_counts_log_suffixed_keys(mode):
+    cb = StitchEvalCallback()
+    dm = MultiCountDataModule()
+    trainer = make_trainer(cb)
+    trainer.fit(FakeModule(mode), datamodule=dm)
+    m = {k: float(v) for k, v in trainer.callback_metrics.items()}
+    for count in MultiCountDataModule.COUNTS:
+        for key in ("rmse_avg", "rmse/none", "rmse/high", "rmse/shape/sphere"):
+            assert m[f"val/{key}@M{count}"] < 1e-3, (key, count)
+        for key in ("pgp5_avg", "pgp10_avg", "pgp5/none", "pgp10/high"):
+            assert m[f"val/{key}@M{count}"] == 1.0
+        assert m[f"val/uncovered@M{count}"] == 0
+        sets = dm.val_patch_sets_by_count[count]
+        assert m[f"val/overlap@M{count}"] == pytest.approx(np.mean([p.overlap for p in sets]))
+        assert m[f"val/ms_per_point@M{count}"] > 0
+    assert m["val/overlap@M30"] > m["val/overlap@M10"]
+    # the first count is also logged without the suffix (the checkpoint monitor)
+    for key in ("rmse_avg", "pgp5_avg", "overlap", "ms_per_point", "num_patches"):
+        assert m[f"val/{key}"] == m[f"val/{key}@M10"], key
+    assert set(cb.last_results_by_count) == {10, 30}
+    assert cb.last_results is cb.last_results_by_count[10]
+    for count, results in cb.last_results_by_count.items():
+        shape = dm.val_shapes[1]
+        np.testing.assert_array_equal(np.sort(results["cylinder"]["eval_idx"]),
+                                      np.sort(shape.eval_idx))  # fmt: skip
+        np.testing.assert_allclose(np.abs(results["cylinder"]["normals"]),
+                                   np.abs(shape.normals), atol=1e-6)  # fmt: skip
+        assert cb.last_table_by_count[count]["average"]["num_shapes"] == 2
+
+
+def test_several_patch_counts_fast_dev_run_and_test_loop():
+    cb = StitchEvalCallback(log_per_shape=False)
+    trainer = L.Trainer(fast_dev_run=True, logger=False, callbacks=[cb], accelerator="cpu",
+                        enable_progress_bar=False, enable_model_summary=False)  # fmt: skip
+    with pytest.warns(UserWarning, match=r"M=30\): partial coverage"):
+        trainer.fit(FakeModule("gt"), datamodule=MultiCountDataModule(batch_size=16))
+    m = trainer.callback_metrics
+    # one mixed batch holds patches of both sets
+    assert float(m["val/rmse_avg@M10"]) < 1e-3 and float(m["val/rmse_avg@M30"]) < 1e-3
+    trainer = make_trainer(cb)
+    trainer.test(FakeModule("gt"), datamodule=MultiCountDataModule())
+    m = trainer.callback_metrics
+    for count in MultiCountDataModule.COUNTS:
+        assert float(m[f"test/rmse_avg@M{count}"]) < 1e-3
+        assert f"test/ms_per_point@M{count}" in m and f"test/overlap@M{count}" in m
+    assert float(m["test/rmse_avg"]) < 1e-3
+    assert not any(k.startswith("val/") for k in m)
+
+
+def test_set_id_out_of_range_raises():
+    cb = StitchEvalCallback()
+    dm = MultiCountDataModule()
+    batch = next(iter(dm.val_dataloader()))
+    with pytest.raises(ValueError, match="set_id 2 out of range for 2 patch sets"):
+        cb.accumulate(FakeModule("gt")._eval(batch), dm.val_shapes,
+                      set_id=torch.full_like(batch["set_id"], 2), num_sets=2)  # fmt: skip
 
 
 def test_random_predictions_give_large_rmse_and_category_average():
