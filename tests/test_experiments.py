@@ -191,8 +191,6 @@ def test_sizes_follow_command_line(compose_cfg):
 @pytest.mark.parametrize("name", EXPERIMENTS)
 def test_experiment_fast_dev_run(compose_cfg, name):
     _need_pipeline()
-    if name == "patch_sweep" and not _datamodule_supports("val_num_patches"):
-        pytest.skip("PatchDataModule has no val_num_patches yet (several stitched patch counts)")
     from normalstitch.train import train
 
     extra = []
