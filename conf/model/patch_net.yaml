@@ -26,6 +26,7 @@ net:
   head_widths: [64, 32]      # experts and weight branch
   dropout: 0.3
   qst_k: null                # null = k
+  qst_points: null           # null = all K; e.g. 64: QST on a subsample (docs/model.md)
   qst_edge_widths: [64, 128]
   qst_point_width: 1024
   qst_fc_widths: [512, 256]

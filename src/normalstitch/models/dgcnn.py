@@ -1,22 +1,74 @@
 """Residual DGCNN backbone: dynamic-graph EdgeConv layers on a patch.
 
-Features are kept channel-first, ``(B, C, K)``, as the 1x1 convolutions and BatchNorm want
-them. Neighbour search runs in float32 whatever the autocast dtype: ``topk`` over bf16
-distances turns near-ties into wrong neighbours.
+The public API is channel-first, ``(B, C, K)``; internally the layers run on point rows
+``(B, K, C)`` (``forward_rows``), which is what the kNN matmul, the per-point products and
+the neighbour gathers want, so no large tensor is ever permuted. Neighbour search runs in
+float32 whatever the autocast dtype: ``topk`` over bf16 distances turns near-ties into
+wrong neighbours.
+
+EdgeConv is computed factorised (exact, same weights): with the conv weight ``[A | B]``,
+``Theta [x_j - x_i, x_i] = A x_j + (B - A) x_i = P_j + Q_i``, two per-point products. As
+BatchNorm is per channel affine and LeakyReLU is monotone increasing,
+``max_j LeakyReLU(s (P_j + Q_i - mu) + beta)`` equals
+``LeakyReLU(s (ext_j P_j + Q_i - mu) + beta)`` with ``ext = max`` where ``s > 0`` and
+``min`` where ``s < 0``: only the extreme neighbour value of ``P`` per channel is needed,
+never the ``(B, K, k, C)`` edge tensor through a conv, a BatchNorm and an activation. In
+training the BatchNorm batch statistics over all edges are rebuilt exactly from per-point
+sums (neighbour sums, in-degrees), so gradients are those of the plain layer too.
+``edge_conv_naive`` keeps the literal edge-tensor computation as the reference.
 """
 
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 __all__ = [
+    "at_least_float32",
     "EdgeConv",
     "ResidualDGCNN",
+    "batch_norm_rows",
+    "bn_scale_shift",
+    "edge_conv_naive",
     "feature_knn",
     "feature_knn_naive",
+    "feature_knn_rows",
     "gather_neighbors",
+    "gather_rows",
 ]
+
+
+def at_least_float32(t: Tensor) -> Tensor:
+    """``t`` in float32 unless it is already float32 or float64 (half types are upcast)."""
+    return t if t.dtype in (torch.float32, torch.float64) else t.float()
+
+
+def feature_knn_rows(rows: Tensor, k: int, dilation: int = 1) -> Tensor:
+    """:func:`feature_knn` on point rows ``(B, K, C)`` (the layout used inside the net).
+
+    Args:
+        rows: (B, K, C) per-point features.
+        k: neighbours per point, ``>= 1``.
+        dilation: keep every ``dilation``-th of the ``k * dilation`` nearest, ``>= 1``.
+
+    Returns:
+        (B, K, k') int64 neighbour indices, nearest first, ``k' = ceil(min(k d, K) / d)``.
+    """
+    if rows.ndim != 3:
+        raise ValueError(f"feature_knn: expected 3-d features, got shape {tuple(rows.shape)}")
+    if k < 1 or dilation < 1:
+        raise ValueError(f"feature_knn: k and dilation must be >= 1, got k={k}, {dilation=}")
+    num_points = rows.shape[1]
+    candidates = min(k * dilation, num_points)
+    with torch.autocast(device_type=rows.device.type, enabled=False):
+        xf = at_least_float32(rows.detach())
+        sq = (xf * xf).sum(dim=2)  # (B, K)
+        # -|xi - xj|^2 = 2 xi.xj - |xi|^2 - |xj|^2 via one batched matmul; |xi|^2 is
+        # constant along a row, so it does not change the ranking and is left out
+        neg_dist = torch.baddbmm(sq.unsqueeze(1), xf, xf.transpose(1, 2), beta=-1.0, alpha=2.0)
+        idx = neg_dist.topk(candidates, dim=-1, sorted=True).indices  # (B, K, candidates)
+    return idx[..., ::dilation] if dilation > 1 else idx
 
 
 def feature_knn(x: Tensor, k: int, dilation: int = 1) -> Tensor:
@@ -37,17 +89,7 @@ def feature_knn(x: Tensor, k: int, dilation: int = 1) -> Tensor:
     """
     if x.ndim != 3:
         raise ValueError(f"feature_knn: expected (B, C, K) features, got shape {tuple(x.shape)}")
-    if k < 1 or dilation < 1:
-        raise ValueError(f"feature_knn: k and dilation must be >= 1, got k={k}, {dilation=}")
-    num_points = x.shape[-1]
-    candidates = min(k * dilation, num_points)
-    with torch.autocast(device_type=x.device.type, enabled=False):
-        xf = x.float()
-        sq = (xf * xf).sum(dim=1)  # (B, K)
-        # -|xi - xj|^2 = 2 xi.xj - |xi|^2 - |xj|^2 via one batched matmul
-        neg_dist = 2.0 * torch.bmm(xf.transpose(1, 2), xf) - sq.unsqueeze(2) - sq.unsqueeze(1)
-        idx = neg_dist.topk(candidates, dim=-1, sorted=True).indices  # (B, K, candidates)
-    return idx[..., ::dilation]
+    return feature_knn_rows(x.transpose(1, 2), k, dilation)
 
 
 def feature_knn_naive(x: Tensor, k: int, dilation: int = 1) -> Tensor:
@@ -70,45 +112,242 @@ def feature_knn_naive(x: Tensor, k: int, dilation: int = 1) -> Tensor:
     return torch.stack(out)
 
 
+def _flat_index(idx: Tensor) -> Tensor:
+    """(B, K, k) per-patch indices -> (B*K*k,) indices into the B*K stacked point rows."""
+    batch, num_points = idx.shape[:2]
+    offset = torch.arange(batch, device=idx.device).view(batch, 1, 1) * num_points
+    return (idx + offset).reshape(-1)
+
+
+def gather_rows(rows: Tensor, idx: Tensor) -> Tensor:
+    """Neighbour rows ``x_j`` for every (point, neighbour) pair, channels last.
+
+    Args:
+        rows: (B, K, C) features.
+        idx: (B, K, k) int64 indices into the K points.
+
+    Returns:
+        (B, K, k, C) contiguous gathered features.
+    """
+    batch, num_points, channels = rows.shape
+    # one flat index_select over all patches instead of a loop over the batch
+    flat = rows.reshape(batch * num_points, channels).index_select(0, _flat_index(idx))
+    return flat.view(batch, num_points, idx.shape[-1], channels)
+
+
 def gather_neighbors(x: Tensor, idx: Tensor) -> Tensor:
-    """Neighbour features ``x_j`` for every (point, neighbour) pair.
+    """Neighbour features ``x_j`` for every (point, neighbour) pair, channel-first.
 
     Args:
         x: (B, C, K) features.
         idx: (B, K, k) int64 indices into the K points.
 
     Returns:
-        (B, C, K, k) gathered features.
+        (B, C, K, k) gathered features (a permuted view of :func:`gather_rows`).
     """
-    batch, channels, num_points = x.shape
-    k = idx.shape[-1]
-    # one flat index_select over all patches instead of a loop over the batch
-    offset = torch.arange(batch, device=x.device).view(batch, 1, 1) * num_points
-    flat = (idx + offset).reshape(-1)
-    rows = x.transpose(1, 2).reshape(batch * num_points, channels)
-    return rows.index_select(0, flat).view(batch, num_points, k, channels).permute(0, 3, 1, 2)
+    return gather_rows(x.transpose(1, 2), idx).permute(0, 3, 1, 2)
+
+
+def bn_scale_shift(bn: nn.modules.batchnorm._BatchNorm) -> tuple[Tensor, Tensor]:
+    """Running-statistics BatchNorm as ``y = s x + b`` per channel (eval mode).
+
+    Args:
+        bn: a BatchNorm with running statistics.
+
+    Returns:
+        ``(s, b)``: (C,) scale and shift.
+    """
+    inv = torch.rsqrt(bn.running_var + bn.eps)
+    scale = inv if bn.weight is None else bn.weight * inv
+    shift = -bn.running_mean * scale
+    return scale, shift if bn.bias is None else shift + bn.bias
+
+
+def _uses_batch_stats(bn: nn.modules.batchnorm._BatchNorm) -> bool:
+    return bn.training or bn.running_mean is None
+
+
+def batch_norm_rows(bn: nn.modules.batchnorm._BatchNorm, rows: Tensor) -> Tensor:
+    """Applies any BatchNorm module to a ``(N, C)`` row matrix, as the module itself would.
+
+    ``BatchNorm2d`` insists on 4-d input; on rows (channels last, contiguous) the same
+    normalisation avoids permuting a large edge tensor to ``(B, C, K, k)`` and back.
+
+    Args:
+        bn: BatchNorm1d/2d module (its mode, buffers and momentum are honoured).
+        rows: (N, C) features.
+
+    Returns:
+        (N, C) normalised features.
+    """
+    factor = 0.0
+    if bn.training and bn.track_running_stats and bn.num_batches_tracked is not None:
+        bn.num_batches_tracked.add_(1)
+        factor = bn.momentum if bn.momentum is not None else 1.0 / float(bn.num_batches_tracked)
+    return F.batch_norm(rows, bn.running_mean, bn.running_var, bn.weight, bn.bias,
+                        _uses_batch_stats(bn), factor, bn.eps)
+
+
+def _update_running_stats(
+    bn: nn.modules.batchnorm._BatchNorm, mean: Tensor, var: Tensor, count: int
+) -> None:
+    """The running-statistics update ``F.batch_norm`` does, from given batch statistics."""
+    if not (bn.training and bn.track_running_stats and bn.running_mean is not None):
+        return
+    with torch.no_grad():
+        bn.num_batches_tracked.add_(1)
+        momentum = bn.momentum if bn.momentum is not None else 1.0 / float(bn.num_batches_tracked)
+        unbiased = var * (count / max(count - 1, 1))
+        bn.running_mean.lerp_(mean.to(bn.running_mean.dtype), momentum)
+        bn.running_var.lerp_(unbiased.to(bn.running_var.dtype), momentum)
+
+
+def edge_conv_naive(
+    x: Tensor, idx: Tensor, conv: nn.Conv2d, bn: nn.BatchNorm2d, slope: float = 0.2
+) -> Tensor:
+    """Reference EdgeConv: the literal ``(B, 2C, K, k)`` edge tensor through conv and BN.
+
+    Args:
+        x: (B, C, K) features.
+        idx: (B, K, k) neighbour indices.
+        conv: the 1x1 ``Conv2d(2C, O)`` on ``[x_j - x_i, x_i]``.
+        bn: its ``BatchNorm2d(O)``.
+        slope: LeakyReLU negative slope.
+
+    Returns:
+        (B, O, K) features.
+    """
+    neighbors = gather_neighbors(x, idx)  # (B, C, K, k)
+    center = x.unsqueeze(-1).expand_as(neighbors)
+    edge = torch.cat([neighbors - center, center], dim=1)  # (B, 2C, K, k)
+    return F.leaky_relu(bn(conv(edge)), slope).amax(dim=-1)
+
+
+def factorised_products(rows: Tensor, weight: Tensor) -> tuple[Tensor, Tensor]:
+    """Per-point halves of an edge conv: ``P = A x``, ``Q = (B - A) x`` for ``W = [A | B]``.
+
+    Args:
+        rows: (B, K, C) features.
+        weight: (O, 2C) edge weight, ``x_j - x_i`` channels first.
+
+    Returns:
+        ``(P, Q)``: (B, K, O) each, contiguous.
+    """
+    channels = rows.shape[-1]
+    a, b = weight[:, :channels], weight[:, channels:]
+    return rows @ a.t(), rows @ (b - a).t()
+
+
+def edge_max_eval(p: Tensor, q: Tensor, idx: Tensor, scale: Tensor, shift: Tensor,
+                  slope: float) -> Tensor:
+    """``max_j LeakyReLU(s (P_j + Q_i) + b)`` without an activated edge tensor (inference).
+
+    Args:
+        p: (B, K, O) neighbour half ``P``.
+        q: (B, K, O) centre half ``Q``.
+        idx: (B, K, k) neighbour indices.
+        scale: (O,) folded BatchNorm scale ``s``.
+        shift: (O,) folded BatchNorm shift ``b``.
+        slope: LeakyReLU negative slope.
+
+    Returns:
+        (B, K, O) layer output.
+    """
+    sign = torch.where(scale >= 0, 1.0, -1.0).to(p.dtype)
+    # max of sign * P is max P where s > 0 and -min P where s < 0; |s| restores the scale
+    extreme = gather_rows(p * sign, idx).amax(dim=2)
+    return F.leaky_relu(torch.addcmul(shift + q * scale, extreme, scale.abs()), slope)
+
+
+def edge_max_train(p: Tensor, q: Tensor, idx: Tensor, bn: nn.modules.batchnorm._BatchNorm,
+                   slope: float) -> Tensor:
+    """``max_j LeakyReLU(BN(P_j + Q_i))`` with batch statistics over all edges, exactly.
+
+    The edge mean and variance are rebuilt from per-point terms: with ``deg_j`` the number
+    of edges that use point ``j`` as neighbour, ``S_i = sum_{j in N(i)} P_j`` and
+    ``T_j = sum_{i: j in N(i)} Q_i``, ``sum y = sum_j deg_j P_j + k sum_i Q_i`` and
+    ``sum y^2 = sum_j deg_j P_j^2 + k sum_i Q_i^2 + 2 sum_i Q_i S_i``. The cross term is
+    written so that autograd sees its exact gradients (``S`` for ``Q``, ``T`` for ``P``)
+    while ``S`` and ``T`` are computed without graph. The output picks per channel the
+    extreme neighbour (max where gamma >= 0, min otherwise), which is the arg max of the
+    activated edges, and gathers it with autograd (a (B, K, O) scatter in backward).
+    The running statistics are updated as ``F.batch_norm`` would.
+
+    Args:
+        p: (B, K, O) neighbour half ``P``.
+        q: (B, K, O) centre half ``Q``.
+        idx: (B, K, k) neighbour indices.
+        bn: the layer's BatchNorm (its affine parameters and running buffers).
+        slope: LeakyReLU negative slope.
+
+    Returns:
+        (B, K, O) layer output.
+    """
+    batch, num_points, channels = p.shape
+    kk = idx.shape[-1]
+    count = batch * num_points * kk
+    p, q = at_least_float32(p), at_least_float32(q)
+    # shift by detached per-channel means first: the variance is shift invariant and the
+    # sums of squares below then do not cancel catastrophically in float32
+    pc = p - p.detach().mean(dim=(0, 1))
+    qc = q - q.detach().mean(dim=(0, 1))
+    flat = _flat_index(idx)
+    deg = torch.bincount(flat, minlength=batch * num_points).view(batch, num_points, 1).to(p.dtype)
+    gamma = bn.weight if bn.weight is not None else None
+    with torch.no_grad():
+        pd, qd = pc.detach(), qc.detach()
+        nbr = gather_rows(pd, idx)  # (B, K, k, O)
+        s_sum = nbr.sum(dim=2)
+        t_sum = torch.zeros(batch * num_points, channels, device=p.device, dtype=p.dtype)
+        t_sum.index_add_(0, flat, qd.unsqueeze(2).expand(-1, -1, kk, -1).reshape(-1, channels))
+        t_sum = t_sum.view(batch, num_points, channels)
+        if gamma is not None:
+            nbr.mul_(torch.where(gamma >= 0, 1.0, -1.0).to(nbr.dtype))
+        pick = nbr.argmax(dim=2)  # (B, K, O) which neighbour slot is extreme
+        point = torch.gather(idx, 2, pick)  # (B, K, O) its point index
+    extreme = torch.gather(pc, 1, point)
+    sum_y = (deg * pc).sum(dim=(0, 1)) + kk * qc.sum(dim=(0, 1))
+    cross = (qc * s_sum).sum(dim=(0, 1)) + ((pc - pd) * t_sum).sum(dim=(0, 1))
+    sum_y2 = (deg * pc.square()).sum(dim=(0, 1)) + kk * qc.square().sum(dim=(0, 1)) + 2 * cross
+    mean_c = sum_y / count
+    var = (sum_y2 / count - mean_c.square()).clamp_min(0.0)
+    _update_running_stats(
+        bn, (mean_c + p.detach().mean(dim=(0, 1)) + q.detach().mean(dim=(0, 1))).detach(),
+        var.detach(), count,
+    )
+    scale = torch.rsqrt(var + bn.eps)
+    if gamma is not None:
+        scale = scale * gamma
+    out = (extreme + qc - mean_c) * scale
+    if bn.bias is not None:
+        out = out + bn.bias
+    return F.leaky_relu(out, slope)
 
 
 class EdgeConv(nn.Module):
     """One EdgeConv layer: ``max_j LeakyReLU(BN(Theta [x_j - x_i, x_i]))``.
 
     The linear map is a single 1x1 ``Conv2d`` on the ``2C`` edge feature with the
-    ``x_j - x_i`` channels first, so its weight splits as ``[A | B]`` and the layer can be
-    rewritten as ``A x_j + (B - A) x_i`` (per point, then gathered) without retraining.
+    ``x_j - x_i`` channels first (kept for the state-dict layout); it is evaluated
+    factorised as ``A x_j + (B - A) x_i`` (see the module docstring), in training as well
+    as in eval mode. ``naive=True`` runs :func:`edge_conv_naive` instead (the reference).
 
     Args:
         in_channels: feature width ``C`` of the input.
         out_channels: feature width of the output.
         k: neighbours per point.
         dilation: graph dilation (``k * dilation`` candidates, every ``dilation``-th kept).
+        naive: use the literal edge-tensor computation (slow; for tests and benchmarks).
     """
 
-    def __init__(self, in_channels: int, out_channels: int, k: int = 20, dilation: int = 1):
+    def __init__(self, in_channels: int, out_channels: int, k: int = 20, dilation: int = 1,
+                 naive: bool = False):
         super().__init__()
         if in_channels < 1 or out_channels < 1:
             raise ValueError(f"EdgeConv: widths must be >= 1, got {in_channels=}, {out_channels=}")
         self.k = k
         self.dilation = dilation
+        self.naive = naive
         # no bias: BatchNorm right after removes it anyway
         self.conv = nn.Conv2d(2 * in_channels, out_channels, kernel_size=1, bias=False)
         self.bn = nn.BatchNorm2d(out_channels)
@@ -124,12 +363,28 @@ class EdgeConv(nn.Module):
         Returns:
             (B, out_channels, K) features.
         """
+        return self.forward_rows(x.transpose(1, 2), idx).transpose(1, 2)
+
+    def forward_rows(self, rows: Tensor, idx: Tensor | None = None) -> Tensor:
+        """The layer on point rows.
+
+        Args:
+            rows: (B, K, C) features.
+            idx: optional (B, K, k) neighbour indices; computed from ``rows`` when None.
+
+        Returns:
+            (B, K, out_channels) features.
+        """
         if idx is None:
-            idx = feature_knn(x, self.k, self.dilation)
-        neighbors = gather_neighbors(x, idx)  # (B, C, K, k)
-        center = x.unsqueeze(-1).expand_as(neighbors)
-        edge = torch.cat([neighbors - center, center], dim=1)  # (B, 2C, K, k)
-        return self.act(self.bn(self.conv(edge))).amax(dim=-1)
+            idx = feature_knn_rows(rows, self.k, self.dilation)
+        slope = self.act.negative_slope
+        if self.naive:
+            return edge_conv_naive(rows.transpose(1, 2), idx, self.conv, self.bn, slope).transpose(1, 2)
+        p, q = factorised_products(rows, self.conv.weight.flatten(1))
+        if _uses_batch_stats(self.bn):
+            return edge_max_train(p, q, idx, self.bn, slope)
+        scale, shift = bn_scale_shift(self.bn)
+        return edge_max_eval(p, q, idx, scale.to(p.dtype), shift.to(p.dtype), slope)
 
 
 class ResidualDGCNN(nn.Module):
@@ -180,8 +435,21 @@ class ResidualDGCNN(nn.Module):
         Returns:
             (B, out_channels, K) per-point features.
         """
+        return self.forward_rows(x.transpose(1, 2)).transpose(1, 2)
+
+    def forward_rows(self, rows: Tensor, first_idx: Tensor | None = None) -> Tensor:
+        """Per-point features on point rows.
+
+        Args:
+            rows: (B, K, in_channels) input.
+            first_idx: optional (B, K, k) graph of the first layer (e.g. the QST's
+                coordinate graph, which a rotation does not change).
+
+        Returns:
+            (B, K, out_channels) per-point features.
+        """
         feats = []
         for i, layer in enumerate(self.layers):
-            x = layer(x) if i == 0 else layer(x) + x
-            feats.append(x)
-        return torch.cat(feats[-self.num_concat :], dim=1)
+            rows = layer.forward_rows(rows, first_idx) if i == 0 else layer.forward_rows(rows) + rows
+            feats.append(rows)
+        return torch.cat(feats[-self.num_concat :], dim=-1)

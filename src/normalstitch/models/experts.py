@@ -5,6 +5,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
+from normalstitch.models.dgcnn import at_least_float32
+
 __all__ = ["PlanarExperts"]
 
 
@@ -83,5 +85,5 @@ class PlanarExperts(nn.Module):
             weights = feat.new_ones(batch, num_points, 1, dtype=torch.float32)
         else:
             # softmax in float32: bf16 weights would tie between experts and blur the argmax
-            weights = self.weights(feat).float().softmax(dim=1).transpose(1, 2)
+            weights = at_least_float32(self.weights(feat)).softmax(dim=1).transpose(1, 2)
         return experts, weights

@@ -7,11 +7,11 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from normalstitch.models.attention import PointSelfAttention
-from normalstitch.models.dgcnn import ResidualDGCNN
+from normalstitch.models.dgcnn import EdgeConv, ResidualDGCNN, at_least_float32
 from normalstitch.models.experts import PlanarExperts
 from normalstitch.models.qst import QuaternionSpatialTransformer
 
-__all__ = ["VARIANTS", "PatchNet", "check_points"]
+__all__ = ["VARIANTS", "PatchNet", "check_points", "use_naive_edges"]
 
 # Table 1 of the paper: what each ablation column switches on. Explicit constructor
 # arguments override these (None means "take the variant's value").
@@ -37,6 +37,26 @@ def check_points(points: Tensor, name: str = "points") -> None:
         )
 
 
+def use_naive_edges(net: nn.Module, naive: bool = True) -> nn.Module:
+    """Switches every EdgeConv and QST edge stack of ``net`` to the literal edge tensor.
+
+    The reference computation (``dgcnn.edge_conv_naive``: the ``(B, 2C, K, k)`` edge tensor
+    through Conv2d, BatchNorm2d, LeakyReLU and a max) that the factorised default must
+    reproduce; for tests and benchmarks only. Weights are shared, nothing is copied.
+
+    Args:
+        net: a module containing EdgeConv / QST layers.
+        naive: True for the reference, False for the factorised default.
+
+    Returns:
+        ``net`` itself.
+    """
+    for module in net.modules():
+        if isinstance(module, (EdgeConv, QuaternionSpatialTransformer)):
+            module.naive = naive
+    return net
+
+
 class PatchNet(nn.Module):
     """Per-point normals of a patch, with the paper's ablation variants.
 
@@ -58,6 +78,8 @@ class PatchNet(nn.Module):
         head_widths: hidden widths of the experts and the weight branch.
         dropout: dropout inside the expert branches.
         qst_k: neighbours of the QST edge graph (None: ``k``).
+        qst_points: points of each patch the QST sees (random subsample in training,
+            strided in eval); None: all K. See docs/model.md for the cost/accuracy trade.
         qst_edge_widths: QST edge-MLP widths.
         qst_point_width: QST per-point width before the max over points.
         qst_fc_widths: QST fully connected widths.
@@ -83,6 +105,7 @@ class PatchNet(nn.Module):
         head_widths: list[int] | tuple[int, ...] = (64, 32),
         dropout: float = 0.3,
         qst_k: int | None = None,
+        qst_points: int | None = None,
         qst_edge_widths: list[int] | tuple[int, ...] = (64, 128),
         qst_point_width: int = 1024,
         qst_fc_widths: list[int] | tuple[int, ...] = (512, 256),
@@ -107,6 +130,7 @@ class PatchNet(nn.Module):
                 edge_widths=list(qst_edge_widths),
                 point_width=qst_point_width,
                 fc_widths=list(qst_fc_widths),
+                num_points=qst_points,
             )
             if use_qst
             else None
@@ -147,15 +171,16 @@ class PatchNet(nn.Module):
         if self.qst is not None:
             canonical, rotation = self.qst(points)
         else:
-            canonical = points.float()
-            rotation = torch.eye(3, device=points.device).expand(batch, 3, 3)
-        feat = self.backbone(canonical.transpose(1, 2))  # (B, C, K)
+            canonical = at_least_float32(points)
+            rotation = torch.eye(3, device=points.device, dtype=canonical.dtype).expand(batch, 3, 3)
+        # point rows (B, K, C) all the way through backbone and attention: no big permutes
+        feat = self.backbone.forward_rows(canonical)
         if self.attention is not None:
-            feat = self.attention(feat.transpose(1, 2)).transpose(1, 2)
-        experts, weights = self.experts(feat)
+            feat = self.attention(feat)
+        experts, weights = self.experts(feat.transpose(1, 2))
         with torch.autocast(device_type=points.device.type, enabled=False):
             # back to the input frame: n_input = n_canonical @ R^T (R orthonormal)
-            experts = torch.matmul(experts.float(), rotation.transpose(1, 2).unsqueeze(1))
+            experts = torch.matmul(at_least_float32(experts).to(rotation.dtype), rotation.transpose(1, 2).unsqueeze(1))
             weight, best = weights.max(dim=-1)  # (B, K)
             # pick the highest-weight expert per point without a loop over points
             chosen = torch.take_along_dim(

@@ -1,0 +1,141 @@
+"""The factorised / max-min EdgeConv paths agree with the literal edge-tensor reference.
+
+Every comparison runs on random weights with non-trivial BatchNorm statistics (random
+running means and variances, gammas of both signs), so the sign selection of the max/min
+trick and the folded BatchNorm are both exercised. Whole networks are compared in float64:
+the graphs are rebuilt from each layer's features, and float32 rounding differences of
+1e-6 can flip a near-tie in the kNN ranking, which is a different (equally valid) graph,
+not an error of the fast path. Single layers are also checked in float32 on a fixed graph.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import pytest
+import torch
+
+from normalstitch.models import EdgeConv, PatchNet, QuaternionSpatialTransformer
+from normalstitch.models.dgcnn import edge_conv_naive, feature_knn
+from normalstitch.models.patch_net import use_naive_edges
+
+SMALL = dict(
+    k=6,
+    edge_channels=8,
+    head_widths=[8, 4],
+    qst_edge_widths=[8, 16],
+    qst_point_width=32,
+    qst_fc_widths=[16, 8],
+    num_heads=2,
+    dropout=0.0,
+)
+
+
+def _gen(seed: int = 0) -> torch.Generator:
+    return torch.Generator().manual_seed(seed)
+
+
+def _randomise_batchnorm(net: torch.nn.Module, seed: int = 1) -> None:
+    gen = _gen(seed)
+    with torch.no_grad():
+        for m in net.modules():
+            if isinstance(m, torch.nn.modules.batchnorm._BatchNorm):
+                m.weight.uniform_(-1.5, 1.5, generator=gen)  # negative gammas included
+                m.bias.normal_(generator=gen)
+                m.running_mean.normal_(std=0.3, generator=gen)
+                m.running_var.uniform_(0.5, 2.0, generator=gen)
+        for m in net.modules():
+            if isinstance(m, QuaternionSpatialTransformer):
+                m.head.weight.normal_(std=0.3, generator=gen)  # a non-identity rotation
+
+
+def _pair(variant: str, **kwargs) -> tuple[PatchNet, PatchNet]:
+    net = PatchNet(variant, **{**SMALL, **kwargs})
+    _randomise_batchnorm(net)
+    net = net.double()
+    return net, use_naive_edges(copy.deepcopy(net))
+
+
+@pytest.mark.parametrize("train", [False, True])
+@pytest.mark.parametrize("in_channels", [3, 16])
+def test_edgeconv_fast_matches_naive_on_a_fixed_graph(in_channels: int, train: bool) -> None:
+    conv = EdgeConv(in_channels, 12, k=5)
+    _randomise_batchnorm(conv)
+    ref = copy.deepcopy(conv)
+    conv.train(train)
+    ref.train(train)
+    x = torch.randn(3, in_channels, 30, generator=_gen()) * 2 + 0.5
+    idx = feature_knn(x, 5, dilation=2)
+    xa, xb = x.clone().requires_grad_(), x.clone().requires_grad_()
+    fast = conv(xa, idx)
+    slow = edge_conv_naive(xb, idx, ref.conv, ref.bn, 0.2)
+    torch.testing.assert_close(fast, slow, rtol=1e-5, atol=1e-5)
+    grad = torch.randn(fast.shape, generator=_gen(2))
+    (fast * grad).sum().backward()
+    (slow * grad).sum().backward()
+    torch.testing.assert_close(xa.grad, xb.grad, rtol=1e-4, atol=1e-4)
+    torch.testing.assert_close(conv.conv.weight.grad, ref.conv.weight.grad, rtol=1e-4, atol=1e-4)
+    torch.testing.assert_close(conv.bn.weight.grad, ref.bn.weight.grad, rtol=1e-4, atol=1e-4)
+    # the batch statistics update the running buffers exactly as BatchNorm2d does
+    torch.testing.assert_close(conv.bn.running_mean, ref.bn.running_mean)
+    torch.testing.assert_close(conv.bn.running_var, ref.bn.running_var)
+    assert int(conv.bn.num_batches_tracked) == int(ref.bn.num_batches_tracked)
+
+
+@pytest.mark.parametrize("variant", ["basic", "multi_branch", "full"])
+@pytest.mark.parametrize("num_points", [1, 7, 40])
+def test_eval_fast_path_matches_the_plain_forward(variant: str, num_points: int) -> None:
+    net, ref = _pair(variant)
+    net.eval()
+    ref.eval()
+    pts = torch.randn(3, num_points, 3, generator=_gen(), dtype=torch.float64)
+    with torch.inference_mode():
+        fast, slow = net(pts), ref(pts)
+        canonical = pts @ slow["rotation"]
+        feat = net.backbone.forward_rows(canonical)  # (B, K, C) fast, on rows
+        feat_ref = ref.backbone(canonical.transpose(1, 2))  # (B, C, K) reference
+    for key in slow:
+        assert (fast[key] - slow[key]).abs().max() <= 1e-4, key
+    assert (feat - feat_ref.transpose(1, 2)).abs().max() <= 1e-4
+
+
+@pytest.mark.parametrize("variant", ["basic", "full"])
+def test_training_forward_and_gradients_match_the_plain_forward(variant: str) -> None:
+    net, ref = _pair(variant)
+    pts = torch.randn(4, 24, 3, generator=_gen(), dtype=torch.float64)
+    fast, slow = net.train()(pts), ref.train()(pts)
+    for key in slow:
+        torch.testing.assert_close(fast[key], slow[key], rtol=1e-6, atol=1e-6)
+    fast["experts"].square().mean().backward()
+    slow["experts"].square().mean().backward()
+    for (name, a), b in zip(net.named_parameters(), ref.parameters()):
+        torch.testing.assert_close(a.grad, b.grad, rtol=1e-5, atol=1e-8, msg=name)
+    for (name, a), b in zip(net.named_buffers(), ref.buffers()):
+        torch.testing.assert_close(a, b, msg=name)
+
+
+def test_float32_eval_fast_path_is_close_on_small_patches() -> None:
+    # float32, default widths of the QST's first layer: agrees to float32 rounding
+    net, ref = _pair("full")
+    net, ref = net.float().eval(), ref.float().eval()
+    pts = torch.randn(2, 16, 3, generator=_gen())
+    with torch.inference_mode():
+        fast, slow = net(pts), ref(pts)
+    assert (fast["normal"] - slow["normal"]).abs().max() <= 1e-4
+
+
+@pytest.mark.parametrize("train", [False, True])
+def test_qst_subsample(train: bool) -> None:
+    qst = QuaternionSpatialTransformer(k=4, edge_widths=[8, 16], point_width=32, fc_widths=[16],
+                                       num_points=10).train(train)
+    pts = torch.randn(3, 50, 3, generator=_gen())
+    canonical, rot = qst(pts)
+    assert canonical.shape == (3, 50, 3) and rot.shape == (3, 3, 3)
+    seen = qst._subsample(pts)
+    assert seen.shape == (3, 10, 3)
+    if not train:  # deterministic in eval
+        assert torch.equal(seen, qst._subsample(pts))
+    # fewer points than the subsample size: all of them
+    assert qst._subsample(pts[:, :6]).shape == (3, 6, 3)
+    with pytest.raises(ValueError, match="num_points"):
+        QuaternionSpatialTransformer(num_points=0)
