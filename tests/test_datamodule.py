@@ -99,6 +99,53 @@ def test_val_every_patch_exactly_once_and_test_falls_back_to_val():
         ps.num_patches for ps in dm.val_patch_sets)
 
 
+def test_several_patch_counts_serve_every_patch_once_per_set():
+    dm = _dm(num_patches=24, val_num_patches=[24, 60], val_batch_size=16)
+    dm.setup("fit")
+    assert list(dm.val_patch_sets_by_count) == [24, 60]
+    assert dm.val_patch_sets is dm.val_patch_sets_by_count[24]
+    seen = {c: [[] for _ in dm.val_shapes] for c in (0, 1)}
+    batches = list(dm.val_dataloader())
+    for b in batches:
+        assert set(b) == {"points", "normals", "patch_idx", "shape_id", "set_id"}
+        assert b["set_id"].dtype == torch.int64 and b["set_id"].shape == b["shape_id"].shape
+        assert len(b["set_id"]) <= 16
+        for c, sid, idx in zip(b["set_id"].tolist(), b["shape_id"].tolist(), b["patch_idx"]):
+            seen[c][sid].append(idx.numpy())
+    # every batch samples both sets, so fast_dev_run / limit_val_batches see both counts
+    assert all(set(b["set_id"].tolist()) == {0, 1} for b in batches[:-1])
+    for c, count in enumerate((24, 60)):
+        for s, ps, got in zip(dm.val_shapes, dm.val_patch_sets_by_count[count], seen[c]):
+            assert ps.num_patches >= count  # the count's FPS centres, plus coverage patches
+            np.testing.assert_array_equal(np.stack(got), ps.patch_idx)  # once, in order
+            assert np.unique(ps.patch_idx).size == len(s.points)
+    # batch normals are those of the indexed points of the right set
+    b = batches[1]
+    i = int(torch.nonzero(b["set_id"] == 1)[0])
+    sh = dm.val_shapes[int(b["shape_id"][i])]
+    np.testing.assert_array_equal(b["normals"][i].numpy(), sh.normals[b["patch_idx"][i]])
+    dm.setup("test")
+    assert dm.test_patch_sets_by_count is dm.val_patch_sets_by_count
+    assert sum(len(b["set_id"]) for b in dm.test_dataloader()) == sum(
+        ps.num_patches for sets in dm.val_patch_sets_by_count.values() for ps in sets)
+
+
+def test_separate_test_source_gets_every_count():
+    dm = _dm(val_num_patches=[20, 40], test_source=_Source([_sphere_shape(300, 5, "t0")]))
+    dm.setup("test")
+    assert list(dm.test_patch_sets_by_count) == [20, 40] and not dm.val_shapes
+    assert dm.test_patch_sets is dm.test_patch_sets_by_count[20]
+    ids = torch.cat([b["set_id"] for b in dm.test_dataloader()])
+    counts = [dm.test_patch_sets_by_count[m][0].num_patches for m in (20, 40)]
+    assert torch.bincount(ids).tolist() == counts
+
+
+@pytest.mark.parametrize("bad", [[], [8, 8], [0], 12])
+def test_bad_val_num_patches_raise(bad):
+    with pytest.raises(ValueError, match="val_num_patches"):
+        _dm(val_num_patches=bad)
+
+
 def test_too_small_shape_is_named():
     dm = _dm(val_source=_Source([_sphere_shape(20, 0, "tiny_one")]))
     with pytest.raises(ValueError, match=r"tiny_one.*N=20.*K=32"):
