@@ -58,7 +58,11 @@ def _resume_path(cfg: DictConfig, trainer: L.Trainer) -> str | None:
 
 def print_summary(metrics: dict[str, float], monitor: str) -> None:
     """Prints the stitched validation metrics, one category a line."""
-    rows = sorted(k for k in metrics if k.startswith(("val/rmse", "test/rmse")))
+    # per-category and average rows; per-shape and per-patch-count (@M) rows stay in the logs
+    rows = sorted(
+        k for k in metrics
+        if k.startswith(("val/rmse", "test/rmse")) and "/shape/" not in k and "@M" not in k
+    )
     if not rows:
         return
     print("\nStitched validation (unoriented angle RMSE, degrees):")
