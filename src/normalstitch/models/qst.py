@@ -145,12 +145,14 @@ class QuaternionSpatialTransformer(nn.Module):
                 edge = batch_norm_rows(bn, edge)
             else:
                 scale, shift = (t.to(edge.dtype) for t in bn_scale_shift(bn))
-                if i > 0:  # BatchNorm folded into the weight: one addmm per layer
+                if i > 0:  # BatchNorm folded into the weight
                     weight = conv.weight.flatten(1).to(edge.dtype) * scale[:, None]
+                    if last:
+                        # the shift is constant over neighbours and LeakyReLU is monotone:
+                        # max first, then shift and activate only the (B, K, C) result
+                        top = (edge @ weight.t()).view(batch, num_points, kk, -1).amax(dim=2)
+                        return F.leaky_relu(top + shift, slope)
                     edge = torch.addmm(shift, edge, weight.t())
-                if last:
-                    # LeakyReLU is monotone: max first, activate only the (B, K, C) result
-                    return F.leaky_relu(edge.view(batch, num_points, kk, -1).amax(dim=2), slope)
             edge = F.leaky_relu(edge, slope)
         return edge.view(batch, num_points, kk, -1).amax(dim=2)
 
