@@ -69,6 +69,11 @@ def load_model(checkpoint: str | Path | None = None, device: str | torch.device 
     from normalstitch.models.module import NormalStitchModule
 
     path = Path(checkpoint) if checkpoint is not None else default_checkpoint()
+    if path.is_dir():
+        raise CheckpointError(
+            f"Checkpoint {path} is a directory, not a checkpoint file (pass e.g. "
+            f"{path / 'checkpoints' / 'last.ckpt'})."
+        )
     if not path.is_file():
         raise CheckpointError(f"Checkpoint {path} does not exist (pass the .ckpt file of a run).")
     try:

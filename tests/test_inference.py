@@ -1,0 +1,309 @@
+"""The inference path: estimate_normals / NormalEstimator on good and bad clouds, load_model."""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from normalstitch.data.synthetic import plane, sphere
+from normalstitch.inference import (
+    CheckpointError,
+    NoDefaultModelError,
+    NormalEstimator,
+    estimate_normals,
+    load_model,
+)
+
+CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
+TINY = [
+    "scale=tiny",
+    "trainer.accelerator=cpu",
+    "callbacks.progress_bar=null",
+    "trainer.enable_model_summary=false",
+    "logger=[]",
+]
+
+
+def train_tiny(out_dir: Path, *overrides: str) -> dict[str, float]:
+    """Trains the tiny-scale model into ``out_dir`` (a few seconds); returns its metrics.
+
+    Writes ``out_dir/checkpoints/last.ckpt``. Module-level (not a fixture) so that the
+    session fixture and the determinism test share it.
+    """
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+    from hydra.core.hydra_config import HydraConfig
+    from omegaconf import open_dict
+
+    from normalstitch.train import train
+
+    GlobalHydra.instance().clear()
+    try:
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+            cfg = compose(
+                "train",
+                overrides=[*TINY, f"paths.cache_dir={out_dir / 'cache'}", *overrides],
+                return_hydra_config=True,
+            )
+        HydraConfig().set_config(cfg)
+        with open_dict(cfg):
+            cfg.paths.output_dir = str(out_dir)
+            cfg.paths.log_dir = str(out_dir / "logs")
+        return train(cfg)
+    finally:
+        GlobalHydra.instance().clear()
+
+
+@pytest.fixture(scope="session")
+def tiny_ckpt(tmp_path_factory) -> Path:
+    """A tiny trained checkpoint (K=16), built once per test session."""
+    out = tmp_path_factory.mktemp("tiny_model")
+    train_tiny(out)
+    path = out / "checkpoints" / "last.ckpt"
+    assert path.is_file()
+    return path
+
+
+@pytest.fixture(scope="session")
+def tiny_model(tiny_ckpt):
+    return load_model(tiny_ckpt)
+
+
+@pytest.fixture(scope="module")
+def ball() -> np.ndarray:
+    points, _ = sphere(400, np.random.default_rng(0))
+    return points.astype(np.float64)
+
+
+def _angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Unoriented angle between rows of two (N, 3) unit arrays, degrees."""
+    cos = np.abs(np.einsum("nd,nd->n", a.astype(np.float64), b.astype(np.float64)))
+    return np.degrees(np.arccos(np.clip(cos, 0.0, 1.0)))
+
+
+def _assert_unit(normals: np.ndarray, n: int) -> None:
+    assert normals.shape == (n, 3)
+    assert normals.dtype == np.float32
+    assert np.isfinite(normals).all()
+    np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0, atol=1e-5)
+
+
+def test_estimate_normals_unit_float32_aligned(tiny_ckpt, ball):
+    normals = estimate_normals(ball, checkpoint=tiny_ckpt, device="cpu")
+    _assert_unit(normals, ball.shape[0])
+
+
+def test_estimator_report(tiny_model, ball):
+    normals, report = NormalEstimator(tiny_model, device="cpu").predict(ball)
+    _assert_unit(normals, ball.shape[0])
+    assert report.num_points == ball.shape[0] and report.num_dropped == 0
+    assert report.patch_size == 16  # the checkpoint's training patch size
+    assert report.overlap >= 3.0  # at least the requested r, coverage adds patches
+    assert set(report.seconds) == {"patches", "network", "stitching"}
+
+
+def test_nan_and_inf_rows_dropped_with_warning_and_stay_aligned(tiny_model, ball):
+    pts = ball.copy()
+    bad = np.array([0, 5, 17, 399])
+    pts[bad[:2]] = np.nan
+    pts[bad[2], 1] = np.inf
+    pts[bad[3], 0] = -np.inf
+    est = NormalEstimator(tiny_model, device="cpu")
+    with pytest.warns(UserWarning, match="4 of 400 points have NaN/inf"):
+        normals, report = est.predict(pts)
+    assert report.num_dropped == 4 and report.num_points == 400
+    nan_rows = np.isnan(normals).any(axis=1)
+    np.testing.assert_array_equal(np.flatnonzero(nan_rows), bad)
+    assert np.isnan(normals[bad]).all()
+    _assert_unit(normals[~nan_rows], 396)
+    # the finite rows get exactly the normals of the cloud without the bad rows
+    clean, _ = est.predict(np.delete(ball, bad, axis=0))
+    np.testing.assert_array_equal(normals[~nan_rows], clean)
+
+
+@pytest.mark.parametrize("n", [0, 1, 15])
+def test_fewer_points_than_patch_size(tiny_model, n):
+    pts = np.random.default_rng(0).normal(size=(n, 3))
+    with pytest.raises(ValueError, match=f"{n} finite points, fewer than the patch size 16"):
+        NormalEstimator(tiny_model, device="cpu").predict(pts)
+
+
+def test_too_few_finite_points_after_dropping_nan(tiny_model, ball):
+    pts = ball[:20].copy()
+    pts[:10] = np.nan
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with pytest.raises(ValueError, match="10 finite points"):
+            NormalEstimator(tiny_model, device="cpu").predict(pts)
+
+
+def test_identical_points_rejected(tiny_model):
+    with pytest.raises(ValueError, match="coincide"):
+        NormalEstimator(tiny_model, device="cpu").predict(np.full((100, 3), 2.5))
+
+
+@pytest.mark.parametrize("noise", [0.0, 1e-9])
+def test_collinear_points_rejected(tiny_model, noise):
+    t = np.linspace(-3, 7, 300)[:, None]
+    pts = t * np.array([1.0, -2.0, 0.5]) + np.array([4.0, 5.0, 6.0])
+    pts += np.random.default_rng(0).normal(scale=noise, size=pts.shape)
+    with pytest.raises(ValueError, match="collinear"):
+        NormalEstimator(tiny_model, device="cpu").predict(pts)
+
+
+@pytest.mark.parametrize(
+    ("points", "match"),
+    [
+        (np.zeros((10, 2)), r"shape \(N, 3\)"),
+        (np.zeros(30), r"shape \(N, 3\)"),
+        (np.array([["a", "b", "c"]] * 20), "numeric"),
+    ],
+)
+def test_malformed_arrays_rejected(tiny_model, points, match):
+    with pytest.raises(ValueError, match=match):
+        NormalEstimator(tiny_model, device="cpu").predict(points)
+
+
+def test_planar_cloud_works(tiny_model):
+    pts, _ = plane(400, np.random.default_rng(1))
+    # a tilted plane with a 0.3 offset: nothing axis-aligned to lean on
+    rot, _ = np.linalg.qr(np.random.default_rng(2).normal(size=(3, 3)))
+    pts = pts.astype(np.float64) @ rot.T + 0.3
+    normals, _ = NormalEstimator(tiny_model, device="cpu").predict(pts)
+    # the tiny model is barely trained, so only validity is asserted, not the plane normal
+    _assert_unit(normals, 400)
+
+
+def test_integer_coordinates_work(tiny_model, ball):
+    normals, _ = NormalEstimator(tiny_model, device="cpu").predict((ball * 1000).astype(np.int32))
+    _assert_unit(normals, ball.shape[0])
+
+
+@pytest.mark.parametrize("copies", [2, 40])
+def test_exact_duplicates_get_normals(tiny_model, ball, copies):
+    # copies=40 puts more than K=16 coincident points at one position
+    pts = np.concatenate([ball, np.repeat(ball[:3], copies, axis=0)])
+    normals, _ = NormalEstimator(tiny_model, device="cpu").predict(pts)
+    _assert_unit(normals, pts.shape[0])
+
+
+@pytest.mark.parametrize(("scale", "offset"), [(1e3, 1e6), (1e-6, 0.0), (1e-6, 1e-3), (1e3, 0.0)])
+def test_scale_and_offset_of_input_do_not_matter(tiny_model, ball, scale, offset):
+    est = NormalEstimator(tiny_model, device="cpu", seed=3)
+    ref, _ = est.predict(ball)
+    normals, _ = est.predict(ball * scale + offset)
+    _assert_unit(normals, ball.shape[0])
+    # same FPS picks and kNN (both scale-invariant) and per-patch normalisation: only
+    # float32 rounding differs
+    assert np.percentile(_angle_deg(normals, ref), 99) < 0.5
+    assert _angle_deg(normals, ref).max() < 5.0
+
+
+def test_same_seed_same_normals(tiny_model, ball):
+    a, _ = NormalEstimator(tiny_model, device="cpu", seed=7).predict(ball)
+    b, _ = NormalEstimator(tiny_model, device="cpu", seed=7).predict(ball)
+    np.testing.assert_array_equal(a, b)
+
+
+def test_same_seed_same_training_metrics(tmp_path):
+    first = train_tiny(tmp_path / "a")
+    second = train_tiny(tmp_path / "b")
+    assert "val/rmse_avg" in first
+    assert first["val/rmse_avg"] == second["val/rmse_avg"]
+    # every metric but wall-clock timings is bit-identical
+    untimed = [k for k in first if "ms_per" not in k and "seconds" not in k]
+    assert {k: first[k] for k in untimed} == {k: second[k] for k in untimed}
+
+
+# --- checkpoints -----------------------------------------------------------------------
+
+
+def test_no_default_model_says_how_to_get_one(ball):
+    with pytest.raises(NoDefaultModelError, match="normalstitch.train") as info:
+        estimate_normals(ball)
+    assert "checkpoint=" in str(info.value) and "ckpt=" in str(info.value)
+    assert isinstance(info.value, CheckpointError) and isinstance(info.value, ValueError)
+
+
+def test_missing_checkpoint(tmp_path):
+    with pytest.raises(CheckpointError, match="does not exist"):
+        load_model(tmp_path / "nope.ckpt")
+
+
+def test_directory_is_not_a_checkpoint(tmp_path):
+    with pytest.raises(CheckpointError, match="is a directory, not a checkpoint file"):
+        load_model(tmp_path)
+
+
+def _write(path: Path, data: bytes) -> Path:
+    path.write_bytes(data)
+    return path
+
+
+@pytest.mark.parametrize("damage", ["empty", "truncated", "random", "text"])
+def test_corrupt_checkpoint(tiny_ckpt, tmp_path, damage):
+    raw = tiny_ckpt.read_bytes()
+    data = {
+        "empty": b"",
+        "truncated": raw[: len(raw) // 2],
+        "random": np.random.default_rng(0).bytes(4096),
+        "text": b"this is not a checkpoint\n",
+    }[damage]
+    with pytest.raises(CheckpointError, match="could not be read") as info:
+        load_model(_write(tmp_path / f"{damage}.ckpt", data))
+    assert str(tmp_path) in str(info.value)
+
+
+def _edited(tiny_ckpt: Path, tmp_path: Path, edit) -> Path:
+    ckpt = torch.load(tiny_ckpt, map_location="cpu", weights_only=False)
+    edit(ckpt)
+    path = tmp_path / "edited.ckpt"
+    torch.save(ckpt, path)
+    return path
+
+
+def test_state_dict_not_matching_net_config(tiny_ckpt, tmp_path):
+    def widen(ckpt):
+        ckpt["hyper_parameters"]["net"]["edge_channels"] = 32
+
+    with pytest.raises(CheckpointError, match="does not match the architecture") as info:
+        load_model(_edited(tiny_ckpt, tmp_path, widen))
+    assert "\n" not in str(info.value)  # one line, not a torch size-mismatch listing
+
+
+def test_state_dict_with_missing_weights(tiny_ckpt, tmp_path):
+    def drop_one(ckpt):
+        ckpt["state_dict"].pop(next(iter(ckpt["state_dict"])))
+
+    with pytest.raises(CheckpointError, match="does not match the architecture"):
+        load_model(_edited(tiny_ckpt, tmp_path, drop_one))
+
+
+def test_unknown_network_class(tiny_ckpt, tmp_path):
+    def retarget(ckpt):
+        ckpt["hyper_parameters"]["net"]["_target_"] = "nowhere.Net"
+
+    with pytest.raises(CheckpointError, match="could not be turned into a model"):
+        load_model(_edited(tiny_ckpt, tmp_path, retarget))
+
+
+def test_foreign_lightning_checkpoint(tmp_path):
+    path = tmp_path / "other.ckpt"
+    torch.save(
+        {"state_dict": {"layer.weight": torch.zeros(2, 2)}, "hyper_parameters": {"lr": 0.1},
+         "pytorch-lightning_version": "2.6.0", "epoch": 3},
+        path,
+    )
+    with pytest.raises(CheckpointError, match="not written by normalstitch.train"):
+        load_model(path)
+
+
+def test_plain_tensor_file_is_not_a_checkpoint(tmp_path):
+    path = tmp_path / "weights.pt"
+    torch.save({"layer.weight": torch.zeros(2)}, path)
+    with pytest.raises(CheckpointError, match="not a Lightning checkpoint"):
+        load_model(path)
