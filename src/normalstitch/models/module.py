@@ -100,13 +100,17 @@ class NormalStitchModule(L.LightningModule):
         Returns:
             ``(normals, weights)``: (B, K, 3) unit normals and (B, K) expert weights.
         """
-        was_training = self.training
+        was_training, validate = self.training, self.net.validate_input
         self.eval()
+        # the inference driver validates the whole cloud once; a per-batch finiteness check
+        # would only add a device sync per chunk
+        self.net.validate_input = False
         try:
             with torch.inference_mode():
                 out = self.net(points)
         finally:
             self.train(was_training)
+            self.net.validate_input = validate
         return out["normal"], out["weight"]
 
     def _check_batch(self, batch: Mapping[str, Tensor], keys: tuple[str, ...]) -> None:
