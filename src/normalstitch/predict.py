@@ -6,7 +6,6 @@ import logging
 from pathlib import Path
 
 import hydra
-import numpy as np
 from omegaconf import DictConfig
 from tqdm import tqdm
 
@@ -42,8 +41,9 @@ def predict_file(cfg: DictConfig) -> dict:
 
     normals, report = estimator.predict(cloud.points, progress=_progress)
     bar.close()
-    points = cloud.points.astype(np.float64) + cloud.offset
-    write_point_cloud(dst, points, normals)
+    # the offset goes to the writer, which restores absolute coordinates itself (or, for
+    # .npz, stores it beside float32 points) so that geo-referenced clouds keep their detail
+    write_point_cloud(dst, cloud.points, normals, offset=cloud.offset)
     summary = {
         "input": str(src), "output": str(dst), "points": report.num_points,
         "dropped_non_finite": report.num_dropped, "patch_size": report.patch_size,

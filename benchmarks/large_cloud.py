@@ -1,0 +1,127 @@
+"""Time and peak memory of inference on large clouds, stage by stage.
+
+    .venv/bin/python benchmarks/large_cloud.py --sizes 1000000 2000000 10000000 --fake-net
+    .venv/bin/python benchmarks/large_cloud.py --sizes 20000 100000          # real network
+
+Each size runs in a fresh subprocess so that its peak resident set size (``ru_maxrss``) is
+its own. The cloud is a noisy torus (``normalstitch.data.synthetic.torus`` plus Gaussian
+noise of 0.1% of its diagonal). ``--fake-net`` replaces the network by a stand-in returning
+constant normals, which costs nothing, so the figures show what patch-set construction,
+normalisation and stitching cost in time and memory on their own. Without it an untrained
+default model (``conf/model/patch_net.yaml``; weights do not change the cost) runs at
+``--patch-size`` (default 256) and ``--overlap`` (default 12).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _rss_mb() -> float:
+    """Peak resident set size of this process so far, in MiB (Linux reports KiB)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _model():
+    import hydra
+    from hydra import compose, initialize_config_dir
+
+    import normalstitch  # noqa: F401  (registers the config resolvers)
+
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose("train", overrides=["logger=[]"])
+    return hydra.utils.instantiate(cfg.model)
+
+
+def _fake_predict(points):
+    """Constant normals and unit weights for (B, K, 3) patches: a network that costs ~0."""
+    import torch
+
+    b, k, _ = points.shape
+    normals = torch.zeros(b, k, 3, device=points.device)
+    normals[..., 2] = 1.0
+    return normals, torch.ones(b, k, device=points.device)
+
+
+def run_one(n: int, args: argparse.Namespace) -> dict:
+    """Runs one size in this process and returns its figures."""
+    import numpy as np
+    import torch
+
+    from normalstitch.data.synthetic import torus
+    from normalstitch.inference import NormalEstimator
+
+    torch.set_num_threads(os.cpu_count() or 1)
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(0)
+    points, _ = torus(n, rng)
+    diag = float(np.linalg.norm(points.max(0) - points.min(0)))
+    points = (points + rng.normal(scale=1e-3 * diag, size=points.shape)).astype(np.float32)
+    gen_s = time.perf_counter() - t0
+    rss_cloud = _rss_mb()
+
+    model = _model()
+    if args.fake_net:
+        model.predict_patches = _fake_predict
+    estimator = NormalEstimator(
+        model, patch_size=args.patch_size, overlap=args.overlap, batch_size=args.batch_size,
+        device="cpu",
+    )
+    t1 = time.perf_counter()
+    normals, report = estimator.predict(points)
+    total_s = time.perf_counter() - t1
+    finite = np.isfinite(normals).all(axis=1)
+    return {
+        "points": n, "fake_net": bool(args.fake_net), "patch_size": report.patch_size,
+        "patches": report.num_patches, "overlap": round(report.overlap, 2),
+        "generate_s": round(gen_s, 2),
+        "stage_s": {k: round(v, 2) for k, v in report.seconds.items()},
+        "predict_s": round(total_s, 2),
+        "rss_after_cloud_mib": round(rss_cloud), "peak_rss_mib": round(_rss_mb()),
+        "all_finite": bool(finite.all()),
+    }
+
+
+def main() -> None:
+    """Parses arguments; the parent loops over sizes, each child runs one."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[1_000_000, 2_000_000])
+    parser.add_argument("--patch-size", type=int, default=256)
+    parser.add_argument("--overlap", type=float, default=12.0)
+    parser.add_argument("--batch-size", type=int, default=64)
+    parser.add_argument("--fake-net", action="store_true")
+    parser.add_argument("--child", type=int, default=None, help=argparse.SUPPRESS)
+    parser.add_argument("--json", type=Path, default=None, help="also write the figures here")
+    args = parser.parse_args()
+    if args.child is not None:
+        print(json.dumps(run_one(args.child, args)))
+        return
+    rows = []
+    for n in args.sizes:
+        cmd = [sys.executable, __file__, "--child", str(n), "--patch-size", str(args.patch_size),
+               "--overlap", str(args.overlap), "--batch-size", str(args.batch_size)]
+        if args.fake_net:
+            cmd.append("--fake-net")
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        if proc.returncode != 0:
+            print(f"N={n}: failed\n{proc.stderr[-2000:]}", file=sys.stderr)
+            continue
+        row = json.loads(proc.stdout.strip().splitlines()[-1])
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(rows, indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,178 @@
+"""``python -m normalstitch.predict``: formats, atomic output, NaN rows, a real scan."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from normalstitch.data.synthetic import sphere
+from normalstitch.io import read_point_cloud, shared_data_dir, write_point_cloud
+from tests.test_inference import tiny_ckpt  # noqa: F401  (session fixture shared with that module)
+
+ROOT = Path(__file__).resolve().parents[1]
+MUG = "scans/table_scene_mug_stereo_textured.pcd"
+
+
+def _cli(tmp_path: Path, *overrides: str) -> subprocess.CompletedProcess:
+    cmd = [
+        sys.executable, "-m", "normalstitch.predict", "progress=false", "device=cpu",
+        f"hydra.run.dir={tmp_path / 'run'}", *overrides,
+    ]
+    env = {**os.environ, "NORMALSTITCH_CACHE": str(tmp_path / "cache")}
+    return subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path, env=env,
+                          timeout=1200)
+
+
+def _predict(**overrides) -> dict:
+    """``predict_file`` in this process (a subprocess costs ~10 s of imports per test)."""
+    from omegaconf import OmegaConf
+
+    from normalstitch.predict import predict_file
+
+    cfg = OmegaConf.merge(OmegaConf.load(ROOT / "conf" / "predict.yaml"),
+                          {"device": "cpu", "progress": False},
+                          {k: str(v) for k, v in overrides.items()})
+    return predict_file(cfg)
+
+
+def _leftovers(folder: Path) -> list[str]:
+    """Temporary files of the atomic writers (``.<name>.*``) left in ``folder``."""
+    return sorted(p.name for p in folder.iterdir() if p.name.startswith("."))
+
+
+@pytest.fixture(scope="module")
+def ball() -> tuple[np.ndarray, np.ndarray]:
+    return sphere(300, np.random.default_rng(0))
+
+
+def test_cli_xyz_to_ply(tmp_path, tiny_ckpt, ball):  # noqa: F811
+    points, _ = ball
+    src, dst = tmp_path / "in.xyz", tmp_path / "out" / "cloud.ply"
+    write_point_cloud(src, points)
+    proc = _cli(tmp_path, f"input={src}", f"output={dst}", f"ckpt={tiny_ckpt}")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "300 normals ->" in proc.stdout
+    out = read_point_cloud(dst)
+    np.testing.assert_allclose(out.points, points, atol=1e-6)
+    assert out.normals is not None and np.isfinite(out.normals).all()
+    np.testing.assert_allclose(np.linalg.norm(out.normals, axis=1), 1.0, atol=1e-5)
+    assert _leftovers(dst.parent) == []
+
+
+def test_pcd_with_nan_to_six_column_xyz(tmp_path, tiny_ckpt, ball, caplog):  # noqa: F811
+    points, _ = ball
+    points = points.copy()
+    bad = [0, 10, 299]
+    points[bad] = np.nan
+    src, dst = tmp_path / "in.pcd", tmp_path / "out.xyz"
+    write_point_cloud(src, points)
+    with pytest.warns(UserWarning, match="3 of 300 points"):
+        summary = _predict(input=src, output=dst, ckpt=tiny_ckpt)
+    assert summary["dropped_non_finite"] == 3 and summary["points"] == 300
+    table = np.loadtxt(dst)
+    assert table.shape == (300, 6)
+    nan_rows = np.flatnonzero(np.isnan(table[:, 3:]).any(axis=1))
+    np.testing.assert_array_equal(nan_rows, bad)
+    assert "3 points had NaN/inf coordinates" in caplog.text
+    assert _leftovers(tmp_path) == []
+
+
+@pytest.mark.slow
+def test_cli_without_model_explains(tmp_path, ball):
+    src = tmp_path / "in.xyz"
+    write_point_cloud(src, ball[0])
+    proc = _cli(tmp_path, f"input={src}", f"output={tmp_path / 'out.ply'}")
+    assert proc.returncode != 0
+    assert "NoDefaultModelError" in proc.stderr and "ckpt=PATH" in proc.stderr
+    assert not (tmp_path / "out.ply").exists()
+
+
+def test_failed_run_leaves_existing_output_intact(tmp_path, ball):
+    from normalstitch.inference import CheckpointError
+
+    src, dst = tmp_path / "in.xyz", tmp_path / "out.ply"
+    write_point_cloud(src, ball[0])
+    dst.write_bytes(b"previous result")
+    bad_ckpt = tmp_path / "broken.ckpt"
+    bad_ckpt.write_bytes(b"\x00" * 100)
+    with pytest.raises(CheckpointError):
+        _predict(input=src, output=dst, ckpt=bad_ckpt)
+    assert dst.read_bytes() == b"previous result"
+    assert _leftovers(tmp_path) == []
+
+
+def test_write_failing_midway_keeps_old_output(tmp_path, tiny_ckpt, ball, monkeypatch):  # noqa: F811
+    src, dst = tmp_path / "in.xyz", tmp_path / "out.xyz"
+    write_point_cloud(src, ball[0])
+    dst.write_text("previous result\n")
+
+    def half_then_fail(handle, table, **kwargs):
+        handle.write("1 2 3 0 0 1\n")  # some bytes reach the temporary file ...
+        raise OSError("disk full")  # ... then the write dies
+
+    monkeypatch.setattr(np, "savetxt", half_then_fail)
+    with pytest.raises(OSError, match="disk full"):
+        _predict(input=src, output=dst, ckpt=tiny_ckpt)
+    assert dst.read_text() == "previous result\n"
+    assert _leftovers(tmp_path) == []
+
+
+def test_predict_file_keeps_large_coordinates(tmp_path, tiny_ckpt, ball):  # noqa: F811
+    points = ball[0].astype(np.float64) * 10.0 + np.array([5e5, 4e6, 100.0])
+    src, dst = tmp_path / "in.xyz", tmp_path / "out.npz"
+    np.savetxt(src, points, fmt="%.4f")
+    summary = _predict(input=src, output=dst, ckpt=tiny_ckpt)
+    assert summary["points"] == 300
+    out = read_point_cloud(dst)
+    np.testing.assert_allclose(out.points.astype(np.float64) + out.offset, points, atol=1e-3)
+    assert np.isfinite(out.normals).all()
+
+
+@pytest.fixture(scope="module")
+def mug_subsample(tmp_path_factory) -> tuple[Path, np.ndarray]:
+    """Every 60th row of the organised mug scan (5,120 rows, NaN pixels included)."""
+    shared = shared_data_dir()
+    if shared is None or not (shared / MUG).is_file():
+        pytest.skip(f"shared data {MUG} not available (set NORMALSTITCH_SHARED_DATA)")
+    cloud = read_point_cloud(shared / MUG)
+    points = cloud.points[::60]
+    path = tmp_path_factory.mktemp("mug") / "mug_sub.pcd"
+    write_point_cloud(path, points, offset=cloud.offset)
+    return path, points
+
+
+def test_real_scan_with_nan_points(tmp_path, tiny_ckpt, mug_subsample):  # noqa: F811
+    src, points = mug_subsample
+    nan_in = ~np.isfinite(points).all(axis=1)
+    assert nan_in.any() and (~nan_in).sum() > 500  # the scan really has NaN pixels
+    dst = tmp_path / "mug_normals.ply"
+    with pytest.warns(UserWarning, match="NaN/inf"):
+        summary = _predict(input=src, output=dst, ckpt=tiny_ckpt)
+    assert summary["dropped_non_finite"] == int(nan_in.sum())
+    out = read_point_cloud(dst)
+    assert out.points.shape == points.shape
+    nan_out = ~np.isfinite(out.normals).all(axis=1)
+    np.testing.assert_array_equal(nan_out, nan_in)
+    np.testing.assert_allclose(
+        np.linalg.norm(out.normals[~nan_out], axis=1), 1.0, atol=1e-5
+    )
+    np.testing.assert_allclose(out.points[~nan_in], points[~nan_in], atol=1e-5)
+
+
+@pytest.mark.slow
+def test_real_scan_full_file(tmp_path, tiny_ckpt):  # noqa: F811
+    shared = shared_data_dir()
+    if shared is None or not (shared / MUG).is_file():
+        pytest.skip(f"shared data {MUG} not available (set NORMALSTITCH_SHARED_DATA)")
+    dst = tmp_path / "mug.npy"
+    proc = _cli(tmp_path, f"input={shared / MUG}", f"output={dst}", f"ckpt={tiny_ckpt}")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    table = np.load(dst)
+    assert table.shape == (307_200, 6)
+    nan_in = ~np.isfinite(table[:, :3]).all(axis=1)
+    np.testing.assert_array_equal(~np.isfinite(table[:, 3:]).all(axis=1), nan_in)
