@@ -133,7 +133,7 @@ def _train_cmd(run_dir: Path, cache: Path) -> list[str]:
         sys.executable, "-m", "normalstitch.train", "scale=tiny", "trainer.accelerator=cpu",
         "callbacks.progress_bar=null", "logger=csv", f"hydra.run.dir={run_dir}",
         f"paths.cache_dir={cache}", "trainer.max_epochs=4", "trainer.limit_train_batches=40",
-        "data.patches_per_shape=160", "callbacks.model_checkpoint.every_n_epochs=1",
+        "data.patches_per_shape=160", "+callbacks.model_checkpoint.every_n_epochs=1",
     ]
 
 
@@ -153,7 +153,10 @@ def test_killed_training_resumes_from_last_checkpoint(tmp_path):
         os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     log1.close()
-    assert killed, "training finished before it could be interrupted; make the epochs longer"
+    assert killed, (
+        "training ended before it could be interrupted (too short, or it failed):\n"
+        + (tmp_path / "first.log").read_text()[-3000:]
+    )
     saved = torch.load(last, map_location="cpu", weights_only=False)
     step_at_kill, epoch_at_kill = saved["global_step"], saved["epoch"]
     assert 0 < step_at_kill < 4 * 40
