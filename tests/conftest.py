@@ -1,4 +1,4 @@
-"""Shared fixtures: Hydra composition with tiny sizes, and the shared data folder."""
+"""Shared fixtures: Hydra composition with tiny sizes, and a tiny trained checkpoint."""
 
 from __future__ import annotations
 
@@ -51,3 +51,43 @@ def compose_cfg(tmp_path, monkeypatch):
 
     yield _compose
     GlobalHydra.instance().clear()
+
+
+def train_tiny(out_dir: Path, *overrides: str) -> dict[str, float]:
+    """Trains the tiny-scale model into ``out_dir`` (a few seconds); returns its metrics.
+
+    Writes ``out_dir/checkpoints/last.ckpt``. Module-level (not a fixture) so that the
+    session fixture and the determinism test share it.
+    """
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+    from hydra.core.hydra_config import HydraConfig
+    from omegaconf import open_dict
+
+    from normalstitch.train import train
+
+    GlobalHydra.instance().clear()
+    try:
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+            cfg = compose(
+                "train",
+                overrides=[*TINY, f"paths.cache_dir={out_dir / 'cache'}", *overrides],
+                return_hydra_config=True,
+            )
+        HydraConfig().set_config(cfg)
+        with open_dict(cfg):
+            cfg.paths.output_dir = str(out_dir)
+            cfg.paths.log_dir = str(out_dir / "logs")
+        return train(cfg)
+    finally:
+        GlobalHydra.instance().clear()
+
+
+@pytest.fixture(scope="session")
+def tiny_ckpt(tmp_path_factory) -> Path:
+    """A tiny trained checkpoint (K=16), built once per test session."""
+    out = tmp_path_factory.mktemp("tiny_model")
+    train_tiny(out)
+    path = out / "checkpoints" / "last.ckpt"
+    assert path.is_file()
+    return path

@@ -11,35 +11,11 @@ import pytest
 
 from normalstitch.evaluate import MethodResult, evaluate, markdown_tables
 from normalstitch.io import shared_data_dir
-from normalstitch.train import train
 
 TINY_EVAL = [
     "data.points_per_shape=600", "data.eval_points=100", "data.val_shapes=[sphere,box]",
     "baselines.scales=[small]", "max_render_shapes=1",
 ]
-
-
-@pytest.fixture(scope="module")
-def tiny_checkpoint(tmp_path_factory):
-    """A checkpoint of the tiny config (trained for two batches)."""
-    from hydra import compose, initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
-    from hydra.core.hydra_config import HydraConfig
-    from omegaconf import open_dict
-
-    from tests.conftest import CONF_DIR, TINY
-
-    out = tmp_path_factory.mktemp("ckpt")
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        cfg = compose("train", overrides=[*TINY, f"paths.cache_dir={out / 'cache'}"],
-                      return_hydra_config=True)
-    HydraConfig().set_config(cfg)
-    with open_dict(cfg):
-        cfg.paths.output_dir = str(out)
-    train(cfg)
-    GlobalHydra.instance().clear()
-    return out / "checkpoints" / "last.ckpt"
 
 
 def test_markdown_table_layout_matches_the_paper():
@@ -59,8 +35,8 @@ def test_markdown_table_layout_matches_the_paper():
     assert "| pca_small | 50.0000 | 20 |" in text                  # ms per point
 
 
-def test_evaluate_network_and_baselines_on_generated_clouds(compose_cfg, tiny_checkpoint, tmp_path):
-    cfg = compose_cfg(f"ckpt={tiny_checkpoint}", *TINY_EVAL, "data.val_categories=[none,med]",
+def test_evaluate_network_and_baselines_on_generated_clouds(compose_cfg, tiny_ckpt, tmp_path):
+    cfg = compose_cfg(f"ckpt={tiny_ckpt}", *TINY_EVAL, "data.val_categories=[none,med]",
                       config_name="evaluate")
     cfg.output_dir = str(tmp_path / "eval")
     results = evaluate(cfg)
@@ -76,6 +52,8 @@ def test_evaluate_network_and_baselines_on_generated_clouds(compose_cfg, tiny_ch
     assert {row["category"] for row in rows} == {"none", "med", "average"}
     assert (out / "per_shape.csv").is_file()
     assert (out / "renders" / "error_histogram.png").stat().st_size > 1000
+    assert (out / "renders" / "sphere_ours_error.png").stat().st_size > 1000
+    assert (out / "renders" / "sphere_expert_weights.png").stat().st_size > 1000
     # the clean sphere: small-scale PCA is accurate there, so scoring is wired correctly
     (pca_sphere,) = [r for r in results if r.method == "pca_small" and r.shape == "sphere"]
     assert pca_sphere.rmse < 5.0

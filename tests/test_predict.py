@@ -12,7 +12,6 @@ import pytest
 
 from normalstitch.data.synthetic import sphere
 from normalstitch.io import read_point_cloud, shared_data_dir, write_point_cloud
-from tests.test_inference import tiny_ckpt  # noqa: F401  (session fixture shared with that module)
 
 ROOT = Path(__file__).resolve().parents[1]
 MUG = "scans/table_scene_mug_stereo_textured.pcd"

@@ -133,7 +133,7 @@ def _train_cmd(run_dir: Path, cache: Path) -> list[str]:
         sys.executable, "-m", "normalstitch.train", "scale=tiny", "trainer.accelerator=cpu",
         "callbacks.progress_bar=null", "logger=csv", f"hydra.run.dir={run_dir}",
         f"paths.cache_dir={cache}", "trainer.max_epochs=4", "trainer.limit_train_batches=40",
-        "data.patches_per_shape=160", "+callbacks.model_checkpoint.every_n_epochs=1",
+        "data.patches_per_shape=160", "callbacks.model_checkpoint.every_n_epochs=1",
     ]
 
 

@@ -13,6 +13,7 @@ model_checkpoint:
   mode: min
   save_last: true
   save_top_k: 1
+  every_n_epochs: null  # null: after every validation; 1: also checkpoint each epoch (resume)
   filename: "epoch{epoch:03d}-rmse{val/rmse_avg:.2f}"
   auto_insert_metric_name: false
 

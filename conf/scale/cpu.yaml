@@ -13,5 +13,5 @@ data:
   train_shapes: [sphere, cylinder, box, torus, icosahedron, sheet]
   val_shapes: [ellipsoid, box_union]
 trainer:
-  max_epochs: 4
+  max_epochs: 8
   log_every_n_steps: 5

@@ -196,6 +196,8 @@ def evaluate(cfg: DictConfig) -> list[MethodResult]:
     write_csvs(results, out_dir)
     if cfg.renders:
         _render(results, shapes, out_dir / "renders")
+        if estimator is not None:
+            _render_expert_weights(estimator, shapes[: cfg.max_render_shapes], out_dir / "renders")
     print(text)
     print(f"results written to {out_dir}")
     return results
@@ -217,6 +219,32 @@ def _render(results: list[MethodResult], shapes, render_dir: Path) -> None:
     if hist:
         render_error_histogram({m: np.concatenate(a) for m, a in hist.items()},
                                render_dir / "error_histogram.png")
+
+
+def _render_expert_weights(estimator, shapes, render_dir: Path) -> None:
+    """Per-point expert weights of one patch per shape, as in the paper's Fig. 3.
+
+    The patch is the first farthest-point-sampled one of the cloud, so the figure is the same
+    from run to run.
+    """
+    import torch
+
+    from normalstitch.geometry.patches import build_inference_patches, normalize_patches
+    from normalstitch.viz import render_expert_weights
+
+    net = estimator.model.net
+    for shape in shapes:
+        patches = build_inference_patches(shape.points, estimator.patch_size, num_patches=1,
+                                          seed=estimator.seed)
+        local, _ = normalize_patches(shape.points, patches.patch_idx[:1], patches.center_idx[:1])
+        with torch.inference_mode():
+            out = net.eval()(torch.as_tensor(local, device=estimator.device))
+        weights = out["expert_weights"][0].float().cpu().numpy()  # (K, E)
+        if weights.shape[1] < 2:  # the basic variant has a single regressor: nothing to show
+            return
+        render_expert_weights(shape.points[patches.patch_idx[0]], weights,
+                              render_dir / f"{shape.name}_expert_weights.png",
+                              title=f"{shape.name}: expert weights of one patch")
 
 
 @hydra.main(version_base="1.3", config_path="../../conf", config_name="evaluate")
