@@ -90,16 +90,20 @@ def load_model(checkpoint: str | Path | None = None, device: str | torch.device 
         raise CheckpointError(
             f"{path} was not written by normalstitch.train (no 'net' hyper-parameters)."
         )
+    # Build from the dict already in memory rather than load_from_checkpoint(path), which
+    # would read and unpickle the file a second time.
     try:
-        model = NormalStitchModule.load_from_checkpoint(path, map_location="cpu")
+        model = NormalStitchModule(**hparams)
+    except Exception as exc:
+        raise CheckpointError(
+            f"Checkpoint {path} could not be turned into a model ({type(exc).__name__}: {exc})."
+        ) from exc
+    try:
+        model.load_state_dict(raw["state_dict"], strict=True)
     except RuntimeError as exc:  # state-dict mismatch: another architecture
         raise CheckpointError(
             f"Checkpoint {path} does not match the architecture it describes "
             f"(net config {hparams.get('net')}): {str(exc).splitlines()[0]}"
-        ) from exc
-    except Exception as exc:
-        raise CheckpointError(
-            f"Checkpoint {path} could not be turned into a model ({type(exc).__name__}: {exc})."
         ) from exc
     return model.to(device).eval()
 
