@@ -44,6 +44,16 @@ def read_pcd(path: str | os.PathLike) -> PointCloud:
         normals = pcd.numpy(_NORMAL_FIELDS).astype(np.float32)
     if points64.shape[0] == 0:
         raise io_error(path, "the file contains no points", "Give a non-empty file.")
+    # pypcd4 reads whatever whole rows a binary file holds: a file cut at a row boundary
+    # would otherwise load silently with fewer points than its header declares.
+    declared = int(pcd.metadata.points)
+    if points64.shape[0] != declared:
+        raise io_error(
+            path,
+            f"the header declares {declared} points but the data holds {points64.shape[0]} "
+            "(truncated file?)",
+            "Re-export or re-copy the file.",
+        )
     points, offset = to_float32_points(points64)
     return PointCloud(points=points, normals=normals, path=str(path), offset=offset)
 
