@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 os.environ.setdefault("WANDB_MODE", "offline")
@@ -91,3 +92,9 @@ def tiny_ckpt(tmp_path_factory) -> Path:
     path = out / "checkpoints" / "last.ckpt"
     assert path.is_file()
     return path
+
+
+def unit_sphere_points(n: int, seed: int = 0) -> np.ndarray:
+    """(n, 3) float32 points uniform on the unit sphere (their normals are the points)."""
+    p = np.random.default_rng(seed).standard_normal((n, 3))
+    return (p / np.linalg.norm(p, axis=1, keepdims=True)).astype(np.float32)

@@ -18,17 +18,10 @@ import torch
 from normalstitch.models import EdgeConv, PatchNet, QuaternionSpatialTransformer
 from normalstitch.models.dgcnn import edge_conv_naive, feature_knn
 from normalstitch.models.patch_net import use_naive_edges
+from tests.test_models import TINY
 
-SMALL = dict(
-    k=6,
-    edge_channels=8,
-    head_widths=[8, 4],
-    qst_edge_widths=[8, 16],
-    qst_point_width=32,
-    qst_fc_widths=[16, 8],
-    num_heads=2,
-    dropout=0.0,
-)
+# the test_models widths without dropout, so fast and naive paths see the same activations
+SMALL = dict(TINY, dropout=0.0)
 
 
 def _gen(seed: int = 0) -> torch.Generator:

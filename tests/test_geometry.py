@@ -14,11 +14,7 @@ from normalstitch.geometry import (
     quaternion_to_matrix_naive,
     random_rotations,
 )
-
-
-def _sphere(n: int, seed: int = 0) -> np.ndarray:
-    p = np.random.default_rng(seed).standard_normal((n, 3))
-    return (p / np.linalg.norm(p, axis=1, keepdims=True)).astype(np.float32)
+from tests.conftest import unit_sphere_points as _sphere
 
 
 def _fps_violations(points: np.ndarray, order: np.ndarray, tol: float = 1e-5) -> int:

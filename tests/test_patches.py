@@ -11,11 +11,7 @@ from normalstitch.geometry import (
     normalize_patches_naive,
     sample_training_patches,
 )
-
-
-def _sphere(n: int, seed: int = 0) -> np.ndarray:
-    p = np.random.default_rng(seed).standard_normal((n, 3))
-    return (p / np.linalg.norm(p, axis=1, keepdims=True)).astype(np.float32)
+from tests.conftest import unit_sphere_points as _sphere
 
 
 def _plane(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:

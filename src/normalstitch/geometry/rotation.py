@@ -35,21 +35,8 @@ def random_rotations(n: int, rng: np.random.Generator) -> np.ndarray:
     # a Gaussian draw of exactly zero has probability 0, but guard so we never divide by 0
     norm = np.linalg.norm(q, axis=1, keepdims=True)
     q = np.where(norm > 1e-12, q / np.maximum(norm, 1e-12), np.array([1.0, 0.0, 0.0, 0.0]))
-    return _quat_to_matrix_np(q).astype(np.float32)
-
-
-def _quat_to_matrix_np(q: np.ndarray) -> np.ndarray:
-    """(..., 4) unit quaternions (w, x, y, z) -> (..., 3, 3) float64 matrices."""
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    m = np.stack(
-        [
-            1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-            2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-            2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
-        ],
-        axis=-1,
-    )
-    return m.reshape(*q.shape[:-1], 3, 3)
+    # one conversion formula for the whole project: the torch one (float64 here, exact)
+    return quaternion_to_matrix(torch.from_numpy(q)).numpy().astype(np.float32)
 
 
 def quaternion_to_matrix(q: Tensor, eps: float = 1e-8) -> Tensor:
