@@ -16,6 +16,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
@@ -28,6 +29,9 @@ from normalstitch.utils.config import register_resolvers
 ROOT = Path(__file__).resolve().parents[1]
 CONF_DIR = ROOT / "conf"
 EXPERIMENTS = sorted(p.stem for p in (CONF_DIR / "experiment").glob("*.yaml"))
+# default_model states the shipped model's full sizes instead of a row of sizes.yaml, so it
+# is composed and run by its own tests (at tiny sizes) rather than the grid tests
+GRID_EXPERIMENTS = [e for e in EXPERIMENTS if e != "default_model"]
 SCALES = ("cpu", "paper", "tiny")
 # Runs use the tiny scale (seconds on CPU); experiment/sizes.yaml has a `tiny` column.
 TINY = [
@@ -131,7 +135,7 @@ def test_presets_exist():
 
 
 @pytest.mark.parametrize("scale", SCALES)
-@pytest.mark.parametrize("name", EXPERIMENTS)
+@pytest.mark.parametrize("name", GRID_EXPERIMENTS)
 def test_experiment_composes(compose_cfg, name, scale):
     _need_configs()
     cfg = compose_cfg(f"+experiment={name}", f"scale={scale}")
@@ -188,7 +192,7 @@ def test_sizes_follow_command_line(compose_cfg):
     assert (cfg.data.patch_size, cfg.data.num_patches) == (256, 4608)
 
 
-@pytest.mark.parametrize("name", EXPERIMENTS)
+@pytest.mark.parametrize("name", GRID_EXPERIMENTS)
 def test_experiment_fast_dev_run(compose_cfg, name):
     _need_pipeline()
     from normalstitch.train import train
@@ -202,6 +206,54 @@ def test_experiment_fast_dev_run(compose_cfg, name):
     if name == "patch_sweep":
         # the tiny row of experiment/sizes.yaml: K=32 stitched with M=24 and M=48
         assert "val/rmse_avg@M24" in metrics and "val/rmse_avg@M48" in metrics
+
+
+# ------------------------------------------------------------------ the shipped model
+
+
+def _need_meshes() -> Path:
+    from normalstitch.io import shared_data_dir
+
+    root = shared_data_dir()
+    if root is None or not (root / "meshes" / "train").is_dir():
+        pytest.skip("shared data meshes/train not available (set NORMALSTITCH_SHARED_DATA)")
+    return root
+
+
+def test_default_model_preset_trains_on_meshes_and_shapes_never_on_val(compose_cfg):
+    import hydra
+
+    from normalstitch.data.sources import CombinedSource, MeshSource, SyntheticSource
+
+    root = _need_meshes()
+    cfg = compose_cfg("+experiment=default_model")
+    data = OmegaConf.to_container(cfg.data, resolve=True)
+    assert (data["patch_size"], data["overlap"], data["points_per_shape"]) == (256, 12, 100000)
+    assert cfg.model.net.variant == "full"
+    assert data["train_categories"] == ["none", "low", "med", "high", "gradient", "stripes"]
+    train = hydra.utils.instantiate(cfg.data.train_source)
+    assert isinstance(train, CombinedSource)
+    meshes, shapes = train.sources
+    assert isinstance(meshes, MeshSource) and isinstance(shapes, SyntheticSource)
+    assert meshes.root.resolve() == (root / "meshes" / "train").resolve()
+    val = hydra.utils.instantiate(cfg.data.val_source)
+    # validation (checkpoint selection) uses held-out analytic shapes, never meshes/val
+    assert isinstance(val, SyntheticSource)
+    assert not set(val.shape_names) & set(shapes.shape_names)
+
+
+def test_default_model_preset_fast_dev_run(compose_cfg):
+    _need_meshes()
+    from normalstitch.train import train
+
+    small = ["data.points_per_shape=400", "data.val_points_per_shape=400",
+             "data.eval_points=50", "data.patch_size=32", "data.overlap=3",
+             "data.patches_per_shape=2", "data.batch_size=8", "model.net.k=8",
+             "data.train_shapes=[sphere,plane]", "trainer.precision=32-true"]
+    cfg = compose_cfg("+experiment=default_model", *TINY, *small, "trainer.fast_dev_run=true",
+                      "logger=[]")
+    metrics = train(cfg)
+    assert np.isfinite(metrics["val/rmse_avg"])
 
 
 # ----------------------------------------------------------------------------- trainers

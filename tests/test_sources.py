@@ -8,7 +8,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from normalstitch.data import CATEGORIES, MeshSource, PCPNetSource, Shape, SyntheticSource
+from normalstitch.data import (
+    CATEGORIES,
+    CombinedSource,
+    MeshSource,
+    PCPNetSource,
+    Shape,
+    SyntheticSource,
+)
 from normalstitch.data import cache as cache_mod
 from normalstitch.data import sources as sources_mod
 from normalstitch.io import shared_data_dir
@@ -296,3 +303,29 @@ def test_pcpnet_source_layout_and_missing_shapes(tmp_path, caplog):
     assert "ghost_ddist_minmax" in caplog.text
     with pytest.raises(ValueError, match="list file 'absent.txt' not found"):
         PCPNetSource(root=tmp_path, list_file="absent.txt")
+
+
+# ------------------------------------------------------------------ combined
+
+
+def test_combined_source_concatenates_parts_in_order(tmp_path):
+    (tmp_path / "cube.off").write_text(CUBE_OFF)
+    meshes = MeshSource(root=tmp_path, num_points=500, categories=["none", "high"],
+                        eval_points=40)
+    shapes = SyntheticSource(["sphere", "plane"], num_points=300, categories=["gradient"],
+                             eval_points=30)
+    combined = CombinedSource([meshes, shapes])
+    _same(combined.shapes(), meshes.shapes() + shapes.shapes())
+    assert [s.name for s in combined.shapes()] == [
+        "cube", "cube_noise_white_1.00e-01", "sphere_ddist_minmax", "plane_ddist_minmax"]
+
+
+def test_combined_source_errors(tmp_path):
+    one = SyntheticSource(["sphere"], num_points=200, categories=["none"], eval_points=20)
+    with pytest.raises(ValueError, match=r"\['sphere'\] occur in more than one source"):
+        CombinedSource([one, SyntheticSource(["sphere"], num_points=300, categories=["none"],
+                                             eval_points=20)]).shapes()
+    with pytest.raises(ValueError, match="at least one source"):
+        CombinedSource([])
+    with pytest.raises(ValueError, match=r"entry 1 \(dict\) has no \.shapes\(\)"):
+        CombinedSource([one, {"_target_": "x"}])

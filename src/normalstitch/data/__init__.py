@@ -2,11 +2,12 @@
 LightningDataModule. Only the light, torch-free parts are re-exported here."""
 
 from normalstitch.data.shapes import CATEGORIES, CATEGORY_LABELS, Shape
-from normalstitch.data.sources import MeshSource, PCPNetSource, SyntheticSource
+from normalstitch.data.sources import CombinedSource, MeshSource, PCPNetSource, SyntheticSource
 
 __all__ = [
     "CATEGORIES",
     "CATEGORY_LABELS",
+    "CombinedSource",
     "MeshSource",
     "PCPNetSource",
     "Shape",

@@ -418,3 +418,43 @@ class PCPNetSource:
                                  normals=cloud.normals, eval_idx=eval_idx, base_name=base))
             self._shapes = out
         return self._shapes
+
+
+class CombinedSource:
+    """Several sources as one: their shapes concatenated in the given order.
+
+    What trains the shipped model: real meshes and analytic shapes together
+    (``conf/data/mixed.yaml``). Shape names must stay unique across the parts, since
+    caches, per-shape metrics and renders are keyed by name.
+
+    Args:
+        sources: two or more objects with ``.shapes()`` (Hydra instantiates the list's
+            entries before this class sees them).
+    """
+
+    def __init__(self, sources: Sequence[ShapeSource]) -> None:
+        parts = list(sources)
+        if not parts:
+            raise ValueError("CombinedSource: sources must name at least one source")
+        for i, part in enumerate(parts):
+            if not callable(getattr(part, "shapes", None)):
+                raise ValueError(
+                    f"CombinedSource: entry {i} ({type(part).__name__}) has no .shapes(); "
+                    "give instantiated sources (each with a _target_ in the config)"
+                )
+        self.sources = parts
+        self._shapes: list[Shape] | None = None
+
+    def shapes(self) -> list[Shape]:
+        """Every part's shapes, part by part; raises on a name used by two parts."""
+        if self._shapes is None:
+            out = [s for part in self.sources for s in part.shapes()]
+            names = [s.name for s in out]
+            if len(set(names)) != len(names):
+                dup = sorted({n for n in names if names.count(n) > 1})
+                raise ValueError(
+                    f"CombinedSource: the shape names {dup[:10]} occur in more than one "
+                    "source; rename or drop them (names key caches and per-shape metrics)"
+                )
+            self._shapes = out
+        return self._shapes
