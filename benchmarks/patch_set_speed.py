@@ -14,7 +14,7 @@ from collections.abc import Callable
 import numpy as np
 
 from normalstitch.geometry import build_inference_patches, build_tree, knn, normalize_patches
-from normalstitch.geometry.patches import _center_first, _complete_coverage
+from normalstitch.geometry.patches import _center_first, _coverage_patches
 from normalstitch.geometry.sampling import farthest_point_sample
 
 
@@ -53,9 +53,13 @@ def main() -> None:
     t_knn, (_, idx) = _best(lambda: knn(pts, pts[centers], k, tree=tree), a.repeats)
     idx = _center_first(idx, centers)
 
-    t_fix, (patch_idx, center_idx) = _best(
-        lambda: _complete_coverage(pts, idx, centers, tree, a.seed), a.repeats
-    )
+    def coverage_fix() -> np.ndarray:
+        covered = np.zeros(len(pts), bool)
+        covered[idx.ravel()] = True
+        extra = [i for _, i in _coverage_patches(pts, covered, k, tree, a.seed)]
+        return np.concatenate([idx, *extra])
+
+    t_fix, patch_idx = _best(coverage_fix, a.repeats)
     ps = build_inference_patches(pts, k, num_patches=m, seed=a.seed, tree=tree)
     np.testing.assert_array_equal(ps.patch_idx, patch_idx)  # the stages are the real builder
     t_norm, _ = _best(lambda: normalize_patches(pts, ps.patch_idx, ps.center_idx), a.repeats)

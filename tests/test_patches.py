@@ -5,6 +5,7 @@ import pytest
 
 from normalstitch.geometry import (
     build_inference_patches,
+    iter_inference_patches,
     iter_patch_chunks,
     knn,
     normalize_patches,
@@ -133,3 +134,28 @@ def test_iter_patch_chunks_concatenate_to_full():
     assert [c[0] for c in chunks] == list(range(0, ps.num_patches, 64))
     np.testing.assert_array_equal(np.concatenate([c[1] for c in chunks]), ps.patch_idx)
     np.testing.assert_array_equal(np.concatenate([c[2] for c in chunks]), local)
+
+
+@pytest.mark.parametrize("name", ["clusters", "outliers", "duplicates"])
+@pytest.mark.parametrize("chunk", [1, 7, 64])
+def test_streamed_patch_set_does_not_depend_on_chunk_size(name, chunk):
+    # clouds whose FPS patches leave gaps, so coverage rounds are streamed too
+    p = _awkward_clouds()[name].astype(np.float32)
+    whole = list(iter_inference_patches(p, 64, num_patches=3, seed=2, chunk_size=1 << 40))
+    parts = list(iter_inference_patches(p, 64, num_patches=3, seed=2, chunk_size=chunk))
+    assert len(whole) > 1, "the cloud should need coverage rounds"
+    assert max(c.shape[0] for c, _ in parts) <= chunk
+    for pick in (0, 1):
+        np.testing.assert_array_equal(np.concatenate([x[pick] for x in parts]),
+                                      np.concatenate([x[pick] for x in whole]))
+    idx = np.concatenate([i for _, i in parts])
+    assert np.unique(idx).size == len(p)  # complete coverage
+    np.testing.assert_array_equal(idx[:, 0], np.concatenate([c for c, _ in parts]))
+
+
+def test_streamed_patch_set_rejects_bad_sizes():
+    p = _sphere(500)
+    with pytest.raises(ValueError, match="chunk_size"):
+        next(iter_inference_patches(p, 32, num_patches=4, chunk_size=0))
+    with pytest.raises(ValueError, match="exactly one"):
+        next(iter_inference_patches(p, 32))

@@ -4,6 +4,7 @@ from normalstitch.geometry.knn import build_tree, knn, knn_naive
 from normalstitch.geometry.patches import (
     InferencePatches,
     build_inference_patches,
+    iter_inference_patches,
     iter_patch_chunks,
     normalize_patches,
     normalize_patches_naive,
@@ -27,6 +28,7 @@ __all__ = [
     "farthest_point_sample",
     "farthest_point_sample_naive",
     "fps_start_index",
+    "iter_inference_patches",
     "iter_patch_chunks",
     "knn",
     "knn_naive",

@@ -22,6 +22,7 @@ from normalstitch.geometry.sampling import farthest_point_sample
 __all__ = [
     "InferencePatches",
     "build_inference_patches",
+    "iter_inference_patches",
     "iter_patch_chunks",
     "normalize_patches",
     "normalize_patches_naive",
@@ -278,6 +279,115 @@ def _cover_round(
     return cand[keep], idx[keep]
 
 
+def _inference_patch_count(
+    n: int, k: int, num_patches: int | None, overlap: float | None, who: str
+) -> int:
+    """Checks the sizes of an inference patch set and returns ``M``, its FPS centre count."""
+    if k < 1:
+        raise ValueError(f"{who}: patch_size must be >= 1, got {k}")
+    if n < k:
+        raise ValueError(
+            f"{who}: the cloud has N={n} points, fewer than the patch size "
+            f"K={k}; lower the patch size (e.g. data.patch_size) or use a denser cloud"
+        )
+    if (num_patches is None) == (overlap is None):
+        raise ValueError(
+            f"{who}: give exactly one of num_patches or overlap, got "
+            f"num_patches={num_patches}, overlap={overlap}"
+        )
+    if overlap is not None:
+        if not overlap > 0:
+            raise ValueError(f"{who}: overlap must be > 0, got {overlap}")
+        m = math.ceil(overlap * n / k)
+    else:
+        m = int(num_patches)
+    if m < 1:
+        raise ValueError(f"{who}: num_patches must be >= 1, got {m}")
+    if m > n:
+        raise ValueError(
+            f"{who}: {m} patches requested but the cloud has only N={n} "
+            "points to centre them on; lower num_patches/overlap"
+        )
+    return m
+
+
+def iter_inference_patches(
+    points: np.ndarray,
+    patch_size: int,
+    num_patches: int | None = None,
+    overlap: float | None = None,
+    seed: int = 0,
+    tree: cKDTree | None = None,
+    chunk_size: int = 4096,
+) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    """The patch set of :func:`build_inference_patches`, streamed in chunks of centres.
+
+    Only the ``M`` FPS centres, an (N,) coverage mask and one chunk's (C, K) indices are in
+    memory at a time, so the index cost is O(N + C K) instead of O(M K) (about 1 GB of
+    int64 for 10 million points at K=256, r=12). The kNN queries run per chunk; after the
+    FPS chunks, the coverage rounds of :func:`build_inference_patches` follow, also
+    chunked. The concatenated chunks equal :func:`build_inference_patches` exactly (same
+    patches, same order), which is how that function is built.
+
+    Args:
+        points: (N, 3) cloud.
+        patch_size: ``K`` points per patch (``K <= N``).
+        num_patches: ``M`` FPS centres, ``1 <= M <= N``.
+        overlap: target mean number of patches per point, ``> 0``.
+        seed: FPS start point and coverage-round seeds.
+        tree: optional prebuilt kd-tree of ``points``.
+        chunk_size: ``C``, patches per yielded chunk (coverage rounds may yield smaller ones).
+
+    Yields:
+        ``(center_idx (C,), patch_idx (C, K))`` int64; column 0 of ``patch_idx`` is the centre.
+    """
+    points = _check_cloud("build_inference_patches points", points)
+    n, k = points.shape[0], int(patch_size)
+    m = _inference_patch_count(n, k, num_patches, overlap, "build_inference_patches")
+    if chunk_size < 1:
+        raise ValueError(f"iter_inference_patches: chunk_size must be >= 1, got {chunk_size}")
+    if tree is None:
+        tree = build_tree(points)
+    fps_centers = farthest_point_sample(points, m, seed=seed).astype(np.int64, copy=False)
+    covered = np.zeros(n, bool)
+    for start in range(0, m, chunk_size):
+        centers = fps_centers[start : start + chunk_size]
+        idx = _patches_at(points, centers, k, tree)
+        covered[idx.ravel()] = True
+        yield centers, idx
+    for c, idx in _coverage_patches(points, covered, k, tree, seed):
+        for start in range(0, c.shape[0], chunk_size):
+            yield c[start : start + chunk_size], idx[start : start + chunk_size]
+
+
+def _coverage_patches(
+    points: np.ndarray, covered: np.ndarray, k: int, tree: cKDTree, seed: int
+) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    """Rounds of patches at uncovered points until every point is in some patch.
+
+    Args:
+        points: (N, 3) cloud.
+        covered: (N,) bool mask of the points already in a patch; updated in place.
+        k: patch size.
+        tree: kd-tree of ``points``.
+        seed: base seed of the per-round FPS.
+
+    Yields:
+        ``(center_idx (C,), patch_idx (C, K))`` int64, one round at a time.
+    """
+    rounds = 0
+    while not covered.all():
+        uncovered = np.flatnonzero(~covered)
+        if rounds < _MAX_COVER_ROUNDS:
+            c, idx = _cover_round(points, uncovered, k, tree, seed + rounds + 1)
+        else:
+            # always completes: every patch contains its own centre
+            c, idx = uncovered, _patches_at(points, uncovered, k, tree)
+        covered[idx.ravel()] = True
+        rounds += 1
+        yield c.astype(np.int64, copy=False), idx.astype(np.int64, copy=False)
+
+
 def build_inference_patches(
     points: np.ndarray,
     patch_size: int,
@@ -291,7 +401,9 @@ def build_inference_patches(
     Give exactly one of ``num_patches`` (``M`` FPS centres) or ``overlap`` (a target ``r``,
     giving ``M = ceil(r N / K)``). After the FPS patches, points in no patch get patches of
     their own, in rounds (FPS among the uncovered points), until none is left. The returned
-    ``overlap`` is the final ``M * K / N`` including those extra patches.
+    ``overlap`` is the final ``M * K / N`` including those extra patches. For clouds too
+    large to hold all (M, K) indices, stream the same set with
+    :func:`iter_inference_patches`.
 
     Args:
         points: (N, 3) cloud.
@@ -304,77 +416,11 @@ def build_inference_patches(
     Returns:
         :class:`InferencePatches` with complete coverage.
     """
-    points = _check_cloud("build_inference_patches points", points)
-    n = points.shape[0]
-    k = int(patch_size)
-    if k < 1:
-        raise ValueError(f"build_inference_patches: patch_size must be >= 1, got {patch_size}")
-    if n < k:
-        raise ValueError(
-            f"build_inference_patches: the cloud has N={n} points, fewer than the patch size "
-            f"K={k}; lower the patch size (e.g. data.patch_size) or use a denser cloud"
-        )
-    if (num_patches is None) == (overlap is None):
-        raise ValueError(
-            "build_inference_patches: give exactly one of num_patches or overlap, got "
-            f"num_patches={num_patches}, overlap={overlap}"
-        )
-    if overlap is not None:
-        if not overlap > 0:
-            raise ValueError(f"build_inference_patches: overlap must be > 0, got {overlap}")
-        m = math.ceil(overlap * n / k)
-    else:
-        m = int(num_patches)
-    if m < 1:
-        raise ValueError(f"build_inference_patches: num_patches must be >= 1, got {m}")
-    if m > n:
-        raise ValueError(
-            f"build_inference_patches: {m} patches requested but the cloud has only N={n} "
-            "points to centre them on; lower num_patches/overlap"
-        )
-    if tree is None:
-        tree = build_tree(points)
-    fps_centers = farthest_point_sample(points, m, seed=seed)
-    patch_idx, center_idx = _complete_coverage(
-        points, _patches_at(points, fps_centers, k, tree), fps_centers, tree, seed
-    )
-    return InferencePatches(patch_idx, center_idx, float(patch_idx.size / n))
-
-
-def _complete_coverage(
-    points: np.ndarray, patch_idx: np.ndarray, center_idx: np.ndarray, tree: cKDTree, seed: int
-) -> tuple[np.ndarray, np.ndarray]:
-    """Append patches at uncovered points until every point is in some patch.
-
-    Args:
-        points: (N, 3) cloud.
-        patch_idx: (M, K) existing patches (centre in column 0).
-        center_idx: (M,) their centres.
-        tree: kd-tree of ``points``.
-        seed: base seed of the per-round FPS.
-
-    Returns:
-        ``(patch_idx (M', K), center_idx (M',))`` with ``M' >= M``, the input rows first.
-    """
-    n, k = points.shape[0], patch_idx.shape[1]
-    centers, patches = [center_idx], [patch_idx]
-    covered = np.zeros(n, bool)
-    covered[patch_idx.ravel()] = True
-    rounds = 0
-    while not covered.all():
-        uncovered = np.flatnonzero(~covered)
-        if rounds < _MAX_COVER_ROUNDS:
-            c, idx = _cover_round(points, uncovered, k, tree, seed + rounds + 1)
-        else:
-            c, idx = uncovered, _patches_at(points, uncovered, k, tree)
-        centers.append(c)
-        patches.append(idx)
-        covered[idx.ravel()] = True
-        rounds += 1
-    return (
-        np.concatenate(patches).astype(np.int64, copy=False),
-        np.concatenate(centers).astype(np.int64, copy=False),
-    )
+    chunks = list(iter_inference_patches(points, patch_size, num_patches, overlap, seed, tree,
+                                         chunk_size=1 << 62))
+    center_idx = np.concatenate([c for c, _ in chunks])
+    patch_idx = np.concatenate([i for _, i in chunks])
+    return InferencePatches(patch_idx, center_idx, float(patch_idx.size / points.shape[0]))
 
 
 def iter_patch_chunks(
