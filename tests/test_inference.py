@@ -259,3 +259,59 @@ def test_plain_tensor_file_is_not_a_checkpoint(tmp_path):
     torch.save({"layer.weight": torch.zeros(2)}, path)
     with pytest.raises(CheckpointError, match="not a Lightning checkpoint"):
         load_model(path)
+
+
+def test_streamed_prediction_equals_the_materialised_pipeline(tiny_model, ball):
+    """predict() streams patches; a reference that holds the whole (M, K) set agrees."""
+    from normalstitch.geometry import build_inference_patches, normalize_patches
+    from normalstitch.inference import validate_cloud
+    from normalstitch.stitching import distance_weights, stitch_select
+
+    est = NormalEstimator(tiny_model, device="cpu", batch_size=5)  # many small chunks
+    streamed, report = est.predict(ball)
+    pts, _ = validate_cloud(ball, est.patch_size)
+    ps = build_inference_patches(pts, est.patch_size, overlap=est.overlap, seed=est.seed)
+    local, _ = normalize_patches(pts, ps.patch_idx, ps.center_idx)
+    normals, weights = tiny_model.predict_patches(torch.as_tensor(local))
+    scores = weights * distance_weights(torch.as_tensor(local), est.sigma)
+    ref = stitch_select(torch.as_tensor(ps.patch_idx), normals, scores, len(pts))
+    assert report.num_patches == ps.num_patches
+    np.testing.assert_allclose(streamed, ref.normals.numpy(), atol=1e-5)
+
+
+def test_qst_subsample_and_precision_options(tiny_model, ball):
+    full, _ = NormalEstimator(tiny_model, device="cpu").predict(ball)
+    all_points, _ = NormalEstimator(tiny_model, device="cpu", qst_points=0).predict(ball)
+    np.testing.assert_array_equal(full, all_points)  # 0 = every patch point
+    sub = NormalEstimator(tiny_model, device="cpu", qst_points=4)
+    fewer, _ = sub.predict(ball)
+    _assert_unit(fewer, ball.shape[0])
+    assert tiny_model.net.qst.num_points is None  # the subsample is not left behind
+    low, _ = NormalEstimator(tiny_model, device="cpu", precision="bf16").predict(ball)
+    _assert_unit(low, ball.shape[0])
+    assert np.median(_angle_deg(low, full)) < 5.0
+    with pytest.raises(ValueError, match="precision must be one of"):
+        NormalEstimator(tiny_model, device="cpu", precision="fp8")
+    with pytest.raises(ValueError, match="qst_points must be >= 0"):
+        NormalEstimator(tiny_model, device="cpu", qst_points=-1)
+
+
+def test_export_slims_checkpoint_and_sets_inference_defaults(tiny_ckpt, tmp_path, ball):
+    from normalstitch.export import main as export_main
+
+    out = tmp_path / "pretrained" / "model.ckpt"
+    prov = tmp_path / "run.yaml"
+    prov.write_text("command: python -m normalstitch.train\nval_rmse_avg: 1.0\n")
+    export_main([str(tiny_ckpt), str(out), "--set", "qst_points=8", "--provenance", str(prov)])
+    assert out.stat().st_size < tiny_ckpt.stat().st_size  # no optimizer or loop state
+    assert out.with_suffix(".yaml").read_text() == prov.read_text()
+    slim = load_model(out)
+    assert slim.hparams.inference["qst_points"] == 8
+    est = NormalEstimator(slim, device="cpu")
+    assert est.qst_points == 8
+    ref, _ = NormalEstimator(load_model(tiny_ckpt), device="cpu", qst_points=8).predict(ball)
+    np.testing.assert_array_equal(est.predict(ball)[0], ref)
+    with pytest.raises(SystemExit, match="KEY=VALUE"):
+        export_main([str(tiny_ckpt), str(out), "--set", "lr=3"])
+    with pytest.raises(CheckpointError):
+        export_main([str(tmp_path / "missing.ckpt"), str(out)])

@@ -50,3 +50,5 @@ inference:
   overlap: ${data.overlap}
   sigma: 0.5
   strategy: select
+  qst_points: null           # QST subsample at inference (null/0: all K); docs/stitching.md
+  precision: "32"            # "32" | bf16 (autocast) at inference

@@ -169,7 +169,7 @@ def evaluate(cfg: DictConfig) -> list[MethodResult]:
         estimator = NormalEstimator(
             model, patch_size=cfg.patch_size, overlap=cfg.overlap, num_patches=cfg.num_patches,
             batch_size=cfg.batch_size, sigma=cfg.sigma, strategy=cfg.strategy, device=cfg.device,
-            seed=cfg.seed,
+            seed=cfg.seed, qst_points=cfg.get("qst_points"), precision=cfg.get("precision"),
         )
     baselines = make_baselines(methods=tuple(cfg.baselines.methods),
                                scales=tuple(cfg.baselines.scales)) if cfg.baselines else []

@@ -16,7 +16,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from normalstitch.geometry.patches import build_inference_patches, iter_patch_chunks
+from normalstitch.geometry.knn import build_tree
+from normalstitch.geometry.patches import iter_inference_patches, normalize_patches
 from normalstitch.stitching import Stitcher, distance_weights
 
 log = logging.getLogger(__name__)
@@ -24,6 +25,10 @@ log = logging.getLogger(__name__)
 #: Where the project's trained default model is shipped (inside the package).
 PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"
 DEFAULT_CHECKPOINT = PRETRAINED_DIR / "default.ckpt"
+
+
+#: Network precisions of :class:`NormalEstimator`.
+PRECISIONS = ("32", "bf16")
 
 
 class CheckpointError(ValueError):
@@ -139,6 +144,12 @@ class NormalEstimator:
         strategy: ``"select"`` (the paper) or ``"mean"`` (sign-aligned weighted mean).
         device: torch device.
         seed: seeds farthest point sampling, so repeated calls give the same normals.
+        qst_points: points of each patch the spatial transformer looks at (an evenly strided
+            subsample; the QST predicts one rotation per patch and is about half of the
+            network's cost). ``0`` means all K; default from the checkpoint (all).
+        precision: ``"32"`` (float32) or ``"bf16"`` (bfloat16 autocast; about 1.3x faster on
+            CPUs with AMX/AVX-512 BF16, not bit-exact); default from the checkpoint ("32").
+            Both approximations were measured on validation data (docs/stitching.md).
     """
 
     def __init__(
@@ -152,6 +163,8 @@ class NormalEstimator:
         strategy: str | None = None,
         device: str | torch.device | None = None,
         seed: int = 0,
+        qst_points: int | None = None,
+        precision: str | None = None,
     ) -> None:
         defaults = dict(getattr(model.hparams, "inference", None) or {})
         self.device = torch.device(device) if device else _default_device()
@@ -163,6 +176,33 @@ class NormalEstimator:
         self.sigma = float(sigma or defaults.get("sigma") or 0.5)
         self.strategy = strategy or defaults.get("strategy") or "select"
         self.seed = seed
+        qst = defaults.get("qst_points") if qst_points is None else qst_points
+        if qst is not None and (isinstance(qst, bool) or int(qst) < 0):
+            raise ValueError(f"NormalEstimator: qst_points must be >= 0 (0 = all), got {qst!r}")
+        self.qst_points = int(qst) if qst else None  # None: all K points
+        self.precision = str(precision or defaults.get("precision") or "32")
+        if self.precision not in PRECISIONS:
+            raise ValueError(
+                f"NormalEstimator: precision must be one of {PRECISIONS}, got {self.precision!r}"
+            )
+
+    def _predict_patches(self, local: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The network on (B, K, 3) normalised patches with this estimator's QST subsample
+        and precision; returns float32 (B, K, 3) normals and (B, K) expert weights."""
+        qst = getattr(self.model.net, "qst", None)
+        saved = getattr(qst, "num_points", None)
+        if qst is not None:
+            qst.num_points = self.qst_points
+        try:
+            with torch.autocast(self.device.type, dtype=torch.bfloat16,
+                                enabled=self.precision == "bf16"):
+                normals, weights = self.model.predict_patches(local)
+        finally:
+            if qst is not None:
+                qst.num_points = saved
+        # bf16 outputs are re-normalised in float32, so callers always get unit normals
+        normals = torch.nn.functional.normalize(normals.float(), dim=-1)
+        return normals, weights.float()
 
     @torch.inference_mode()
     def predict(
@@ -188,38 +228,52 @@ class NormalEstimator:
         n = pts.shape[0]
         seconds: dict[str, float] = {}
 
+        # Patches are streamed: only the FPS centres, an (N,) coverage mask and one batch of
+        # (C, K) indices exist at a time, so a 10-million-point cloud never holds its whole
+        # (M, K) index (about 1 GB); the stitcher keeps O(N) state.
         t0 = time.perf_counter()
-        patches = build_inference_patches(
+        tree = build_tree(pts)
+        chunks = iter_inference_patches(
             pts, self.patch_size, num_patches=self.num_patches,
-            overlap=None if self.num_patches else self.overlap, seed=self.seed,
+            overlap=None if self.num_patches else self.overlap, seed=self.seed, tree=tree,
+            chunk_size=self.batch_size,
         )
-        seconds["patches"] = time.perf_counter() - t0
+        patch_s = time.perf_counter() - t0
 
         stitcher = Stitcher(n, strategy=self.strategy, device="cpu")
         net_s = stitch_s = 0.0
         done = 0
-        for start, idx_chunk, local_chunk in iter_patch_chunks(pts, patches, self.batch_size):
+        while True:
+            t0 = time.perf_counter()
+            chunk = next(chunks, None)
+            if chunk is None:
+                patch_s += time.perf_counter() - t0
+                break
+            center_chunk, idx_chunk = chunk
+            local_chunk, _ = normalize_patches(pts, idx_chunk, center_chunk)
             t1 = time.perf_counter()
             local = torch.as_tensor(local_chunk, device=self.device)
-            normals, weights = self.model.predict_patches(local)
+            normals, weights = self._predict_patches(local)
             t2 = time.perf_counter()
-            scores = weights.float() * distance_weights(local.float(), self.sigma)
+            scores = weights * distance_weights(local.float(), self.sigma)
             stitcher.update(
-                torch.as_tensor(idx_chunk), normals.float().cpu(), scores.cpu(),
-                slot_offset=start * self.patch_size,
+                torch.as_tensor(idx_chunk), normals.cpu(), scores.cpu(),
+                slot_offset=done * self.patch_size,
             )
             t3 = time.perf_counter()
+            patch_s += t1 - t0
             net_s += t2 - t1
             stitch_s += t3 - t2
             done += idx_chunk.shape[0]
             if progress is not None:
                 progress(done)
+        seconds["patches"] = patch_s
         seconds["network"] = net_s
         t4 = time.perf_counter()
         result = stitcher.result()
         seconds["stitching"] = stitch_s + time.perf_counter() - t4
         if not bool(result.covered.all()):
-            # build_inference_patches guarantees coverage; reaching this is a bug, never a
+            # iter_inference_patches guarantees coverage; reaching this is a bug, never a
             # reason to hand out a made-up normal.
             missing = int((~result.covered).sum())
             raise RuntimeError(f"{missing} points were covered by no patch (internal error).")
@@ -228,8 +282,8 @@ class NormalEstimator:
         out[finite] = result.normals.numpy().astype(np.float32)
         report = InferenceReport(
             num_points=int(finite.shape[0]), num_dropped=int((~finite).sum()),
-            patch_size=self.patch_size, num_patches=int(patches.patch_idx.shape[0]),
-            overlap=float(patches.overlap), seconds=seconds,
+            patch_size=self.patch_size, num_patches=done,
+            overlap=done * self.patch_size / n, seconds=seconds,
         )
         return out, report
 

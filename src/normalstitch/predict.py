@@ -32,7 +32,7 @@ def predict_file(cfg: DictConfig) -> dict:
     estimator = NormalEstimator(
         model, patch_size=cfg.patch_size, overlap=cfg.overlap, num_patches=cfg.num_patches,
         batch_size=cfg.batch_size, sigma=cfg.sigma, strategy=cfg.strategy, device=cfg.device,
-        seed=cfg.seed,
+        seed=cfg.seed, qst_points=cfg.get("qst_points"), precision=cfg.get("precision"),
     )
     bar = tqdm(desc=f"patches of {src.name}", unit="patch", disable=not cfg.progress)
 

@@ -1,0 +1,106 @@
+"""Export a training checkpoint as a small inference checkpoint (how the default model ships).
+
+    python -m normalstitch.export outputs/default_model/checkpoints/last.ckpt \\
+        src/normalstitch/pretrained/default.ckpt --set qst_points=64 --provenance run.yaml
+
+A Lightning checkpoint also carries optimizer moments, loop and callback state (about three
+times the weights). The export keeps what :func:`normalstitch.inference.load_model` needs:
+the weights, the hyper-parameters that rebuild the network, and the inference defaults
+(``--set key=value`` changes those, e.g. a QST subsample that was measured to be safe).
+It loads the result back through ``load_model`` and checks that the network's outputs are
+unchanged before replacing ``OUT`` atomically. ``--provenance`` copies a YAML file (the
+command, config and measured accuracy of the run) beside it as ``OUT`` with ``.yaml``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import shutil
+from pathlib import Path
+from typing import Any
+
+import torch
+from omegaconf import OmegaConf
+
+from normalstitch.inference import CheckpointError, load_model
+from normalstitch.utils.atomic import atomic_path
+
+#: Inference defaults ``--set`` may change, with their parsers.
+INFERENCE_KEYS = {
+    "patch_size": int,
+    "overlap": float,
+    "sigma": float,
+    "strategy": str,
+    "qst_points": int,
+    "precision": str,
+    "batch_size": int,
+}
+
+
+def _parse_sets(items: list[str]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or key not in INFERENCE_KEYS:
+            raise SystemExit(
+                f"export: --set takes KEY=VALUE with KEY one of {sorted(INFERENCE_KEYS)}, "
+                f"got {item!r}"
+            )
+        out[key] = None if value.lower() in ("null", "none") else INFERENCE_KEYS[key](value)
+    return out
+
+
+def export_checkpoint(src: Path, dst: Path, inference: dict[str, Any] | None = None) -> dict:
+    """Writes the slim checkpoint of ``src`` to ``dst`` (atomically) and returns it.
+
+    Raises:
+        CheckpointError: ``src`` is not a loadable normalstitch checkpoint, or the exported
+            file does not reproduce the network's outputs.
+    """
+    model = load_model(src)  # validates the source with the same checks users get
+    raw = torch.load(src, map_location="cpu", weights_only=False)
+    hparams = copy.deepcopy(dict(raw["hyper_parameters"]))
+    hparams["inference"] = {**dict(hparams.get("inference") or {}), **(inference or {})}
+    slim = {
+        "state_dict": {k: v.detach().clone() for k, v in raw["state_dict"].items()},
+        "hyper_parameters": hparams,
+        "epoch": raw.get("epoch"),
+        "global_step": raw.get("global_step"),
+        "pytorch-lightning_version": raw.get("pytorch-lightning_version"),
+        "normalstitch_export": {"source": str(src)},
+    }
+    with atomic_path(dst) as tmp:
+        torch.save(slim, tmp)
+        again = load_model(tmp)
+        probe = torch.randn(2, int(hparams["inference"].get("patch_size") or 64), 3,
+                            generator=torch.Generator().manual_seed(0))
+        a, b = model.predict_patches(probe), again.predict_patches(probe)
+        if not all(torch.equal(x, y) for x, y in zip(a, b)):
+            raise CheckpointError(f"export of {src}: the written file changes the outputs")
+    return slim
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Command-line entry point."""
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("src", type=Path, help="a checkpoint written by normalstitch.train")
+    ap.add_argument("dst", type=Path, help="where the slim checkpoint goes")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help=f"inference default to change ({', '.join(INFERENCE_KEYS)})")
+    ap.add_argument("--provenance", type=Path, default=None,
+                    help="YAML file copied beside the output as <dst>.yaml")
+    args = ap.parse_args(argv)
+    slim = export_checkpoint(args.src, args.dst, _parse_sets(args.set))
+    if args.provenance is not None:
+        OmegaConf.load(args.provenance)  # refuse to ship a file that does not parse
+        with atomic_path(args.dst.with_suffix(".yaml")) as tmp:
+            shutil.copyfile(args.provenance, tmp)
+    size = args.dst.stat().st_size / 2**20
+    print(f"wrote {args.dst} ({size:.2f} MiB, step {slim['global_step']}, "
+          f"inference {slim['hyper_parameters']['inference']})")
+
+
+if __name__ == "__main__":
+    main()
