@@ -61,8 +61,11 @@ def run_one(n: int, args: argparse.Namespace) -> dict:
         points = read_point_cloud(path).points
         io_s = time.perf_counter() - t0
 
+    from inference_options import parse_option  # benchmarks/ is this script's sys.path[0]
+
     estimator = NormalEstimator(_model(args.ckpt), patch_size=args.patch_size,
-                                overlap=args.overlap, batch_size=args.batch_size, device="cpu")
+                                overlap=args.overlap, batch_size=args.batch_size, device="cpu",
+                                **parse_option(args.option))
     normals, report = estimator.predict(points)
     stages = dict(report.seconds)
     stages["io"] = io_s
@@ -75,7 +78,7 @@ def run_one(n: int, args: argparse.Namespace) -> dict:
 
     rmse = float(rmse_deg(angle_errors_deg(normals[shape.eval_idx], shape.normals[shape.eval_idx])))
     return {
-        "num_points": n, "patch_size": report.patch_size, "num_patches": report.num_patches,
+        "num_points": n, "option": args.option, "patch_size": report.patch_size, "num_patches": report.num_patches,
         "overlap": round(report.overlap, 2), "seconds": {k: round(v, 4) for k, v in stages.items()},
         "total_s": round(total, 4), "ms_per_point": round(1000 * total / n, 5),
         "stitching_share": round(stages["stitching"] / total, 4),
@@ -94,6 +97,10 @@ def main() -> None:
     parser.add_argument("--batch-size", type=int, default=64)
     parser.add_argument("--shape", default="torus")
     parser.add_argument("--ckpt", default=None)
+    parser.add_argument("--options", nargs="+", default=["plain"],
+                        help="inference options timed one after the other per size (plain, "
+                             "bf16, qstN, bf16+qstN; see inference_options.py)")
+    parser.add_argument("--option", default="plain", help=argparse.SUPPRESS)
     parser.add_argument("--single", type=int, default=None, help=argparse.SUPPRESS)
     parser.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "inference_speed.json"))
     args = parser.parse_args()
@@ -103,10 +110,11 @@ def main() -> None:
         return
 
     rows = []
-    for n in args.sizes:
+    for n, option in ((n, o) for n in args.sizes for o in args.options):
         cmd = [sys.executable, __file__, "--single", str(n), "--patch-size", str(args.patch_size),
                "--overlap", str(args.overlap), "--batch-size", str(args.batch_size),
-               "--shape", args.shape] + (["--ckpt", args.ckpt] if args.ckpt else [])
+               "--shape", args.shape, "--option", option] + (
+                   ["--ckpt", args.ckpt] if args.ckpt else [])
         proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
         if proc.returncode != 0:
             print(proc.stderr, file=sys.stderr)
@@ -114,21 +122,26 @@ def main() -> None:
         row = json.loads(proc.stdout.strip().splitlines()[-1])
         rows.append(row)
         s = row["seconds"]
-        print(f"N={n:>9,d}  K={row['patch_size']} M={row['num_patches']} r={row['overlap']:>5}  "
+        print(f"N={n:>9,d} {option:>10}  K={row['patch_size']} M={row['num_patches']} r={row['overlap']:>5}  "
               f"total {row['total_s']:8.2f}s = {row['ms_per_point']:.4f} ms/pt  "
               f"[patches {s['patches']:.2f}s, network {s['network']:.2f}s, "
               f"stitching {s['stitching']:.2f}s ({100 * row['stitching_share']:.1f}%), "
               f"io {s['io']:.2f}s]  peak {row['peak_rss_gb']:.2f} GB  "
               f"PCA(k=64) {row['pca64_s']:.2f}s -> ours/PCA = {row['ratio_to_pca']:.2f}",
               flush=True)
-    if len(rows) >= 2:
-        by_n = {r["num_points"]: r for r in rows}
+    for option in args.options:
+        by_n = {r["num_points"]: r for r in rows if r["option"] == option}
         if 100_000 in by_n and 1_000_000 in by_n:
-            print(f"1M / 100k time ratio: {by_n[1_000_000]['total_s'] / by_n[100_000]['total_s']:.2f}"
-                  " (linear = 10)")
+            print(f"{option}: 1M / 100k time ratio "
+                  f"{by_n[1_000_000]['total_s'] / by_n[100_000]['total_s']:.2f} (linear = 10)")
+    base = {r["num_points"]: r["total_s"] for r in rows if r["option"] == args.options[0]}
+    for r in rows:
+        if r["option"] != args.options[0] and r["num_points"] in base:
+            print(f"N={r['num_points']:,d} {r['option']}: {base[r['num_points']] / r['total_s']:.2f}x"
+                  f" faster than {args.options[0]}")
     payload = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
                            "python": platform.python_version()},
-               "settings": vars(args) | {"single": None}, "results": rows}
+               "settings": vars(args) | {"single": None, "option": None}, "results": rows}
     from normalstitch.utils.atomic import atomic_write
 
     with atomic_write(args.out, "w") as fh:

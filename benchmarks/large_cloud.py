@@ -69,19 +69,25 @@ def run_one(n: int, args: argparse.Namespace) -> dict:
     gen_s = time.perf_counter() - t0
     rss_cloud = _rss_mb()
 
-    model = _model()
+    if args.ckpt:
+        from normalstitch.inference import load_model
+
+        model = load_model(args.ckpt)
+    else:
+        model = _model()
     if args.fake_net:
         model.predict_patches = _fake_predict
     estimator = NormalEstimator(
         model, patch_size=args.patch_size, overlap=args.overlap, batch_size=args.batch_size,
-        device="cpu",
+        device="cpu", qst_points=args.qst_points, precision=args.precision,
     )
     t1 = time.perf_counter()
     normals, report = estimator.predict(points)
     total_s = time.perf_counter() - t1
     finite = np.isfinite(normals).all(axis=1)
     return {
-        "points": n, "fake_net": bool(args.fake_net), "patch_size": report.patch_size,
+        "points": n, "fake_net": bool(args.fake_net), "qst_points": args.qst_points,
+        "precision": args.precision, "patch_size": report.patch_size,
         "patches": report.num_patches, "overlap": round(report.overlap, 2),
         "generate_s": round(gen_s, 2),
         "stage_s": {k: round(v, 2) for k, v in report.seconds.items()},
@@ -99,6 +105,9 @@ def main() -> None:
     parser.add_argument("--overlap", type=float, default=12.0)
     parser.add_argument("--batch-size", type=int, default=64)
     parser.add_argument("--fake-net", action="store_true")
+    parser.add_argument("--ckpt", default=None, help="a trained checkpoint (default: untrained)")
+    parser.add_argument("--qst-points", type=int, default=0, help="QST subsample (0: all K)")
+    parser.add_argument("--precision", default="32", choices=["32", "bf16"])
     parser.add_argument("--child", type=int, default=None, help=argparse.SUPPRESS)
     parser.add_argument("--json", type=Path, default=None, help="also write the figures here")
     args = parser.parse_args()
@@ -108,7 +117,10 @@ def main() -> None:
     rows = []
     for n in args.sizes:
         cmd = [sys.executable, __file__, "--child", str(n), "--patch-size", str(args.patch_size),
-               "--overlap", str(args.overlap), "--batch-size", str(args.batch_size)]
+               "--overlap", str(args.overlap), "--batch-size", str(args.batch_size),
+               "--qst-points", str(args.qst_points), "--precision", args.precision]
+        if args.ckpt:
+            cmd += ["--ckpt", args.ckpt]
         if args.fake_net:
             cmd.append("--fake-net")
         proc = subprocess.run(cmd, capture_output=True, text=True)
