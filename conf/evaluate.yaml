@@ -21,7 +21,7 @@ strategy: null
 device: null
 seed: 0
 qst_points: null      # QST subsample per patch (0 = all K; null: the checkpoint's)
-precision: null       # "32" | bf16 (null: the checkpoint's)
+precision: null       # "32" | bf16 | auto (null: the checkpoint's)
 renders: true          # PNG angle-error renders, expert weights, histogram
 max_render_shapes: 6
 output_dir: ${hydra:runtime.output_dir}

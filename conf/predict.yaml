@@ -15,7 +15,7 @@ strategy: null        # select | mean (null: the checkpoint's)
 device: null          # null: cuda if available, else cpu
 seed: 0
 qst_points: null      # QST subsample per patch (0 = all K; null: the checkpoint's)
-precision: null       # "32" | bf16 (null: the checkpoint's)
+precision: null       # "32" | bf16 | auto (null: the checkpoint's)
 progress: true
 
 hydra:

@@ -290,6 +290,9 @@ def test_qst_subsample_and_precision_options(tiny_model, ball):
     low, _ = NormalEstimator(tiny_model, device="cpu", precision="bf16").predict(ball)
     _assert_unit(low, ball.shape[0])
     assert np.median(_angle_deg(low, full)) < 5.0
+    auto = NormalEstimator(tiny_model, device="cpu", precision="auto").precision
+    native = torch.cpu._is_avx512_bf16_supported()
+    assert auto == ("bf16" if native else "32")
     with pytest.raises(ValueError, match="precision must be one of"):
         NormalEstimator(tiny_model, device="cpu", precision="fp8")
     with pytest.raises(ValueError, match="qst_points must be >= 0"):

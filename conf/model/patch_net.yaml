@@ -51,4 +51,4 @@ inference:
   sigma: 0.5
   strategy: select
   qst_points: null           # QST subsample at inference (null/0: all K); docs/stitching.md
-  precision: "32"            # "32" | bf16 (autocast) at inference
+  precision: "32"            # "32" | bf16 (autocast) | auto (bf16 where native) at inference

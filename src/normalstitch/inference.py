@@ -28,7 +28,20 @@ DEFAULT_CHECKPOINT = PRETRAINED_DIR / "default.ckpt"
 
 
 #: Network precisions of :class:`NormalEstimator`.
-PRECISIONS = ("32", "bf16")
+PRECISIONS = ("32", "bf16", "auto")
+
+
+def _resolve_precision(requested: str, device: torch.device) -> str:
+    """``"auto"`` -> ``"bf16"`` where bfloat16 is native (CUDA with bf16, or a CPU with
+    AVX-512 BF16 / AMX), else ``"32"``: emulated bf16 is slower than float32."""
+    if requested != "auto":
+        return requested
+    if device.type == "cuda":
+        return "bf16" if torch.cuda.is_bf16_supported() else "32"
+    if device.type == "cpu":
+        native = getattr(torch.cpu, "_is_avx512_bf16_supported", None)  # private, may vanish
+        return "bf16" if native is not None and native() else "32"
+    return "32"
 
 
 class CheckpointError(ValueError):
@@ -147,8 +160,9 @@ class NormalEstimator:
         qst_points: points of each patch the spatial transformer looks at (an evenly strided
             subsample; the QST predicts one rotation per patch and is about half of the
             network's cost). ``0`` means all K; default from the checkpoint (all).
-        precision: ``"32"`` (float32) or ``"bf16"`` (bfloat16 autocast; about 1.3x faster on
-            CPUs with AMX/AVX-512 BF16, not bit-exact); default from the checkpoint ("32").
+        precision: ``"32"`` (float32), ``"bf16"`` (bfloat16 autocast; faster on CPUs with
+            AMX/AVX-512 BF16 and recent GPUs, not bit-exact) or ``"auto"`` (bf16 only where
+            the hardware runs it natively); default from the checkpoint ("32").
             Both approximations were measured on validation data (docs/stitching.md).
     """
 
@@ -180,11 +194,13 @@ class NormalEstimator:
         if qst is not None and (isinstance(qst, bool) or int(qst) < 0):
             raise ValueError(f"NormalEstimator: qst_points must be >= 0 (0 = all), got {qst!r}")
         self.qst_points = int(qst) if qst else None  # None: all K points
-        self.precision = str(precision or defaults.get("precision") or "32")
-        if self.precision not in PRECISIONS:
+        requested = str(precision or defaults.get("precision") or "32")
+        if requested not in PRECISIONS:
             raise ValueError(
-                f"NormalEstimator: precision must be one of {PRECISIONS}, got {self.precision!r}"
+                f"NormalEstimator: precision must be one of {PRECISIONS}, got {requested!r}"
             )
+        #: the precision in use: "auto" resolves to bf16 only where the hardware has it
+        self.precision = _resolve_precision(requested, self.device)
 
     def _predict_patches(self, local: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The network on (B, K, 3) normalised patches with this estimator's QST subsample
