@@ -581,3 +581,22 @@ def test_failed_write_keeps_the_old_file(tmp_path: Path, monkeypatch: pytest.Mon
         write_point_cloud(path, points * 2)
     assert path.read_bytes() == before
     assert no_temp_files(tmp_path)
+
+
+def test_atomic_outputs_get_ordinary_permissions(tmp_path):
+    """mkstemp makes 0o600 files; outputs must look like any file the user writes."""
+    import os
+
+    from normalstitch.utils.atomic import atomic_path, atomic_write
+
+    old = os.umask(0o022)
+    try:
+        with atomic_write(tmp_path / "a.txt", "w") as fh:
+            fh.write("x")
+        with atomic_path(tmp_path / "b.npy") as tmp:
+            tmp.write_bytes(b"y")
+        write_point_cloud(tmp_path / "c.ply", np.zeros((3, 3), np.float32))
+    finally:
+        os.umask(old)
+    for name in ("a.txt", "b.npy", "c.ply"):
+        assert (tmp_path / name).stat().st_mode & 0o777 == 0o644, name
