@@ -174,13 +174,6 @@ def test_same_seed_same_training_metrics(tmp_path):
 # --- checkpoints -----------------------------------------------------------------------
 
 
-def test_no_default_model_says_how_to_get_one(ball):
-    with pytest.raises(NoDefaultModelError, match="normalstitch.train") as info:
-        estimate_normals(ball)
-    assert "checkpoint=" in str(info.value) and "ckpt=" in str(info.value)
-    assert isinstance(info.value, CheckpointError) and isinstance(info.value, ValueError)
-
-
 def test_missing_checkpoint(tmp_path):
     with pytest.raises(CheckpointError, match="does not exist"):
         load_model(tmp_path / "nope.ckpt")
@@ -318,3 +311,35 @@ def test_export_slims_checkpoint_and_sets_inference_defaults(tiny_ckpt, tmp_path
         export_main([str(tiny_ckpt), str(out), "--set", "lr=3"])
     with pytest.raises(CheckpointError):
         export_main([str(tmp_path / "missing.ckpt"), str(out)])
+
+
+# ------------------------------------------------------------------ the shipped model
+
+
+def test_shipped_default_model_is_small_documented_and_accurate():
+    from omegaconf import OmegaConf
+
+    from normalstitch.data.synthetic import cylinder
+    from normalstitch.inference import DEFAULT_CHECKPOINT
+
+    assert DEFAULT_CHECKPOINT.is_file(), "the package ships src/normalstitch/pretrained/default.ckpt"
+    assert DEFAULT_CHECKPOINT.stat().st_size <= 10 * 2**20
+    provenance = OmegaConf.load(DEFAULT_CHECKPOINT.with_suffix(".yaml"))
+    assert "normalstitch.train" in provenance.command and provenance.config.data.patch_size
+    rng = np.random.default_rng(5)
+    for make, limit in ((sphere, 3.0), (plane, 1.0), (cylinder, 6.0)):
+        points, gt = make(5000, rng)
+        normals = estimate_normals(points, device="cpu")  # no checkpoint: the shipped one
+        _assert_unit(normals, len(points))
+        median = float(np.median(_angle_deg(normals, gt)))
+        assert median < limit, (make.__name__, median)
+
+
+def test_no_default_model_says_how_to_get_one(ball, tmp_path, monkeypatch):
+    import normalstitch.inference as inference
+
+    monkeypatch.setattr(inference, "DEFAULT_CHECKPOINT", tmp_path / "absent.ckpt")
+    with pytest.raises(NoDefaultModelError, match="normalstitch.train") as info:
+        estimate_normals(ball)
+    assert "checkpoint=" in str(info.value) and "ckpt=" in str(info.value)
+    assert isinstance(info.value, CheckpointError) and isinstance(info.value, ValueError)

@@ -82,13 +82,15 @@ def test_pcd_with_nan_to_six_column_xyz(tmp_path, tiny_ckpt, ball, caplog):  # n
 
 
 @pytest.mark.slow
-def test_cli_without_model_explains(tmp_path, ball):
+def test_cli_without_ckpt_uses_the_shipped_model(tmp_path):
+    points, gt = sphere(3000, np.random.default_rng(1))
     src = tmp_path / "in.xyz"
-    write_point_cloud(src, ball[0])
+    write_point_cloud(src, points)
     proc = _cli(tmp_path, f"input={src}", f"output={tmp_path / 'out.ply'}")
-    assert proc.returncode != 0
-    assert "NoDefaultModelError" in proc.stderr and "ckpt=PATH" in proc.stderr
-    assert not (tmp_path / "out.ply").exists()
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    normals = read_point_cloud(tmp_path / "out.ply").normals
+    cos = np.abs(np.einsum("nd,nd->n", normals.astype(np.float64), gt))
+    assert np.median(np.degrees(np.arccos(np.clip(cos, 0, 1)))) < 3.0
 
 
 def test_failed_run_leaves_existing_output_intact(tmp_path, ball):

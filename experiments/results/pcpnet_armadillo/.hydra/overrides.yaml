@@ -1,0 +1,3 @@
+- data=pcpnet
+- data.list_file=trainingset_no_noise.txt
+- data.skip_missing=true
