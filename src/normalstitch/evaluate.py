@@ -214,7 +214,7 @@ def _render(results: list[MethodResult], shapes, render_dir: Path) -> None:
         shape = by_name[r.shape]
         render_angle_error(shape.points[shape.eval_idx], r.angles,
                            render_dir / f"{r.shape}_{r.method}_error.png",
-                           title=f"{r.shape} — {r.method}: RMSE {r.rmse:.2f}°")
+                           title=f"{r.shape} — {r.method}:")
         hist.setdefault(r.method, []).append(r.angles)
     if hist:
         render_error_histogram({m: np.concatenate(a) for m, a in hist.items()},
