@@ -142,7 +142,8 @@ def test_each_variant_instantiates_from_config(variant: str, experts: int, atten
     # hyper-parameters are plain containers with the interpolations resolved
     assert isinstance(model.hparams.net, dict) and not isinstance(model.hparams.net, DictConfig)
     assert model.hparams.inference == {"patch_size": 32, "overlap": 12.0, "sigma": 0.5,
-                                       "strategy": "select"}
+                                       "strategy": "select", "qst_points": None,
+                                       "precision": "32"}
 
 
 def test_default_config_is_the_full_variant() -> None:

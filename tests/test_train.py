@@ -13,7 +13,7 @@ from normalstitch.train import train
 
 ROOT = Path(__file__).resolve().parents[1]
 GROUPS = {
-    "data": ["synthetic", "meshes", "pcpnet"],
+    "data": ["synthetic", "meshes", "pcpnet", "mixed"],
     "trainer": ["default", "cpu", "gpu", "ddp", "ddp_cpu", "multinode"],
     "logger": ["csv", "tensorboard", "wandb"],
     "scale": ["cpu", "paper", "tiny"],
