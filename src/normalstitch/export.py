@@ -23,7 +23,12 @@ from typing import Any
 import torch
 from omegaconf import OmegaConf
 
-from normalstitch.inference import CheckpointError, load_model
+from normalstitch.inference import (
+    CheckpointError,
+    load_model,
+    model_from_checkpoint,
+    read_checkpoint,
+)
 from normalstitch.utils.atomic import atomic_path
 
 #: Inference defaults ``--set`` may change, with their parsers.
@@ -58,8 +63,9 @@ def export_checkpoint(src: Path, dst: Path, inference: dict[str, Any] | None = N
         CheckpointError: ``src`` is not a loadable normalstitch checkpoint, or the exported
             file does not reproduce the network's outputs.
     """
-    model = load_model(src)  # validates the source with the same checks users get
-    raw = torch.load(src, map_location="cpu", weights_only=False)
+    # read once; the same checks users get from load_model
+    raw = read_checkpoint(Path(src))
+    model = model_from_checkpoint(raw, Path(src)).eval()
     hparams = copy.deepcopy(dict(raw["hyper_parameters"]))
     hparams["inference"] = {**dict(hparams.get("inference") or {}), **(inference or {})}
     slim = {

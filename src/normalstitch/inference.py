@@ -84,9 +84,12 @@ def load_model(checkpoint: str | Path | None = None, device: str | torch.device 
         CheckpointError: missing, unreadable, or not a normalstitch checkpoint, or made for an
             architecture this version cannot build (the message says which).
     """
-    from normalstitch.models.module import NormalStitchModule
-
     path = Path(checkpoint) if checkpoint is not None else default_checkpoint()
+    return model_from_checkpoint(read_checkpoint(path), path).to(device).eval()
+
+
+def read_checkpoint(path: Path) -> dict:
+    """The checkpoint dict of ``path``, with the errors of :func:`load_model`."""
     if path.is_dir():
         raise CheckpointError(
             f"Checkpoint {path} is a directory, not a checkpoint file (pass e.g. "
@@ -103,6 +106,13 @@ def load_model(checkpoint: str | Path | None = None, device: str | torch.device 
         ) from exc
     if not isinstance(raw, dict) or "state_dict" not in raw:
         raise CheckpointError(f"{path} is not a Lightning checkpoint (no 'state_dict').")
+    return raw
+
+
+def model_from_checkpoint(raw: dict, path: Path):
+    """Builds the module a checkpoint dict describes (``path`` only names it in errors)."""
+    from normalstitch.models.module import NormalStitchModule
+
     hparams = raw.get("hyper_parameters") or {}
     if "net" not in hparams:
         raise CheckpointError(
@@ -123,7 +133,7 @@ def load_model(checkpoint: str | Path | None = None, device: str | torch.device 
             f"Checkpoint {path} does not match the architecture it describes "
             f"(net config {hparams.get('net')}): {str(exc).splitlines()[0]}"
         ) from exc
-    return model.to(device).eval()
+    return model
 
 
 @dataclass

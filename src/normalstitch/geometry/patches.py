@@ -405,13 +405,7 @@ def build_inference_patches(
     large to hold all (M, K) indices, stream the same set with
     :func:`iter_inference_patches`.
 
-    Args:
-        points: (N, 3) cloud.
-        patch_size: ``K`` points per patch (``K <= N``).
-        num_patches: ``M`` FPS centres, ``1 <= M <= N``.
-        overlap: target mean number of patches per point, ``> 0``.
-        seed: FPS start point (deterministic result per seed).
-        tree: optional prebuilt kd-tree of ``points``.
+    Args: as :func:`iter_inference_patches` (``seed`` gives a deterministic set).
 
     Returns:
         :class:`InferencePatches` with complete coverage.
