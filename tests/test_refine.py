@@ -1,0 +1,183 @@
+"""Guided refinement (stitching/refine.py): analytic shapes with known normals, the naive
+per-point reference beside the vectorised fit, options, and its use by the estimator."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from normalstitch.stitching.refine import (
+    RefineOptions,
+    guided_fit,
+    guided_fit_naive,
+    refine_normals,
+)
+
+
+def _angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    cos = np.abs((np.asarray(a, np.float64) * np.asarray(b, np.float64)).sum(axis=1))
+    return np.degrees(np.arccos(np.clip(cos, 0.0, 1.0)))
+
+
+def _perturb(normals: np.ndarray, degrees: float, seed: int) -> np.ndarray:
+    """Unit normals tilted by roughly ``degrees`` in random directions."""
+    rng = np.random.default_rng(seed)
+    out = normals + np.radians(degrees) * rng.standard_normal(normals.shape)
+    return out / np.linalg.norm(out, axis=1, keepdims=True)
+
+
+def _paraboloid(n: int, curvature: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """z = curvature/2 (x^2 + y^2) on [-1, 1]^2 with its exact normals."""
+    xy = np.random.default_rng(seed).uniform(-1, 1, (n, 2))
+    pts = np.c_[xy, 0.5 * curvature * (xy**2).sum(axis=1)]
+    nrm = np.c_[-curvature * xy, np.ones(n)]
+    return pts, nrm / np.linalg.norm(nrm, axis=1, keepdims=True)
+
+
+def _crease(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Two half-planes meeting at 90 degrees along the y axis (x = 0)."""
+    rng = np.random.default_rng(seed)
+    u, y = rng.uniform(0, 1, n), rng.uniform(-1, 1, n)
+    left = rng.random(n) < 0.5
+    pts = np.where(left[:, None], np.c_[-u, y, np.zeros(n)], np.c_[np.zeros(n), y, u])
+    nrm = np.where(left[:, None], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0])
+    return pts, nrm
+
+
+@pytest.mark.parametrize("order", [1, 2])
+def test_vectorised_fit_equals_the_naive_reference(order):
+    pts, gt = _paraboloid(300, 0.8, seed=1)
+    guide = _perturb(gt, 4.0, seed=2)
+    ref_n, ref_ratio = guided_fit_naive(pts, guide, k=12, tau=0.1, order=order)
+    got, info = refine_normals(pts, guide, RefineOptions(mode="plane" if order == 1 else "jet",
+                                                         neighbours=12, tau=0.1,
+                                                         chunk_size=37))
+    np.testing.assert_allclose(got, ref_n, atol=2e-4)  # float32 vs the float64 reference
+    assert info["refined_fraction"] == 1.0
+    # the residual ratio: the same test auto uses
+    from scipy.spatial import cKDTree
+
+    _, nbr = cKDTree(pts).query(pts, k=12)
+    _, ratio = guided_fit(pts, pts[nbr], guide, guide[nbr], 0.1, order)
+    np.testing.assert_allclose(ratio, ref_ratio, rtol=1e-3, atol=1e-6)
+
+
+@pytest.mark.parametrize("mode", ["plane", "jet"])
+def test_crease_stays_sharp(mode):
+    """Both sides keep their normal within a degree, right up to the crease (default tau;
+    at tau=0.1 the jet tilted up to 2 degrees a few spacings from the crease)."""
+    pts, gt = _crease(4000, seed=3)
+    guide = _perturb(gt, 5.0, seed=4)
+    out, _ = refine_normals(pts, guide, RefineOptions(mode=mode))
+    err = _angle_deg(out, gt)
+    near = np.abs(pts[:, 0]) + np.abs(pts[:, 2]) < 0.03  # within about one point spacing
+    assert near.sum() > 50
+    assert err.max() < 1.0, (mode, err.max())
+    assert np.median(_angle_deg(guide, gt)) > 3.0  # the guide itself was far off
+    # an unguided fit (all weights equal) would round the crease off
+    blind, _ = refine_normals(pts, guide, RefineOptions(mode=mode, tau=1e6))
+    assert _angle_deg(blind, gt)[near].max() > 10.0
+
+
+def test_jet_beats_plane_on_a_clean_paraboloid():
+    pts, gt = _paraboloid(5000, 2.0, seed=5)
+    guide = _perturb(gt, 3.0, seed=6)
+    plane, _ = refine_normals(pts, guide, RefineOptions(mode="plane"))
+    jet, _ = refine_normals(pts, guide, RefineOptions(mode="jet"))
+    e_plane, e_jet = _angle_deg(plane, gt).mean(), _angle_deg(jet, gt).mean()
+    assert e_jet < 0.5 * e_plane, (e_jet, e_plane)
+    assert e_jet < 0.2
+
+
+def test_auto_leaves_a_noisy_sphere_nearly_unchanged():
+    rng = np.random.default_rng(7)
+    gt = rng.standard_normal((20000, 3))
+    gt /= np.linalg.norm(gt, axis=1, keepdims=True)
+    noisy = gt * (1.0 + 0.006 * np.sqrt(3) * rng.standard_normal((len(gt), 1)))  # 0.6 % diag
+    guide = _perturb(gt, 2.0, seed=8)
+    auto, info = refine_normals(noisy, guide, RefineOptions(mode="auto"))
+    assert info["refined_fraction"] < 0.05
+    assert np.median(_angle_deg(auto, guide)) < 0.01  # unrefined points: float32 rounding only
+    # everywhere, the fit follows the noise and is far worse than the guide
+    jet, _ = refine_normals(noisy, guide, RefineOptions(mode="jet"))
+    assert _angle_deg(jet, gt).mean() > 2 * _angle_deg(guide, gt).mean()
+
+
+def test_auto_refines_a_clean_sphere():
+    rng = np.random.default_rng(9)
+    gt = rng.standard_normal((20000, 3))
+    gt /= np.linalg.norm(gt, axis=1, keepdims=True)
+    guide = _perturb(gt, 3.0, seed=10)
+    auto, info = refine_normals(gt, guide, RefineOptions(mode="auto"))
+    assert info["refined_fraction"] > 0.95
+    assert _angle_deg(auto, gt).mean() < 0.2 * _angle_deg(guide, gt).mean()
+
+
+def test_iterations_and_scale_invariance():
+    pts, gt = _paraboloid(2000, 1.0, seed=11)
+    guide = _perturb(gt, 8.0, seed=12)
+    once, _ = refine_normals(pts, guide, RefineOptions(mode="jet"))
+    twice, _ = refine_normals(pts, guide, RefineOptions(mode="jet", iterations=2))
+    assert _angle_deg(twice, gt).mean() <= _angle_deg(once, gt).mean() + 1e-3
+    scaled, _ = refine_normals(pts * 1000.0 + 5e3, guide, RefineOptions(mode="jet"))
+    assert _angle_deg(scaled, once).max() < 0.05
+
+
+def test_none_is_the_identity_and_refined_normals_are_unit_float32():
+    pts, gt = _paraboloid(500, 1.0, seed=13)
+    same, info = refine_normals(pts, gt, RefineOptions())
+    np.testing.assert_array_equal(same, gt.astype(np.float32))
+    assert info["refined_fraction"] == 0.0
+    out, _ = refine_normals(pts, gt, RefineOptions(mode="jet"))
+    assert out.dtype == np.float32
+    np.testing.assert_allclose(np.linalg.norm(out, axis=1), 1.0, atol=1e-5)
+    # signs follow the guide
+    assert ((out * gt).sum(axis=1) > 0).all()
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"mode": "spline"}, "refine.mode"),
+        ({"neighbours": 2}, "neighbours"),
+        ({"tau": 0.0}, "tau"),
+        ({"threshold": -1.0}, "threshold"),
+        ({"order": 3}, "order"),
+        ({"iterations": 0}, "iterations"),
+        ({"chunk_size": 0}, "chunk_size"),
+    ],
+)
+def test_bad_options(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        RefineOptions(**kwargs)
+
+
+def test_options_from_config():
+    assert RefineOptions.from_config(None) == RefineOptions()
+    assert RefineOptions.from_config("jet").mode == "jet"
+    opts = RefineOptions.from_config({"mode": "auto", "threshold": 0.2})
+    assert (opts.mode, opts.threshold, opts.neighbours) == ("auto", 0.2, 16)
+    with pytest.raises(ValueError, match="unknown keys"):
+        RefineOptions.from_config({"mode": "auto", "treshold": 0.2})
+
+
+def test_bad_inputs():
+    pts, gt = _paraboloid(100, 1.0, seed=14)
+    with pytest.raises(ValueError, match="must both be"):
+        refine_normals(pts, gt[:50], RefineOptions(mode="jet"))
+    bad = gt.copy()
+    bad[3] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        refine_normals(pts, bad, RefineOptions(mode="jet"))
+    with pytest.raises(ValueError, match="fewer than refine.neighbours"):
+        refine_normals(pts[:10], gt[:10], RefineOptions(mode="jet"))
+
+
+def test_collinear_neighbourhoods_fall_back_to_finite_normals():
+    """Points on a line inside a plane cloud: degenerate fits must not produce NaN."""
+    pts, gt = _paraboloid(400, 0.0, seed=15)
+    line = np.c_[np.linspace(-1, 1, 40), np.zeros(40), np.zeros(40)]
+    pts = np.r_[pts, line]
+    gt = np.r_[gt, np.tile([0.0, 0.0, 1.0], (40, 1))]
+    out, _ = refine_normals(pts, gt, RefineOptions(mode="jet"))
+    assert np.isfinite(out).all()
