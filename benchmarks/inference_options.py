@@ -32,8 +32,12 @@ VAL_SHAPES = ["ellipsoid", "capsule", "box_union", "octahedron", "star_smooth", 
 
 
 def parse_option(name: str) -> dict:
-    """``"bf16+qst64"`` -> ``{"precision": "bf16", "qst_points": 64}``."""
-    out = {"precision": "32", "qst_points": 0}
+    """``"bf16+qst64"`` -> ``{"precision": "bf16", "qst_points": 64}``.
+
+    Stitching parts: ``select`` / ``mean`` set the strategy, ``norefine`` / ``plane`` /
+    ``jet`` / ``auto`` the guided refinement (unset: the checkpoint's).
+    """
+    out: dict = {"precision": "32", "qst_points": 0}
     for part in name.split("+"):
         if part == "plain":
             continue
@@ -41,8 +45,13 @@ def parse_option(name: str) -> dict:
             out["precision"] = "bf16"
         elif m := re.fullmatch(r"qst(\d+)", part):
             out["qst_points"] = int(m.group(1))
+        elif part in ("select", "mean"):
+            out["strategy"] = part
+        elif part in ("norefine", "plane", "jet", "auto"):
+            out["refine"] = "none" if part == "norefine" else part
         else:
-            raise SystemExit(f"unknown option part {part!r} in {name!r} (plain, bf16, qstN)")
+            raise SystemExit(f"unknown option part {part!r} in {name!r} (plain, bf16, qstN, "
+                             "select, mean, norefine, plane, jet, auto)")
     return out
 
 

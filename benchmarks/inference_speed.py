@@ -82,6 +82,7 @@ def run_one(n: int, args: argparse.Namespace) -> dict:
         "overlap": round(report.overlap, 2), "seconds": {k: round(v, 4) for k, v in stages.items()},
         "total_s": round(total, 4), "ms_per_point": round(1000 * total / n, 5),
         "stitching_share": round(stages["stitching"] / total, 4),
+        "refine_share": round(stages.get("refine", 0.0) / total, 4),
         "pca64_s": round(pca_s, 4), "pca64_ms_per_point": round(1000 * pca_s / n, 5),
         "ratio_to_pca": round(total / pca_s, 3),
         "peak_rss_gb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20, 3),
@@ -99,7 +100,8 @@ def main() -> None:
     parser.add_argument("--ckpt", default=None)
     parser.add_argument("--options", nargs="+", default=["plain"],
                         help="inference options timed one after the other per size (plain, "
-                             "bf16, qstN, bf16+qstN; see inference_options.py)")
+                             "bf16, qstN, bf16+qstN, mean+norefine, mean+auto, ...; see "
+                             "inference_options.parse_option)")
     parser.add_argument("--option", default="plain", help=argparse.SUPPRESS)
     parser.add_argument("--single", type=int, default=None, help=argparse.SUPPRESS)
     parser.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "inference_speed.json"))
@@ -126,6 +128,7 @@ def main() -> None:
               f"total {row['total_s']:8.2f}s = {row['ms_per_point']:.4f} ms/pt  "
               f"[patches {s['patches']:.2f}s, network {s['network']:.2f}s, "
               f"stitching {s['stitching']:.2f}s ({100 * row['stitching_share']:.1f}%), "
+              f"refine {s.get('refine', 0.0):.2f}s ({100 * row['refine_share']:.1f}%), "
               f"io {s['io']:.2f}s]  peak {row['peak_rss_gb']:.2f} GB  "
               f"PCA(k=64) {row['pca64_s']:.2f}s -> ours/PCA = {row['ratio_to_pca']:.2f}",
               flush=True)

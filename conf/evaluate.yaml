@@ -4,6 +4,7 @@
 defaults:
   - paths: default
   - data: synthetic
+  - variants: null    # `variants=stitching`: conf/variants/stitching.yaml
   - _self_
 
 ckpt: null            # null: the model shipped with the package
@@ -17,11 +18,20 @@ overlap: null
 num_patches: null
 batch_size: 64
 sigma: null
-strategy: null
+strategy: null        # select | mean (null: the checkpoint's)
+refine: null          # none | plane | jet | auto, or {mode: ..., threshold: ...} (null: the checkpoint's)
+# Several network columns from ONE network pass per cloud: the `variants` group
+# (conf/variants/*.yaml, `variants=stitching`), or inline
+#   '+variants={select: {strategy: select, refine: none}, mean_auto: {strategy: mean, refine: auto}}'
+# (each unset key falls back to the settings above); absent: one column "ours".
 device: null
 seed: 0
 qst_points: null      # QST subsample per patch (0 = all K; null: the checkpoint's)
 precision: null       # "32" | bf16 | auto (null: the checkpoint's)
+# Parallel or split evaluation: `shard=0/2` scores shapes 0, 2, 4, ... (run `shard=1/2` beside
+# it), then `merge=[DIR_A,DIR_B]` writes the tables of both runs into this run's directory.
+shard: null
+merge: null
 renders: true          # PNG angle-error renders, expert weights, histogram
 max_render_shapes: 6
 output_dir: ${hydra:runtime.output_dir}

@@ -12,6 +12,8 @@ num_patches: null     # M directly, overrides overlap
 batch_size: 64        # patches per network call (memory bound)
 sigma: null
 strategy: null        # select | mean (null: the checkpoint's)
+refine: null          # none | plane | jet | auto, or {mode: auto, threshold: 0.1, ...}
+                      # (null: the checkpoint's; docs/stitching.md "Guided refinement")
 device: null          # null: cuda if available, else cpu
 seed: 0
 qst_points: null      # QST subsample per patch (0 = all K; null: the checkpoint's)

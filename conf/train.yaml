@@ -5,6 +5,7 @@ defaults:
   - paths: default
   - data: synthetic
   - model: patch_net
+  - stitch: default      # `stitch=paper`: the paper's select, no refinement
   - callbacks: default
   - trainer: default
   - logger: csv          # `logger=wandb` (offline by default), `logger=tensorboard`, `logger=[]`
@@ -19,6 +20,9 @@ seed: 42
 # "last" resumes from <output_dir>/checkpoints/last.ckpt when it exists (re-run with the same
 # hydra.run.dir to continue an interrupted run); a path resumes from that file; null never resumes.
 ckpt_path: last
+# weights to start a *new* run from (a full or slim checkpoint, e.g. the shipped
+# src/normalstitch/pretrained/default.ckpt); ignored when the run resumes (ckpt_path)
+init_from: null
 # run the test loop (stitched evaluation on data.test_source) after fitting
 test: false
 # the metric returned to sweepers and used by the checkpoint callback

@@ -357,12 +357,18 @@ def test_bad_outputs_raise():
 
 def test_default_callbacks_config_instantiates():
     cfg = OmegaConf.load(CONF / "callbacks" / "default.yaml")
+    stitch = OmegaConf.load(CONF / "stitch" / "default.yaml")
     cfg = OmegaConf.merge(
-        {"paths": {"output_dir": "/tmp/x"}, "monitor": "val/rmse_avg", "cb": cfg}
+        {"paths": {"output_dir": "/tmp/x"}, "monitor": "val/rmse_avg", "stitch": stitch,
+         "cb": cfg}
     ).cb
     built = {name: instantiate(node) for name, node in cfg.items()}
     assert isinstance(built["stitch_eval"], StitchEvalCallback)
-    assert built["stitch_eval"].sigma == 0.5 and built["stitch_eval"].strategy == "select"
+    # the callback takes the one stitch node: what the checkpoint ships is what is validated
+    cb = built["stitch_eval"]
+    assert (cb.sigma, cb.strategy, cb.refine.mode) == (stitch.sigma, stitch.strategy,
+                                                       stitch.refine.mode)
+    assert cb.refine.threshold == stitch.refine.threshold
     assert built["model_checkpoint"].monitor == "val/rmse_avg"
     assert built["model_checkpoint"].dirpath.endswith("/tmp/x/checkpoints")
 
@@ -424,3 +430,69 @@ def test_ddp_merge_gives_every_rank_the_full_result():
         assert logged[rank]["val/uncovered"] == 0  # each rank alone covers about half
         assert logged[rank]["val/rmse_avg"] < 1e-3
     assert logged[0] == logged[1]
+
+
+def _disagreeing_candidates(n: int = 240, k: int = 4, seed: int = 0):
+    """A sphere whose every point gets exactly three candidates (three rounds of patches,
+    each round a permutation of the cloud): the truth tilted +30 degrees, -30 degrees
+    (a symmetric pair about it) and the truth itself. Local points are zeros, so every
+    distance weight is 1 and the scores are the expert weights alone."""
+    rng = np.random.default_rng(seed)
+    shape = sphere_shape(n, seed)
+    gt = shape.normals.astype(np.float64)
+    tangent = np.cross(gt, rng.standard_normal(3))
+    tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
+    tilt = np.radians(30.0)
+    rounds = [np.cos(tilt) * gt + np.sin(tilt) * tangent,
+              np.cos(tilt) * gt - np.sin(tilt) * tangent, gt]
+    perms = [rng.permutation(n) for _ in rounds]
+    idx = np.concatenate([p.reshape(-1, k) for p in perms])            # (3n/k, k)
+    normals = np.concatenate([r[p].reshape(-1, k, 3) for r, p in zip(rounds, perms)])
+    round_of = np.repeat(np.arange(3), n // k)                        # round of each patch
+    return shape, torch.as_tensor(idx), torch.as_tensor(normals, dtype=torch.float32), round_of
+
+
+def _stitched_rmse(strategy: str, round_weights: tuple[float, float, float]) -> float:
+    shape, idx, normals, round_of = _disagreeing_candidates()
+    weights = torch.as_tensor(np.asarray(round_weights)[round_of], dtype=torch.float32)
+    weights = weights[:, None].expand(idx.shape).contiguous()
+    cb = StitchEvalCallback(strategy=strategy, refine="none")
+    cb.accumulate({"patch_normals": normals, "patch_weights": weights, "patch_idx": idx,
+                   "shape_id": torch.zeros(len(idx), dtype=torch.long),
+                   "points": torch.zeros(*idx.shape, 3)}, [shape])
+    rows, cov = cb.evaluate([shape])
+    assert cov["eval_covered"] == cov["eval_total"]
+    return rows[0]["rmse"]
+
+
+def test_select_keeps_the_highest_weight_candidate():
+    """Only the truth has the highest weight: select scores ~0; picking any other candidate
+    (e.g. the lowest weight) costs 30 degrees."""
+    assert _stitched_rmse("select", (0.5, 0.4, 0.9)) < 1e-2
+    assert _stitched_rmse("select", (0.9, 0.4, 0.5)) == pytest.approx(30.0, abs=0.05)
+
+
+def test_mean_averages_the_candidates():
+    """The tilted pair outweighs the truth, so select is 30 degrees off; their sign-aligned
+    weighted mean is the truth."""
+    assert _stitched_rmse("mean", (0.6, 0.6, 0.1)) < 1e-2
+    assert _stitched_rmse("select", (0.6, 0.6, 0.1)) == pytest.approx(30.0, abs=0.05)
+    # an asymmetric pair moves the mean off the truth: the weights are really used
+    assert _stitched_rmse("mean", (0.9, 0.1, 0.1)) > 10.0
+
+
+def test_callback_refines_fully_stitched_shapes():
+    """refine=jet replaces stitched normals by the guided fit (the sphere: near exact)."""
+    shape, idx, normals, round_of = _disagreeing_candidates(n=2000)
+    weights = torch.as_tensor(np.asarray((0.9, 0.1, 0.1))[round_of], dtype=torch.float32)
+    weights = weights[:, None].expand(idx.shape).contiguous()
+    outputs = {"patch_normals": normals, "patch_weights": weights, "patch_idx": idx,
+               "shape_id": torch.zeros(len(idx), dtype=torch.long),
+               "points": torch.zeros(*idx.shape, 3)}
+    rmse = {}
+    for mode in ("none", "jet"):
+        cb = StitchEvalCallback(strategy="select", refine={"mode": mode, "tau": 1.0})
+        cb.accumulate(outputs, [shape])
+        rmse[mode] = cb.evaluate([shape])[0][0]["rmse"]
+    assert rmse["none"] == pytest.approx(30.0, abs=0.05)
+    assert rmse["jet"] < 2.0  # an unguided-ish jet (tau=1) of the exact sphere points

@@ -92,3 +92,73 @@ def test_evaluate_cli_writes_tables(tmp_path):
     values = np.loadtxt(tmp_path / "run" / "results.csv", delimiter=",", skiprows=1,
                         usecols=2)
     assert np.all((values >= 0) & (values <= 90))
+
+
+def test_score_uses_the_evaluation_subset_only():
+    """score() compares pred_eval with the ground truth at eval_idx: exact rows there give
+    RMSE 0 whatever the other rows hold."""
+    from normalstitch.data import Shape
+    from normalstitch.evaluate import score
+
+    rng = np.random.default_rng(0)
+    normals = rng.standard_normal((50, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    eval_idx = np.array([3, 7, 11, 40])
+    shape = Shape(name="s", category="none", points=rng.standard_normal((50, 3)),
+                  normals=normals, eval_idx=eval_idx, base_name="s")
+    exact = score("m", shape, normals[eval_idx], 1.0, 50)
+    assert exact.rmse == pytest.approx(0.0, abs=1e-5) and exact.pgp5 == 1.0
+    # rows 0..3 are not the evaluation rows: scoring them must be wrong
+    shifted = score("m", shape, normals[:4], 1.0, 50)
+    assert shifted.rmse > 20.0
+    assert exact.ms_per_point == pytest.approx(20.0)
+
+
+def test_network_is_scored_on_eval_idx_rows(compose_cfg, tiny_ckpt, tmp_path, monkeypatch):
+    """The network's full-cloud prediction is right only at eval_idx rows (and wrong on
+    every other row): the 'ours' RMSE must be 0."""
+    from normalstitch.inference import NormalEstimator
+
+    def fake_variants(self, points, variants, progress=None):
+        shape = shapes_by_size[len(points)]
+        out = np.tile(np.array([[1.0, 0.0, 0.0]], np.float32), (len(points), 1))
+        out = np.where(np.abs(shape.normals[:, :1]) > 0.9, [[0.0, 1.0, 0.0]], out)
+        out = out.astype(np.float32)
+        out[shape.eval_idx] = shape.normals[shape.eval_idx]
+        report = SimpleReport()
+        return {name: (out, report) for name in variants}
+
+    class SimpleReport:
+        seconds = {"network": 1.0}
+
+    cfg = compose_cfg(f"ckpt={tiny_ckpt}", *TINY_EVAL, "data.val_shapes=[sphere]",
+                      "data.val_categories=[none]", "renders=false", "baselines=null",
+                      config_name="evaluate")
+    cfg.output_dir = str(tmp_path / "eval")
+    import hydra
+
+    shapes = hydra.utils.instantiate(cfg.data.val_source).shapes()
+    shapes_by_size = {len(s.points): s for s in shapes}
+    monkeypatch.setattr(NormalEstimator, "predict_variants", fake_variants)
+    results = evaluate(cfg)
+    assert [r.method for r in results] == ["ours"]
+    assert results[0].rmse == pytest.approx(0.0, abs=1e-4)
+
+
+def test_evaluate_variants_are_columns_from_one_pass(compose_cfg, tiny_ckpt, tmp_path):
+    cfg = compose_cfg(f"ckpt={tiny_ckpt}", *TINY_EVAL, "data.val_categories=[none]",
+                      "renders=false", "baselines=null",
+                      "+variants={select: {strategy: select, refine: none}, "
+                      "mean_jet: {strategy: mean, refine: jet}}",
+                      config_name="evaluate")
+    cfg.output_dir = str(tmp_path / "eval")
+    results = evaluate(cfg)
+    assert {r.method for r in results} == {"select", "mean_jet"}
+    md = (tmp_path / "eval" / "results.md").read_text()
+    assert "| | select | mean_jet |" in md
+    cfg.variants = {"bad": {"strategy": "vote"}}
+    with pytest.raises(ValueError, match="strategy must be one of"):
+        evaluate(cfg)
+    cfg.variants = {"bad": {"refine": "none", "sigma": 1.0}}
+    with pytest.raises(ValueError, match="unknown keys"):
+        evaluate(cfg)

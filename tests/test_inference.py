@@ -55,7 +55,12 @@ def test_estimator_report(tiny_model, ball):
     assert report.num_points == ball.shape[0] and report.num_dropped == 0
     assert report.patch_size == 16  # the checkpoint's training patch size
     assert report.overlap >= 3.0  # at least the requested r, coverage adds patches
-    assert set(report.seconds) == {"patches", "network", "stitching"}
+    # the tiny checkpoint ships conf/stitch/default.yaml's refinement (not "none")
+    assert set(report.seconds) == {"patches", "network", "stitching", "refine"}
+    assert 0.0 <= report.refined_fraction <= 1.0
+    _, plain = NormalEstimator(tiny_model, device="cpu", refine="none").predict(ball)
+    assert set(plain.seconds) == {"patches", "network", "stitching"}
+    assert plain.refined_fraction == 0.0
 
 
 def test_nan_and_inf_rows_dropped_with_warning_and_stay_aligned(tiny_model, ball):
@@ -161,14 +166,25 @@ def test_same_seed_same_normals(tiny_model, ball):
     np.testing.assert_array_equal(a, b)
 
 
-def test_same_seed_same_training_metrics(tmp_path):
+def test_same_seed_same_training_metrics_and_weights(tmp_path):
     first = train_tiny(tmp_path / "a")
     second = train_tiny(tmp_path / "b")
+    other = train_tiny(tmp_path / "c", "seed=7")
     assert "val/rmse_avg" in first
     assert first["val/rmse_avg"] == second["val/rmse_avg"]
     # every metric but wall-clock timings is bit-identical
     untimed = [k for k in first if "ms_per" not in k and "seconds" not in k]
     assert {k: first[k] for k in untimed} == {k: second[k] for k in untimed}
+
+    def weights(run: str) -> dict[str, torch.Tensor]:
+        path = tmp_path / run / "checkpoints" / "last.ckpt"
+        return torch.load(path, map_location="cpu", weights_only=False)["state_dict"]
+
+    a, b, c = weights("a"), weights("b"), weights("c")
+    assert a.keys() == b.keys() == c.keys()
+    assert all(torch.equal(a[k], b[k]) for k in a)            # same seed: same weights
+    assert not all(torch.equal(a[k], c[k]) for k in a)        # another seed: others
+    assert first["val/rmse_avg"] != other["val/rmse_avg"]
 
 
 # --- checkpoints -----------------------------------------------------------------------
@@ -260,7 +276,8 @@ def test_streamed_prediction_equals_the_materialised_pipeline(tiny_model, ball):
     from normalstitch.inference import validate_cloud
     from normalstitch.stitching import distance_weights, stitch_select
 
-    est = NormalEstimator(tiny_model, device="cpu", batch_size=5)  # many small chunks
+    est = NormalEstimator(tiny_model, device="cpu", batch_size=5,  # many small chunks
+                          strategy="select", refine="none")
     streamed, report = est.predict(ball)
     pts, _ = validate_cloud(ball, est.patch_size)
     ps = build_inference_patches(pts, est.patch_size, overlap=est.overlap, seed=est.seed)
@@ -270,6 +287,44 @@ def test_streamed_prediction_equals_the_materialised_pipeline(tiny_model, ball):
     ref = stitch_select(torch.as_tensor(ps.patch_idx), normals, scores, len(pts))
     assert report.num_patches == ps.num_patches
     np.testing.assert_allclose(streamed, ref.normals.numpy(), atol=1e-5)
+
+
+def test_variants_share_one_network_pass_and_match_separate_estimators(tiny_model, ball):
+    """predict_variants == one estimator per (strategy, refine); refine = refine_normals of
+    the stitched normals on the centred cloud."""
+    from normalstitch.inference import validate_cloud
+    from normalstitch.stitching.refine import RefineOptions, refine_normals
+
+    est = NormalEstimator(tiny_model, device="cpu", strategy="mean", refine="none")
+    jet = RefineOptions(mode="jet", neighbours=10)
+    out = est.predict_variants(ball, {"select": ("select", RefineOptions()),
+                                      "mean": ("mean", RefineOptions()),
+                                      "mean+jet": ("mean", jet)})
+    for name, strategy, refine in (("select", "select", "none"), ("mean", "mean", "none"),
+                                   ("mean+jet", "mean", {"mode": "jet", "neighbours": 10})):
+        alone, _ = NormalEstimator(tiny_model, device="cpu", strategy=strategy,
+                                   refine=refine).predict(ball)
+        np.testing.assert_array_equal(out[name][0], alone)
+    assert not np.array_equal(out["select"][0], out["mean"][0])
+    pts, _ = validate_cloud(ball, est.patch_size)
+    expected, info = refine_normals(pts, out["mean"][0], jet)
+    np.testing.assert_allclose(out["mean+jet"][0], expected, atol=1e-6)
+    report = out["mean+jet"][1]
+    assert "refine" in report.seconds and "refine" not in out["mean"][1].seconds
+    assert report.refined_fraction == info["refined_fraction"] == 1.0
+    # the network ran once: every variant reports the same network time
+    assert len({r.seconds["network"] for _, r in out.values()}) == 1
+
+
+def test_refine_defaults_come_from_the_checkpoint_and_names_override_one_field(tiny_model):
+    saved = tiny_model.hparams.inference["refine"]
+    est = NormalEstimator(tiny_model, device="cpu")
+    assert est.refine.mode == saved["mode"] and est.refine.threshold == saved["threshold"]
+    est = NormalEstimator(tiny_model, device="cpu", refine={"threshold": 0.5})
+    assert est.refine.threshold == 0.5 and est.refine.mode == saved["mode"]
+    assert NormalEstimator(tiny_model, device="cpu", refine="plane").refine.mode == "plane"
+    with pytest.raises(ValueError, match="refine.mode"):
+        NormalEstimator(tiny_model, device="cpu", refine="spline")
 
 
 def test_qst_subsample_and_precision_options(tiny_model, ball):
@@ -309,6 +364,20 @@ def test_export_slims_checkpoint_and_sets_inference_defaults(tiny_ckpt, tmp_path
     np.testing.assert_array_equal(est.predict(ball)[0], ref)
     with pytest.raises(SystemExit, match="KEY=VALUE"):
         export_main([str(tiny_ckpt), str(out), "--set", "lr=3"])
+    # refine fields change one at a time and are validated before anything is written
+    export_main([str(tiny_ckpt), str(out), "--set", "strategy=select",
+                 "--set", "refine.mode=jet", "--set", "refine.tau=0.05"])
+    block = load_model(out).hparams.inference
+    assert block["strategy"] == "select"
+    assert (block["refine"]["mode"], block["refine"]["tau"]) == ("jet", 0.05)
+    assert block["refine"]["neighbours"] == load_model(tiny_ckpt).hparams.inference[
+        "refine"]["neighbours"]
+    before = out.read_bytes()
+    with pytest.raises(ValueError, match="refine.mode"):
+        export_main([str(tiny_ckpt), str(out), "--set", "refine.mode=spline"])
+    with pytest.raises(SystemExit, match="strategy"):
+        export_main([str(tiny_ckpt), str(out), "--set", "strategy=vote"])
+    assert out.read_bytes() == before
     with pytest.raises(CheckpointError):
         export_main([str(tmp_path / "missing.ckpt"), str(out)])
 

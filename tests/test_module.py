@@ -45,7 +45,8 @@ def compose_model(*overrides: str) -> DictConfig:
     finally:
         GlobalHydra.instance().clear()
     root = OmegaConf.create(
-        {"data": {"patch_size": 32, "overlap": 12.0}, "trainer": {"max_epochs": 4}}
+        {"data": {"patch_size": 32, "overlap": 12.0}, "trainer": {"max_epochs": 4},
+         "stitch": OmegaConf.load(CONF_DIR / "stitch" / "default.yaml")}
     )
     root.model = cfg
     return root.model
@@ -141,9 +142,12 @@ def test_each_variant_instantiates_from_config(variant: str, experts: int, atten
     assert model.net.qst is not None
     # hyper-parameters are plain containers with the interpolations resolved
     assert isinstance(model.hparams.net, dict) and not isinstance(model.hparams.net, DictConfig)
-    assert model.hparams.inference == {"patch_size": 32, "overlap": 12.0, "sigma": 0.5,
-                                       "strategy": "select", "qst_points": None,
+    stitch = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "stitch" / "default.yaml"))
+    assert model.hparams.inference == {"patch_size": 32, "overlap": 12.0,
+                                       "sigma": stitch["sigma"], "strategy": stitch["strategy"],
+                                       "refine": stitch["refine"], "qst_points": None,
                                        "precision": "32"}
+    assert isinstance(model.hparams.inference["refine"], dict)
 
 
 def test_default_config_is_the_full_variant() -> None:
@@ -201,12 +205,8 @@ def test_bad_scheduler_interval_is_rejected() -> None:
         NormalStitchModule(**args, scheduler_interval="batch")
 
 
-@pytest.mark.skipif(not any((CONF_DIR / "data").glob("*.yaml")), reason="conf/data not written yet")
 def test_variant_override_through_the_training_config(compose_cfg) -> None:
-    try:
-        cfg = compose_cfg("model.net.variant=multi_branch")
-    except Exception as exc:  # the rest of the tree is still being written by others
-        pytest.skip(f"conf/train.yaml does not compose yet: {exc}")
+    cfg = compose_cfg("model.net.variant=multi_branch")
     assert cfg.model.net.variant == "multi_branch"
     model = hydra.utils.instantiate(cfg.model)
     assert isinstance(model, NormalStitchModule) and model.net.attention is None

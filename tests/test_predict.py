@@ -177,3 +177,44 @@ def test_real_scan_full_file(tmp_path, tiny_ckpt):  # noqa: F811
     assert table.shape == (307_200, 6)
     nan_in = ~np.isfinite(table[:, :3]).all(axis=1)
     np.testing.assert_array_equal(~np.isfinite(table[:, 3:]).all(axis=1), nan_in)
+
+
+@pytest.fixture(scope="module")
+def wavy_plane_with_nan():
+    """A gently curved sheet (its exact normals known) with NaN rows mixed in."""
+    rng = np.random.default_rng(3)
+    xy = rng.uniform(-1, 1, (3000, 2))
+    z = 0.1 * np.sin(2 * xy[:, 0])
+    pts = np.c_[xy, z]
+    gt = np.c_[-0.2 * np.cos(2 * xy[:, 0]), np.zeros(len(xy)), np.ones(len(xy))]
+    gt /= np.linalg.norm(gt, axis=1, keepdims=True)
+    bad = np.zeros(len(pts), bool)
+    bad[[5, 700, 2999]] = True
+    pts[bad] = np.nan
+    return pts, gt, bad
+
+
+@pytest.mark.parametrize("suffix", [".ply", ".xyz", ".txt", ".npy", ".npz", ".pcd", ".las",
+                                    ".laz"])
+def test_every_output_suffix_with_the_shipped_model(tmp_path, suffix, wavy_plane_with_nan):
+    """predict with the shipped model, written in every format and read back: rows stay
+    aligned (NaN rows where the input was NaN) and the normals are accurate."""
+    pts, gt, bad = wavy_plane_with_nan
+    if suffix in (".las", ".laz"):
+        # LAS stores scaled integer coordinates: NaN rows are refused with a clear error
+        # (tests/test_io.py); here the finite rows only
+        pts, gt, bad = pts[~bad], gt[~bad], bad[~bad]
+    src = tmp_path / "in.npy"
+    np.save(src, pts)
+    dst = tmp_path / f"out{suffix}"
+    summary = _predict(input=src, output=dst)
+    assert summary["points"] == len(pts) and summary["dropped_non_finite"] == bad.sum()
+    back = read_point_cloud(dst)
+    assert back.normals is not None and len(back.points) == len(pts)
+    normals = np.asarray(back.normals, np.float64)
+    assert np.isnan(normals[bad]).all() and np.isfinite(normals[~bad]).all()
+    # rows are the input's rows, in order (LAS stores millimetre-scaled coordinates)
+    np.testing.assert_allclose(back.absolute_points()[~bad], pts[~bad], atol=2e-3)
+    cos = np.abs((normals[~bad] * gt[~bad]).sum(axis=1))
+    angles = np.degrees(np.arccos(np.clip(cos, 0, 1)))
+    assert np.median(angles) < 2.0, (suffix, np.median(angles))

@@ -1,8 +1,9 @@
 # Default callbacks. Disable one with `callbacks.<name>=null`.
 stitch_eval:
   _target_: normalstitch.callbacks.StitchEvalCallback
-  sigma: 0.5            # distance weight, relative to the unit patch radius
-  strategy: select      # the paper's best candidate; `mean` = sign-invariant weighted mean
+  sigma: ${stitch.sigma}          # conf/stitch/: the one home of the stitching settings
+  strategy: ${stitch.strategy}
+  refine: ${stitch.refine}
   log_per_shape: true
 
 # Runs in on_validation_end, after stitch_eval has logged ${monitor} in on_validation_epoch_end.

@@ -4,6 +4,7 @@
 # Each job equals the matching single preset (ablation_basic / _experts / _aggregation).
 defaults:
   - sizes
+  - override /stitch: paper   # the paper's select stitching, no refinement
   - _self_
 
 task_name: ablation

@@ -2,6 +2,7 @@
 # Ablation table, column "Ours (Multi-Branch + Aggregation)": the full network.
 defaults:
   - sizes
+  - override /stitch: paper   # the paper's select stitching, no refinement
   - _self_
 
 task_name: ablation_aggregation

@@ -5,6 +5,7 @@
 # (scaled down with `scale=cpu`, the default).
 defaults:
   - sizes
+  - override /stitch: paper   # the paper's select stitching, no refinement
   - _self_
 
 task_name: ablation_basic

@@ -6,6 +6,7 @@
 # `python -m normalstitch.train -m +experiment=patch_sweep`, then the report.
 defaults:
   - sizes
+  - override /stitch: paper   # the paper's select stitching, no refinement
   - _self_
 
 task_name: patch_sweep

@@ -48,7 +48,8 @@ loss:
 inference:
   patch_size: ${data.patch_size}
   overlap: ${data.overlap}
-  sigma: 0.5
-  strategy: select
+  sigma: ${stitch.sigma}     # conf/stitch/ (the same settings as stitched validation)
+  strategy: ${stitch.strategy}
+  refine: ${stitch.refine}
   qst_points: null           # QST subsample at inference (null/0: all K); docs/stitching.md
   precision: "32"            # "32" | bf16 (autocast) | auto (bf16 where native) at inference

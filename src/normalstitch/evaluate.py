@@ -17,7 +17,7 @@ import csv
 import io
 import logging
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import hydra
@@ -25,7 +25,7 @@ import numpy as np
 from omegaconf import DictConfig
 
 from normalstitch.utils.atomic import atomic_write
-from normalstitch.utils.config import register_resolvers
+from normalstitch.utils.config import register_resolvers, to_plain
 
 register_resolvers()
 log = logging.getLogger(__name__)
@@ -76,6 +76,39 @@ def score(method: str, shape, pred_eval: np.ndarray, seconds: float, timed_point
         seconds=seconds, timed_points=timed_points,
         angles=angles if keep else None, normals=normals if keep else None,
     )
+
+
+def network_variants(estimator, spec: dict | None) -> dict:
+    """The network's columns: ``{method name: (strategy, RefineOptions)}``.
+
+    Args:
+        estimator: the :class:`~normalstitch.inference.NormalEstimator` (its strategy and
+            refinement are the defaults of every variant).
+        spec: ``{name: {"strategy": ..., "refine": mode name or settings}}`` (the
+            ``variants`` key of ``conf/evaluate.yaml``); None: one column ``ours`` with the
+            estimator's own settings.
+    """
+    from normalstitch.inference import resolve_refine
+    from normalstitch.stitching import STRATEGIES
+
+    if not spec:
+        return {"ours": (estimator.strategy, estimator.refine)}
+    out = {}
+    for name, item in spec.items():
+        item = dict(item or {})
+        unknown = sorted(set(item) - {"strategy", "refine"})
+        if unknown:
+            raise ValueError(f"evaluate: variant {name!r} has unknown keys {unknown} "
+                             "(known: strategy, refine)")
+        strategy = item.get("strategy") or estimator.strategy
+        if strategy not in STRATEGIES:
+            raise ValueError(f"evaluate: variant {name!r}: strategy must be one of "
+                             f"{STRATEGIES}, got {strategy!r}")
+        refine = item.get("refine")
+        options = estimator.refine if refine is None else resolve_refine(
+            refine, asdict(estimator.refine))
+        out[str(name)] = (strategy, options)
+    return out
 
 
 def summarise(results: list[MethodResult]) -> dict[str, dict[str, dict[str, float]]]:
@@ -159,9 +192,14 @@ def evaluate(cfg: DictConfig) -> list[MethodResult]:
     if source_cfg is None:
         raise ValueError(f"data config has no {cfg.split}_source / val_source to evaluate on.")
     shapes = hydra.utils.instantiate(source_cfg).shapes()
+    shard = cfg.get("shard")
+    if shard:
+        index, count = parse_shard(shard)
+        shapes = shapes[index::count]
     log.info("evaluating on %d shapes", len(shapes))
 
     estimator = None
+    variants: dict = {}
     if cfg.network:
         from normalstitch.inference import NormalEstimator, load_model
 
@@ -170,7 +208,9 @@ def evaluate(cfg: DictConfig) -> list[MethodResult]:
             model, patch_size=cfg.patch_size, overlap=cfg.overlap, num_patches=cfg.num_patches,
             batch_size=cfg.batch_size, sigma=cfg.sigma, strategy=cfg.strategy, device=cfg.device,
             seed=cfg.seed, qst_points=cfg.get("qst_points"), precision=cfg.get("precision"),
+            refine=to_plain(cfg.get("refine")),
         )
+        variants = network_variants(estimator, to_plain(cfg.get("variants")))
     baselines = make_baselines(methods=tuple(cfg.baselines.methods),
                                scales=tuple(cfg.baselines.scales)) if cfg.baselines else []
 
@@ -178,11 +218,13 @@ def evaluate(cfg: DictConfig) -> list[MethodResult]:
     for i, shape in enumerate(shapes):
         keep = bool(cfg.renders) and i < cfg.max_render_shapes
         if estimator is not None:
-            t0 = time.perf_counter()
-            normals, _ = estimator.predict(shape.points)
-            secs = time.perf_counter() - t0
-            results.append(score("ours", shape, normals[shape.eval_idx], secs,
-                                 len(shape.points), keep=keep, normals=normals))
+            # one network pass, every variant stitched and refined from the same predictions
+            for name, (normals, report) in estimator.predict_variants(
+                shape.points, variants
+            ).items():
+                secs = sum(report.seconds.values())
+                results.append(score(name, shape, normals[shape.eval_idx], secs,
+                                     len(shape.points), keep=keep, normals=normals))
         for baseline in baselines:
             t0 = time.perf_counter()
             pred = baseline.predict(shape.points, shape.eval_idx)
@@ -190,16 +232,69 @@ def evaluate(cfg: DictConfig) -> list[MethodResult]:
             results.append(score(baseline.name, shape, pred, secs, len(shape.eval_idx), keep=keep))
         log.info("%s done", shape.name)
 
-    text = f"# Evaluation on {cfg.split} ({len(shapes)} shapes)\n\n" + markdown_tables(results)
-    with atomic_write(out_dir / "results.md", "w") as fh:
-        fh.write(text)
-    write_csvs(results, out_dir)
+    title = f"{cfg.split}, shard {shard}" if shard else cfg.split
+    write_tables(results, out_dir, f"Evaluation on {title} ({len(shapes)} shapes)")
     if cfg.renders:
         _render(results, shapes, out_dir / "renders")
         if estimator is not None:
             _render_expert_weights(estimator, shapes[: cfg.max_render_shapes], out_dir / "renders")
-    print(text)
+    print((out_dir / "results.md").read_text())
     print(f"results written to {out_dir}")
+    return results
+
+
+def write_tables(results: list[MethodResult], out_dir: Path, title: str) -> None:
+    """``results.md`` (titled), ``results.csv`` and ``per_shape.csv`` of ``results``."""
+    with atomic_write(out_dir / "results.md", "w") as fh:
+        fh.write(f"# {title}\n\n" + markdown_tables(results))
+    write_csvs(results, out_dir)
+
+
+def parse_shard(shard: str) -> tuple[int, int]:
+    """``"i/n"`` -> ``(i, n)``: the shard takes shapes ``i, i+n, i+2n, ...``."""
+    index, sep, count = str(shard).partition("/")
+    try:
+        i, n = int(index), int(count)
+    except ValueError:
+        i = n = -1
+    if not sep or n < 1 or not 0 <= i < n:
+        raise ValueError(f"evaluate: shard must be 'i/n' with 0 <= i < n, got {shard!r}")
+    return i, n
+
+
+def read_per_shape(path: Path) -> list[MethodResult]:
+    """The :class:`MethodResult` rows of a ``per_shape.csv`` written by :func:`write_csvs`."""
+    with open(path, newline="") as fh:
+        return [
+            MethodResult(method=row["method"], shape=row["shape"], category=row["category"],
+                         rmse=float(row["rmse"]), pgp5=float(row["pgp5"]),
+                         pgp10=float(row["pgp10"]), seconds=float(row["seconds"]),
+                         timed_points=int(row["timed_points"]))
+            for row in csv.DictReader(fh)
+        ]
+
+
+def merge_runs(run_dirs: list[str | Path], out_dir: Path) -> list[MethodResult]:
+    """Merges the ``per_shape.csv`` of several (sharded) runs into one set of tables.
+
+    Raises:
+        ValueError: a run lacks its per_shape.csv, or two runs scored the same
+            (method, shape) — e.g. the same shard twice.
+    """
+    results: list[MethodResult] = []
+    for run in map(Path, run_dirs):
+        path = run / "per_shape.csv"
+        if not path.is_file():
+            raise ValueError(f"evaluate merge: {path} does not exist (did that run finish?)")
+        results += read_per_shape(path)
+    seen: set[tuple[str, str]] = set()
+    for r in results:
+        if (r.method, r.shape) in seen:
+            raise ValueError(f"evaluate merge: {r.method} on {r.shape} appears in two runs")
+        seen.add((r.method, r.shape))
+    shapes = {r.shape for r in results}
+    write_tables(results, Path(out_dir),
+                 f"Evaluation merged from {len(run_dirs)} runs ({len(shapes)} shapes)")
     return results
 
 
@@ -249,7 +344,11 @@ def _render_expert_weights(estimator, shapes, render_dir: Path) -> None:
 
 @hydra.main(version_base="1.3", config_path="../../conf", config_name="evaluate")
 def main(cfg: DictConfig) -> None:
-    """Hydra app."""
+    """Hydra app: evaluates, or with ``merge=[DIR, ...]`` merges finished (sharded) runs."""
+    if cfg.get("merge"):
+        merge_runs(list(cfg.merge), Path(cfg.output_dir))
+        print((Path(cfg.output_dir) / "results.md").read_text())
+        return
     evaluate(cfg)
 
 

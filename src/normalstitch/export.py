@@ -43,17 +43,45 @@ INFERENCE_KEYS = {
 }
 
 
+#: Fields of the ``refine`` block (``--set refine.mode=auto``), with their parsers.
+REFINE_KEYS = {"mode": str, "neighbours": int, "tau": float, "threshold": float, "order": int,
+               "iterations": int, "chunk_size": int}
+
+
 def _parse_sets(items: list[str]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for item in items:
         key, sep, value = item.partition("=")
+        field = key.removeprefix("refine.")
+        if key.startswith("refine.") and sep and field in REFINE_KEYS:
+            out.setdefault("refine", {})[field] = REFINE_KEYS[field](value)
+            continue
         if not sep or key not in INFERENCE_KEYS:
             raise SystemExit(
-                f"export: --set takes KEY=VALUE with KEY one of {sorted(INFERENCE_KEYS)}, "
-                f"got {item!r}"
+                f"export: --set takes KEY=VALUE with KEY one of {sorted(INFERENCE_KEYS)} or "
+                f"refine.<{'|'.join(REFINE_KEYS)}>, got {item!r}"
             )
         out[key] = None if value.lower() in ("null", "none") else INFERENCE_KEYS[key](value)
     return out
+
+
+def _merge_inference(saved: dict[str, Any], sets: dict[str, Any]) -> dict[str, Any]:
+    """The checkpoint's inference block with ``sets`` applied; a ``refine`` part changes only
+    the fields it names (over the saved block, or the defaults of a checkpoint without one)
+    and is validated here, so a bad value fails the export rather than the first user."""
+    from dataclasses import asdict
+
+    from normalstitch.stitching import STRATEGIES
+    from normalstitch.stitching.refine import RefineOptions
+
+    merged = {**saved, **{k: v for k, v in sets.items() if k != "refine"}}
+    if "refine" in sets:
+        base = asdict(RefineOptions.from_config(saved.get("refine")))
+        merged["refine"] = asdict(RefineOptions(**{**base, **sets["refine"]}))
+    if merged.get("strategy") is not None and merged["strategy"] not in STRATEGIES:
+        raise SystemExit(f"export: strategy must be one of {STRATEGIES}, got "
+                         f"{merged['strategy']!r}")
+    return merged
 
 
 def export_checkpoint(src: Path, dst: Path, inference: dict[str, Any] | None = None) -> dict:
@@ -67,7 +95,7 @@ def export_checkpoint(src: Path, dst: Path, inference: dict[str, Any] | None = N
     raw = read_checkpoint(Path(src))
     model = model_from_checkpoint(raw, Path(src)).eval()
     hparams = copy.deepcopy(dict(raw["hyper_parameters"]))
-    hparams["inference"] = {**dict(hparams.get("inference") or {}), **(inference or {})}
+    hparams["inference"] = _merge_inference(dict(hparams.get("inference") or {}), inference or {})
     slim = {
         "state_dict": {k: v.detach().clone() for k, v in raw["state_dict"].items()},
         "hyper_parameters": hparams,

@@ -10,7 +10,7 @@ import logging
 import time
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +19,7 @@ import torch
 from normalstitch.geometry.knn import build_tree
 from normalstitch.geometry.patches import iter_inference_patches, normalize_patches
 from normalstitch.stitching import Stitcher, distance_weights
+from normalstitch.stitching.refine import RefineOptions, refine_normals
 
 log = logging.getLogger(__name__)
 
@@ -146,6 +147,8 @@ class InferenceReport:
     num_patches: int
     overlap: float
     seconds: dict[str, float] = field(default_factory=dict)
+    #: share of points whose normal the guided refinement replaced (0 without refinement)
+    refined_fraction: float = 0.0
 
     @property
     def ms_per_point(self) -> float:
@@ -164,7 +167,13 @@ class NormalEstimator:
         num_patches: M directly (overrides ``overlap``).
         batch_size: patches per network call; bounds memory.
         sigma: distance-weight bandwidth in normalised patch units (patch radius 1).
-        strategy: ``"select"`` (the paper) or ``"mean"`` (sign-aligned weighted mean).
+        strategy: ``"select"`` (the paper) or ``"mean"`` (sign-aligned weighted mean);
+            default from the checkpoint.
+        refine: guided refinement after stitching (:mod:`normalstitch.stitching.refine`):
+            a mode name (``"none"``, ``"plane"``, ``"jet"``, ``"auto"``), a mapping of
+            :class:`RefineOptions` fields, or :class:`RefineOptions`; a name or mapping
+            overrides only what it names of the checkpoint's ``refine`` block ("none"
+            when the checkpoint has none).
         device: torch device.
         seed: seeds farthest point sampling, so repeated calls give the same normals.
         qst_points: points of each patch the spatial transformer looks at (an evenly strided
@@ -189,6 +198,7 @@ class NormalEstimator:
         seed: int = 0,
         qst_points: int | None = None,
         precision: str | None = None,
+        refine: str | dict | RefineOptions | None = None,
     ) -> None:
         defaults = dict(getattr(model.hparams, "inference", None) or {})
         self.device = torch.device(device) if device else _default_device()
@@ -211,6 +221,7 @@ class NormalEstimator:
             )
         #: the precision in use: "auto" resolves to bf16 only where the hardware has it
         self.precision = _resolve_precision(requested, self.device)
+        self.refine = resolve_refine(refine, defaults.get("refine"))
 
     def _predict_patches(self, local: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The network on (B, K, 3) normalised patches with this estimator's QST subsample
@@ -230,7 +241,6 @@ class NormalEstimator:
         normals = torch.nn.functional.normalize(normals.float(), dim=-1)
         return normals, weights.float()
 
-    @torch.inference_mode()
     def predict(
         self, points: np.ndarray, progress: Callable[[int], None] | None = None
     ) -> tuple[np.ndarray, InferenceReport]:
@@ -250,13 +260,39 @@ class NormalEstimator:
             ValueError: wrong shape, fewer finite points than the patch size, or a cloud whose
                 points are all (nearly) on one line or one point, where normals are undefined.
         """
+        out = self.predict_variants(points, {"": (self.strategy, self.refine)}, progress)
+        return out[""]
+
+    @torch.inference_mode()
+    def predict_variants(
+        self,
+        points: np.ndarray,
+        variants: dict[str, tuple[str, RefineOptions]],
+        progress: Callable[[int], None] | None = None,
+    ) -> dict[str, tuple[np.ndarray, InferenceReport]]:
+        """Several stitching/refinement variants of one cloud from a single network pass.
+
+        The patch set and the network run once; every distinct strategy gets its own
+        streaming stitcher and every variant its own refinement (how ``evaluate`` compares
+        ``select``, ``mean`` and the refinements on exactly the same predictions).
+
+        Args:
+            points: as in :meth:`predict`.
+            variants: ``{name: (strategy, RefineOptions)}``.
+            progress: as in :meth:`predict`.
+
+        Returns:
+            ``{name: (normals, report)}``; each report's times are the shared stages
+            (patches, network) plus that variant's stitching and refinement.
+        """
+        if not variants:
+            raise ValueError("predict_variants: name at least one variant")
         pts, finite = validate_cloud(points, self.patch_size)
         n = pts.shape[0]
-        seconds: dict[str, float] = {}
 
         # Patches are streamed: only the FPS centres, an (N,) coverage mask and one batch of
         # (C, K) indices exist at a time, so a 10-million-point cloud never holds its whole
-        # (M, K) index (about 1 GB); the stitcher keeps O(N) state.
+        # (M, K) index (about 1 GB); the stitchers keep O(N) state.
         t0 = time.perf_counter()
         tree = build_tree(pts)
         chunks = iter_inference_patches(
@@ -266,8 +302,10 @@ class NormalEstimator:
         )
         patch_s = time.perf_counter() - t0
 
-        stitcher = Stitcher(n, strategy=self.strategy, device="cpu")
-        net_s = stitch_s = 0.0
+        strategies = list(dict.fromkeys(strategy for strategy, _ in variants.values()))
+        stitchers = {s: Stitcher(n, strategy=s, device="cpu") for s in strategies}
+        stitch_s = dict.fromkeys(strategies, 0.0)
+        net_s = 0.0
         done = 0
         while True:
             t0 = time.perf_counter()
@@ -281,37 +319,68 @@ class NormalEstimator:
             local = torch.as_tensor(local_chunk, device=self.device)
             normals, weights = self._predict_patches(local)
             t2 = time.perf_counter()
-            scores = weights * distance_weights(local.float(), self.sigma)
-            stitcher.update(
-                torch.as_tensor(idx_chunk), normals.cpu(), scores.cpu(),
-                slot_offset=done * self.patch_size,
-            )
-            t3 = time.perf_counter()
             patch_s += t1 - t0
             net_s += t2 - t1
-            stitch_s += t3 - t2
+            scores = weights * distance_weights(local.float(), self.sigma)
+            idx_t, normals, scores = torch.as_tensor(idx_chunk), normals.cpu(), scores.cpu()
+            t_score = time.perf_counter() - t2
+            for strategy, stitcher in stitchers.items():
+                t3 = time.perf_counter()
+                stitcher.update(idx_t, normals, scores, slot_offset=done * self.patch_size)
+                stitch_s[strategy] += t_score + time.perf_counter() - t3
             done += idx_chunk.shape[0]
             if progress is not None:
                 progress(done)
-        seconds["patches"] = patch_s
-        seconds["network"] = net_s
-        t4 = time.perf_counter()
-        result = stitcher.result()
-        seconds["stitching"] = stitch_s + time.perf_counter() - t4
-        if not bool(result.covered.all()):
-            # iter_inference_patches guarantees coverage; reaching this is a bug, never a
-            # reason to hand out a made-up normal.
-            missing = int((~result.covered).sum())
-            raise RuntimeError(f"{missing} points were covered by no patch (internal error).")
 
-        out = np.full((finite.shape[0], 3), np.nan, dtype=np.float32)
-        out[finite] = result.normals.numpy().astype(np.float32)
-        report = InferenceReport(
-            num_points=int(finite.shape[0]), num_dropped=int((~finite).sum()),
-            patch_size=self.patch_size, num_patches=done,
-            overlap=done * self.patch_size / n, seconds=seconds,
-        )
-        return out, report
+        stitched: dict[str, np.ndarray] = {}
+        for strategy, stitcher in stitchers.items():
+            t4 = time.perf_counter()
+            result = stitcher.result()
+            if not bool(result.covered.all()):
+                # iter_inference_patches guarantees coverage; reaching this is a bug, never a
+                # reason to hand out a made-up normal.
+                missing = int((~result.covered).sum())
+                raise RuntimeError(f"{missing} points were covered by no patch (internal error).")
+            stitched[strategy] = result.normals.numpy()
+            stitch_s[strategy] += time.perf_counter() - t4
+
+        out: dict[str, tuple[np.ndarray, InferenceReport]] = {}
+        for name, (strategy, options) in variants.items():
+            t5 = time.perf_counter()
+            normals_np, info = refine_normals(pts, stitched[strategy], options, tree=tree)
+            refine_s = time.perf_counter() - t5
+            full = np.full((finite.shape[0], 3), np.nan, dtype=np.float32)
+            full[finite] = normals_np
+            seconds = {"patches": patch_s, "network": net_s, "stitching": stitch_s[strategy]}
+            if options.active:
+                seconds["refine"] = refine_s
+            out[name] = (full, InferenceReport(
+                num_points=int(finite.shape[0]), num_dropped=int((~finite).sum()),
+                patch_size=self.patch_size, num_patches=done,
+                overlap=done * self.patch_size / n, seconds=seconds,
+                refined_fraction=info["refined_fraction"],
+            ))
+        return out
+
+
+def resolve_refine(
+    requested: str | dict | RefineOptions | None, saved: dict | None
+) -> RefineOptions:
+    """The refinement settings of an estimator: ``requested`` over the checkpoint's block.
+
+    Args:
+        requested: a mode name, a mapping of :class:`RefineOptions` fields (only those it
+            names change), :class:`RefineOptions` (used as it is), or None (the saved ones).
+        saved: the checkpoint's ``inference.refine`` block, or None ("none").
+    """
+    if isinstance(requested, RefineOptions):
+        return requested
+    base = RefineOptions.from_config(saved)
+    if requested is None:
+        return base
+    if isinstance(requested, str):
+        return base.with_mode(requested)
+    return RefineOptions.from_config({**asdict(base), **dict(requested)})
 
 
 def validate_cloud(points: np.ndarray, patch_size: int) -> tuple[np.ndarray, np.ndarray]:
@@ -376,6 +445,8 @@ def estimate_normals(
     overlap: float | None = None,
     batch_size: int | None = None,
     device: str | torch.device | None = None,
+    strategy: str | None = None,
+    refine: str | dict | RefineOptions | None = None,
 ) -> np.ndarray:
     """Estimates unoriented unit normals of a point cloud with a trained patch-stitching model.
 
@@ -389,13 +460,17 @@ def estimate_normals(
             checkpoint's, 12 unless changed).
         batch_size: patches per network call; lower it to bound memory.
         device: ``"cpu"``, ``"cuda"``, ...; default CUDA when available.
+        strategy: ``"mean"`` or ``"select"`` (the paper's); default: the checkpoint's.
+        refine: guided refinement, ``"none"`` | ``"plane"`` | ``"jet"`` | ``"auto"`` or a
+            mapping of its settings (:class:`RefineOptions`); default: the checkpoint's.
 
     Returns:
         (N, 3) float32 unit normals (sign arbitrary: the method is unoriented).
     """
     model = load_model(checkpoint, device=device or _default_device())
     estimator = NormalEstimator(
-        model, patch_size=patch_size, overlap=overlap, batch_size=batch_size, device=device
+        model, patch_size=patch_size, overlap=overlap, batch_size=batch_size, device=device,
+        strategy=strategy, refine=refine,
     )
     normals, report = estimator.predict(points)
     log.info(

@@ -9,7 +9,7 @@ import hydra
 from omegaconf import DictConfig
 from tqdm import tqdm
 
-from normalstitch.utils.config import register_resolvers
+from normalstitch.utils.config import register_resolvers, to_plain
 
 register_resolvers()
 log = logging.getLogger(__name__)
@@ -33,6 +33,7 @@ def predict_file(cfg: DictConfig) -> dict:
         model, patch_size=cfg.patch_size, overlap=cfg.overlap, num_patches=cfg.num_patches,
         batch_size=cfg.batch_size, sigma=cfg.sigma, strategy=cfg.strategy, device=cfg.device,
         seed=cfg.seed, qst_points=cfg.get("qst_points"), precision=cfg.get("precision"),
+        refine=to_plain(cfg.get("refine")),
     )
     bar = tqdm(desc=f"patches of {src.name}", unit="patch", disable=not cfg.progress)
 
@@ -49,6 +50,7 @@ def predict_file(cfg: DictConfig) -> dict:
         "dropped_non_finite": report.num_dropped, "patch_size": report.patch_size,
         "patches": report.num_patches, "overlap": round(report.overlap, 2),
         "ms_per_point": round(report.ms_per_point, 4),
+        "refine": estimator.refine.mode, "refined_fraction": round(report.refined_fraction, 4),
     }
     log.info("wrote %s", summary)
     if report.num_dropped:

@@ -15,6 +15,7 @@ from typing_extensions import override
 
 from normalstitch.metrics import METRIC_KEYS, angle_errors_deg, category_table, shape_metrics
 from normalstitch.stitching import STRATEGIES, Stitcher, distance_weights
+from normalstitch.stitching.refine import RefineOptions, refine_normals
 
 log = logging.getLogger(__name__)
 
@@ -70,10 +71,15 @@ class StitchEvalCallback(L.Callback):
         sigma: distance-weight standard deviation, relative to the unit patch radius.
         strategy: ``"select"`` (the paper) or ``"mean"``.
         log_per_shape: also log ``<stage>/rmse/shape/<name>``.
+        refine: guided refinement after stitching (a mode name, a mapping of
+            :class:`~normalstitch.stitching.refine.RefineOptions` fields, or None for none),
+            applied to shapes whose every point was stitched (partial runs score the raw
+            stitch); ``conf/stitch/`` passes the same settings the checkpoint ships with.
     """
 
     def __init__(
-        self, sigma: float = 0.5, strategy: str = "select", log_per_shape: bool = True
+        self, sigma: float = 0.5, strategy: str = "select", log_per_shape: bool = True,
+        refine: str | Mapping[str, Any] | RefineOptions | None = None,
     ) -> None:
         super().__init__()
         if not sigma > 0:
@@ -83,6 +89,9 @@ class StitchEvalCallback(L.Callback):
         self.sigma = float(sigma)
         self.strategy = strategy
         self.log_per_shape = log_per_shape
+        self.refine = RefineOptions.from_config(
+            dict(refine) if isinstance(refine, Mapping) else refine
+        )
         # keyed by (set id, shape id); set id 0 when batches carry no set_id
         self._stitchers: dict[tuple[int, int], Stitcher] = {}
         self._net_s: dict[int, float] = {}
@@ -282,6 +291,10 @@ class StitchEvalCallback(L.Callback):
             t0 = _clock(stitcher.device)
             result = stitcher.result()
             normals, covered = result.normals.cpu(), result.covered.cpu()
+            if self.refine.active and bool(covered.all()):
+                refined, _ = refine_normals(np.asarray(shape.points), normals.numpy(),
+                                            self.refine)
+                normals = torch.from_numpy(refined)
             cov["stitch_s"] += _clock(stitcher.device) - t0
             cov["uncovered"] += result.num_uncovered
             used = eval_idx[covered[eval_idx]]

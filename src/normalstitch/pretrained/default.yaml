@@ -263,7 +263,23 @@ inference_defaults:
   patch_size: 256
   overlap: 12
   sigma: 0.5
-  strategy: select
+  strategy: mean
+  refine:
+    mode: auto
+    neighbours: 16
+    tau: 0.05
+    threshold: 0.15
+    order: 2
+    iterations: 1
+    chunk_size: 65536
+  re_export: python -m normalstitch.export src/normalstitch/pretrained/default.ckpt
+    src/normalstitch/pretrained/default.ckpt --set strategy=mean --set refine.mode=auto
+    --set refine.tau=0.05 --set refine.threshold=0.15 --set refine.order=2
+    --set refine.neighbours=16 --set refine.iterations=1   (2026-12-16; weights unchanged)
+  why_strategy_and_refine: chosen on 18 meshes/train CAD-part clouds the model never trained
+    on (experiments/choose_refine.py) - select 24.48, mean 23.61, mean + auto jet (tau 0.05,
+    threshold 0.15) 22.63 average RMSE, no category more than 0.1 degrees worse than mean;
+    the paper's select stays available (strategy=select refine=none, stitch=paper)
   precision: auto
   why_precision_auto: bf16 autocast changed the average RMSE by +0.007 degrees and
     ran 1.41x faster (benchmarks/inference_options.py on 24 held-out analytic clouds);

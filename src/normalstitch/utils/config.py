@@ -41,3 +41,14 @@ def instantiate_dict(cfg: DictConfig | ListConfig | None) -> list[Any]:
         for item in items
         if item is not None and isinstance(item, DictConfig) and "_target_" in item
     ]
+
+
+def to_plain(value: Any) -> Any:
+    """A config node as plain Python (dicts, lists, scalars), resolved; other values as they are.
+
+    How CLI adapters hand nested options (``refine={mode: auto, ...}``) to library code that
+    must not depend on OmegaConf.
+    """
+    if isinstance(value, (DictConfig, ListConfig)):
+        return OmegaConf.to_container(value, resolve=True)
+    return value

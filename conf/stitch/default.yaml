@@ -1,0 +1,18 @@
+# How patch predictions become per-point normals (docs/stitching.md). The one home of these
+# settings: stitched validation (callbacks.stitch_eval) and the inference defaults saved in
+# every checkpoint (model.inference) both interpolate this node, so a sweep of
+# `stitch.sigma` validates exactly what the checkpoint will ship.
+# Defaults chosen on 18 clouds of meshes/train CAD parts the shipped model never trained on
+# (angle-block, cycloidal, featuretype x 6 categories, 100k points; never meshes/val):
+# `experiments/choose_refine.py`, table in experiments/results/README.md. Rule: the lowest
+# average with no category more than 0.1 degrees worse than plain `mean`.
+sigma: 0.5            # distance weight, relative to the unit patch radius
+strategy: mean        # sign-aligned weighted mean of the candidates; `select` = the paper's best
+refine:               # guided fit after stitching (normalstitch.stitching.refine)
+  mode: auto          # none | plane | jet | auto (the fit only where the surface tests clean)
+  neighbours: 16
+  tau: 0.05           # weight exp(-(1 - |n_i . n_j|) / tau): neighbours across edges drop out
+  threshold: 0.15     # auto: refine where sqrt(l0 / (l1 + l2)) of the weighted fit is below
+  order: 2            # auto's fit: 1 plane, 2 jet
+  iterations: 1
+  chunk_size: 65536   # points per batched fit (memory)
