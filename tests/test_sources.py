@@ -247,8 +247,9 @@ def test_mesh_source_real_train_meshes():
     shapes = MeshSource(split="train", num_points=2000, categories=["none"],
                         eval_points=100).shapes()
     names = {s.name for s in shapes}
-    assert names == {"3holes", "armadillo", "beetle", "bumpy-cube", "bunny", "camelhead",
-                     "cheburashka", "elephant", "fandisk", "fertility"}
+    from tests.test_io_shared_data import TRAIN_MESHES
+
+    assert names == set(TRAIN_MESHES)  # every mesh of the folder, named by its file stem
     for s in shapes:
         assert len(s) == 2000
         diagonal = np.linalg.norm(s.points.max(axis=0) - s.points.min(axis=0))

@@ -32,13 +32,40 @@ def train(cfg: DictConfig) -> dict[str, float]:
     )
     for lg in trainer.loggers:
         lg.log_hyperparams(OmegaConf.to_container(cfg, resolve=True))
-    trainer.fit(model, datamodule=datamodule, ckpt_path=_resume_path(cfg, trainer))
+    resume = _resume_path(cfg, trainer)
+    if cfg.get("init_from") and resume is None:
+        # A resumed run already holds its own (later) weights; init_from only seeds a new run.
+        init_weights(model, cfg.init_from)
+    trainer.fit(model, datamodule=datamodule, ckpt_path=resume)
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if v.numel() == 1}
     if cfg.get("test"):
         best = trainer.checkpoint_callback.best_model_path if trainer.checkpoint_callback else ""
         trainer.test(model, datamodule=datamodule, ckpt_path=best or None)
         metrics.update({k: float(v) for k, v in trainer.callback_metrics.items() if v.numel() == 1})
     return metrics
+
+
+def init_weights(model, path: str | Path) -> None:
+    """Loads the network weights of a full or slim checkpoint into ``model`` (weights only:
+    optimiser, scheduler, epoch and step start afresh).
+
+    Raises:
+        CheckpointError: missing/corrupt file, or weights of another architecture (the
+            message names the mismatching keys).
+    """
+    from normalstitch.inference import CheckpointError, read_checkpoint
+
+    path = Path(path)
+    raw = read_checkpoint(path)
+    try:
+        model.load_state_dict(raw["state_dict"], strict=True)
+    except RuntimeError as exc:
+        net_cfg = (raw.get("hyper_parameters") or {}).get("net")
+        raise CheckpointError(
+            f"init_from={path}: its weights do not fit this run's model (model.net must "
+            f"match the checkpoint's net config {net_cfg}): {str(exc).splitlines()[0]}"
+        ) from exc
+    log.info("Initialised the network from %s", path)
 
 
 def _resume_path(cfg: DictConfig, trainer: L.Trainer) -> str | None:

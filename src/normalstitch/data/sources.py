@@ -428,12 +428,13 @@ class CombinedSource:
     caches, per-shape metrics and renders are keyed by name.
 
     Args:
-        sources: two or more objects with ``.shapes()`` (Hydra instantiates the list's
-            entries before this class sees them).
+        sources: objects with ``.shapes()`` (Hydra instantiates the list's entries before
+            this class sees them). ``None`` entries are left out, so a config can switch a
+            part off with ``null`` (``conf/data/mixed.yaml``'s ``val_sources``).
     """
 
-    def __init__(self, sources: Sequence[ShapeSource]) -> None:
-        parts = list(sources)
+    def __init__(self, sources: Sequence[ShapeSource | None]) -> None:
+        parts = [part for part in sources if part is not None]
         if not parts:
             raise ValueError("CombinedSource: sources must name at least one source")
         for i, part in enumerate(parts):
