@@ -173,13 +173,7 @@ def _compose_data(*overrides: str):
 
     GlobalHydra.instance().clear()
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        try:
-            cfg = compose("train", overrides=list(overrides))
-        except Exception:  # other groups (scale/callbacks/model) may not have landed yet
-            defaults = {"scale": "cpu", "callbacks": "default", "model": "patch_net"}
-            drop = [f"~{g}" for g, f in defaults.items()
-                    if not (CONF_DIR / g / f"{f}.yaml").exists()]
-            cfg = compose("train", overrides=[*drop, *overrides])
+        cfg = compose("train", overrides=list(overrides))  # a failure here is a real failure
     GlobalHydra.instance().clear()
     return cfg
 
@@ -205,7 +199,6 @@ def test_data_configs_compose_and_instantiate(name):
 
 
 def test_synthetic_config_end_to_end():
-    pytest.importorskip("normalstitch.data.sources", reason="data.sources not landed yet")
     from hydra.utils import instantiate
 
     cfg = _compose_data("data=synthetic", "data.points_per_shape=400", "data.eval_points=50",

@@ -1,16 +1,14 @@
 """Experiment presets, trainer presets and the launcher compose; presets run; a multirun reports.
 
 Every file of ``conf/experiment/`` is composed at both scales (``scale=cpu`` and
-``scale=paper``) and then run with ``fast_dev_run`` at tiny sizes. Parts of the pipeline
-that have not landed yet (scale files, datamodule, module, stitching callback) make the
-affected tests skip with the missing piece named.
+``scale=paper``) and then run with ``fast_dev_run`` at tiny sizes. Nothing here skips for
+a missing part of the pipeline: a missing config or module is a failure.
 """
 
 from __future__ import annotations
 
 import importlib
 import importlib.util
-import inspect
 import os
 import subprocess
 import sys
@@ -31,7 +29,8 @@ CONF_DIR = ROOT / "conf"
 EXPERIMENTS = sorted(p.stem for p in (CONF_DIR / "experiment").glob("*.yaml"))
 # default_model states the shipped model's full sizes instead of a row of sizes.yaml, so it
 # is composed and run by its own tests (at tiny sizes) rather than the grid tests
-GRID_EXPERIMENTS = [e for e in EXPERIMENTS if e != "default_model"]
+# the shipped-model presets train on real meshes at full size; they have tests of their own
+GRID_EXPERIMENTS = [e for e in EXPERIMENTS if not e.startswith("default_model")]
 SCALES = ("cpu", "paper", "tiny")
 # Runs use the tiny scale (seconds on CPU); experiment/sizes.yaml has a `tiny` column.
 TINY = [
@@ -40,51 +39,6 @@ TINY = [
     "callbacks.progress_bar=null",
     "trainer.enable_model_summary=false",
 ]
-PIPELINE_CONFIGS = [
-    "scale/cpu.yaml",
-    "scale/paper.yaml",
-    "data/synthetic.yaml",
-    "model/patch_net.yaml",
-    "callbacks/default.yaml",
-]
-PIPELINE_MODULES = [
-    "normalstitch.data.datamodule",
-    "normalstitch.models.module",
-    "normalstitch.callbacks.stitch_eval",
-]
-
-
-def _missing_configs() -> list[str]:
-    return [c for c in PIPELINE_CONFIGS if not (CONF_DIR / c).is_file()]
-
-
-def _missing_modules() -> list[str]:
-    missing = []
-    for name in PIPELINE_MODULES:
-        try:
-            importlib.import_module(name)
-        except ImportError:
-            missing.append(name)
-    return missing
-
-
-def _need_configs() -> None:
-    missing = _missing_configs()
-    if missing:
-        pytest.skip(f"pipeline configs not landed yet: {', '.join('conf/' + m for m in missing)}")
-
-
-def _need_pipeline() -> None:
-    _need_configs()
-    missing = _missing_modules()
-    if missing:
-        pytest.skip(f"pipeline modules not landed yet: {', '.join(missing)}")
-
-
-def _datamodule_supports(key: str) -> bool:
-    from normalstitch.data.datamodule import PatchDataModule
-
-    return key in inspect.signature(PatchDataModule).parameters
 
 
 @pytest.fixture
@@ -137,7 +91,6 @@ def test_presets_exist():
 @pytest.mark.parametrize("scale", SCALES)
 @pytest.mark.parametrize("name", GRID_EXPERIMENTS)
 def test_experiment_composes(compose_cfg, name, scale):
-    _need_configs()
     cfg = compose_cfg(f"+experiment={name}", f"scale={scale}")
     OmegaConf.to_container(cfg.data, resolve=True)  # every interpolation resolves
     OmegaConf.to_container(cfg.model, resolve=True)
@@ -158,8 +111,21 @@ def test_experiment_composes(compose_cfg, name, scale):
         assert (k, m) == (1024, 1152)  # the ablation table's setting
 
 
+@pytest.mark.parametrize("name", ["ablation", "ablation_basic", "ablation_experts",
+                                  "ablation_aggregation", "patch_sweep"])
+def test_paper_presets_stitch_like_the_paper(compose_cfg, name):
+    """The reproduction presets validate with the paper's select and no refinement, and
+    their checkpoints ship the same; the default tree uses conf/stitch/default.yaml."""
+    cfg = compose_cfg(f"+experiment={name}")
+    for node in (cfg.callbacks.stitch_eval, cfg.model.inference):
+        assert node.strategy == "select" and node.refine.mode == "none"
+    default = compose_cfg()
+    stitch = OmegaConf.load(CONF_DIR / "stitch" / "default.yaml")
+    assert default.callbacks.stitch_eval.strategy == stitch.strategy == "mean"
+    assert default.model.inference.refine.mode == stitch.refine.mode != "none"
+
+
 def test_ablation_sweeps_the_three_variants(compose_cfg):
-    _need_configs()
     jobs = _sweep_jobs(compose_cfg("+experiment=ablation"))
     assert [j["model.net.variant"] for j in jobs] == ["basic", "multi_branch", "full"]
 
@@ -167,7 +133,6 @@ def test_ablation_sweeps_the_three_variants(compose_cfg):
 @pytest.mark.parametrize("scale", SCALES)
 def test_patch_sweep_grid(compose_cfg, scale):
     """One job per patch size; each job stitches with the table's patch counts."""
-    _need_configs()
     jobs = _sweep_jobs(compose_cfg("+experiment=patch_sweep", f"scale={scale}"))
     assert [j["grid.size"] for j in jobs] == ["large", "medium", "small"]
     grid = []
@@ -185,7 +150,6 @@ def test_patch_sweep_grid(compose_cfg, scale):
 
 
 def test_sizes_follow_command_line(compose_cfg):
-    _need_configs()
     cfg = compose_cfg("+experiment=ablation_experts", "scale=paper", "data.patch_size=96")
     assert cfg.data.patch_size == 96 and cfg.data.num_patches == 1152
     cfg = compose_cfg("+experiment=ablation_experts", "scale=paper", "grid.size=small")
@@ -194,7 +158,6 @@ def test_sizes_follow_command_line(compose_cfg):
 
 @pytest.mark.parametrize("name", GRID_EXPERIMENTS)
 def test_experiment_fast_dev_run(compose_cfg, name):
-    _need_pipeline()
     from normalstitch.train import train
 
     extra = []
@@ -238,8 +201,39 @@ def test_default_model_preset_trains_on_meshes_and_shapes_never_on_val(compose_c
     assert meshes.root.resolve() == (root / "meshes" / "train").resolve()
     val = hydra.utils.instantiate(cfg.data.val_source)
     # validation (checkpoint selection) uses held-out analytic shapes, never meshes/val
-    assert isinstance(val, SyntheticSource)
-    assert not set(val.shape_names) & set(shapes.shape_names)
+    assert isinstance(val, CombinedSource)
+    (part,) = val.sources
+    assert isinstance(part, SyntheticSource)
+    assert not set(part.shape_names) & set(shapes.shape_names)
+    # analytic names never collide with mesh names (both key caches and metrics)
+    assert not {p.stem for p in meshes.files} & set(shapes.shape_names)
+
+
+def test_default_model_v2_preset_continues_from_the_shipped_model(compose_cfg):
+    import hydra
+
+    from normalstitch.data.sources import CombinedSource, MeshSource
+    from normalstitch.inference import DEFAULT_CHECKPOINT
+
+    root = _need_meshes()
+    cfg = compose_cfg("+experiment=default_model_v2")
+    assert Path(cfg.init_from).resolve() == DEFAULT_CHECKPOINT.resolve()
+    assert cfg.task_name == "default_model_v2" and cfg.model.net.variant == "full"
+    train = hydra.utils.instantiate(cfg.data.train_source)
+    meshes, shapes = train.sources
+    assert len(meshes.files) == len(list((root / "meshes" / "train").glob("*.*")))
+    assert not {p.stem for p in meshes.files} & set(shapes.shape_names)
+    # the monitor: a few meshes/val meshes in all six categories, no analytic part
+    val = hydra.utils.instantiate(cfg.data.val_source)
+    assert isinstance(val, CombinedSource)
+    (part,) = val.sources
+    assert isinstance(part, MeshSource)
+    assert part.root.resolve() == (root / "meshes" / "val").resolve()
+    assert len(part.files) == 4 and len(part.categories) == 6
+    # the shipped weights fit the preset's network
+    from normalstitch.train import init_weights
+
+    init_weights(hydra.utils.instantiate(cfg.model), cfg.init_from)
 
 
 def test_default_model_preset_fast_dev_run(compose_cfg):
@@ -260,7 +254,6 @@ def test_default_model_preset_fast_dev_run(compose_cfg):
 
 
 def test_trainer_presets_compose(compose_cfg, monkeypatch):
-    _need_configs()
     import hydra
 
     cfg = compose_cfg("trainer=ddp")
@@ -293,7 +286,6 @@ def test_slurm_launcher_composes_with_plugin(compose_cfg):
         found = False
     if not found:
         pytest.skip("hydra-submitit-launcher is not installed (optional extra `cluster`)")
-    _need_configs()
     cfg = compose_cfg("hydra/launcher=slurm", "hydra.launcher.gpus_per_node=4")
     assert cfg.hydra.launcher.tasks_per_node == 4
     assert "SlurmLauncher" in cfg.hydra.launcher._target_
@@ -324,7 +316,6 @@ def _cli(args: list[str], cwd: Path, timeout: int = 600) -> subprocess.Completed
 @pytest.mark.slow
 def test_multirun_cli_and_report(tmp_path):
     """Two real jobs (two variants) through the CLI, then the report makes the ablation table."""
-    _need_pipeline()
     sweep = tmp_path / "sweep"
     _cli(
         [
@@ -354,7 +345,6 @@ def test_multirun_cli_and_report(tmp_path):
 @pytest.mark.slow
 def test_ddp_cpu_fit_two_processes(tmp_path):
     """A real two-process gloo DDP fit through the CLI."""
-    _need_pipeline()
     run_dir = tmp_path / "run"
     proc = _cli(
         [

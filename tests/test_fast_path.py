@@ -87,9 +87,11 @@ def test_eval_fast_path_matches_the_plain_forward(variant: str, num_points: int)
         canonical = pts @ slow["rotation"]
         feat = net.backbone.forward_rows(canonical)  # (B, K, C) fast, on rows
         feat_ref = ref.backbone(canonical.transpose(1, 2))  # (B, C, K) reference
+    # float64: the two paths differ by rounding only (~1e-15); 1e-10 catches any change of
+    # the arithmetic, e.g. a BatchNorm eps (1e-5) dropped from the folded eval path
     for key in slow:
-        assert (fast[key] - slow[key]).abs().max() <= 1e-4, key
-    assert (feat - feat_ref.transpose(1, 2)).abs().max() <= 1e-4
+        assert (fast[key] - slow[key]).abs().max() <= 1e-10, key
+    assert (feat - feat_ref.transpose(1, 2)).abs().max() <= 1e-10
 
 
 @pytest.mark.parametrize("variant", ["basic", "full"])
@@ -98,13 +100,44 @@ def test_training_forward_and_gradients_match_the_plain_forward(variant: str) ->
     pts = torch.randn(4, 24, 3, generator=_gen(), dtype=torch.float64)
     fast, slow = net.train()(pts), ref.train()(pts)
     for key in slow:
-        torch.testing.assert_close(fast[key], slow[key], rtol=1e-6, atol=1e-6)
+        torch.testing.assert_close(fast[key], slow[key], rtol=1e-10, atol=1e-10)
     fast["experts"].square().mean().backward()
     slow["experts"].square().mean().backward()
     for (name, a), b in zip(net.named_parameters(), ref.parameters()):
-        torch.testing.assert_close(a.grad, b.grad, rtol=1e-5, atol=1e-8, msg=name)
+        torch.testing.assert_close(a.grad, b.grad, rtol=1e-8, atol=1e-10, msg=name)
     for (name, a), b in zip(net.named_buffers(), ref.buffers()):
         torch.testing.assert_close(a, b, msg=name)
+
+
+@pytest.mark.parametrize("train", [False, True])
+def test_single_edgeconv_float32_is_tight_and_float64_exact(train: bool) -> None:
+    """One layer, no chain of rounding: float32 within 2e-6 of the naive edge tensor, float64
+    within 1e-12 (a changed eps or BatchNorm fold shows at once)."""
+    for dtype, tol in ((torch.float32, 2e-6), (torch.float64, 1e-12)):
+        conv = EdgeConv(8, 12, k=5)
+        _randomise_batchnorm(conv)
+        conv = conv.to(dtype)
+        ref = copy.deepcopy(conv)
+        conv.train(train)
+        ref.train(train)
+        x = torch.randn(2, 8, 25, generator=_gen(), dtype=dtype)
+        idx = feature_knn(x, 5)
+        with torch.no_grad():
+            fast, slow = conv(x, idx), edge_conv_naive(x, idx, ref.conv, ref.bn, 0.2)
+        assert (fast - slow).abs().max() <= tol, (dtype, (fast - slow).abs().max())
+
+
+@pytest.mark.parametrize("dilation", [1, 3])
+def test_feature_knn_equals_an_independent_brute_force_graph(dilation: int) -> None:
+    """Both paths of every test above share feature_knn; check it against argsort of the
+    explicit pairwise distances."""
+    x = torch.randn(3, 6, 40, generator=_gen(), dtype=torch.float64)
+    got = feature_knn(x, 5, dilation=dilation)
+    pts = x.transpose(1, 2)  # (B, K, C)
+    dist = ((pts[:, :, None, :] - pts[:, None, :, :]) ** 2).sum(-1)
+    expected = dist.argsort(dim=-1, stable=True)[..., : 5 * dilation : dilation]
+    assert torch.equal(got, expected)
+    assert torch.equal(got[..., 0], torch.arange(40).expand(3, 40))  # itself first
 
 
 def test_float32_eval_fast_path_is_close_on_small_patches() -> None:

@@ -20,6 +20,7 @@ GROUPS = {
     "model/optimizer": ["adam", "sgd"],
     "model/scheduler": ["step", "cosine", "none"],
     "callbacks": ["default", "wandb"],
+    "stitch": ["default", "paper"],
 }
 
 
@@ -46,9 +47,11 @@ def test_every_group_option_file_is_listed():
 def test_train_fits_and_reports_stitched_rmse(compose_cfg):
     cfg = compose_cfg()
     metrics = train(cfg)
-    assert "val/rmse_avg" in metrics
-    assert 0.0 <= metrics["val/rmse_avg"] <= 90.0
-    assert {"val/rmse/none", "val/rmse/high"} <= set(metrics)
+    categories = list(cfg.data.val_categories)
+    per_category = [metrics[f"val/rmse/{c}"] for c in categories]
+    # the benchmark's "Average" is the mean of the category values (not of the points)
+    assert metrics["val/rmse_avg"] == pytest.approx(sum(per_category) / len(per_category))
+    assert len(set(per_category)) > 1  # categories were really scored apart
     ckpt_dir = Path(cfg.paths.output_dir) / "checkpoints"
     assert (ckpt_dir / "last.ckpt").is_file()
 
@@ -69,3 +72,42 @@ def test_cli_entry_point_runs_in_subprocess(tmp_path):
     assert "val/rmse_avg" in proc.stdout
     assert (tmp_path / "run" / "csv" / "metrics.csv").is_file()
     assert (tmp_path / "run" / ".hydra" / "config.yaml").is_file()
+
+
+def test_init_from_loads_weights_and_rejects_other_architectures(compose_cfg, tiny_ckpt,
+                                                                  tmp_path):
+    import hydra
+    import torch
+
+    from normalstitch.inference import CheckpointError
+    from normalstitch.train import init_weights
+
+    cfg = compose_cfg()
+    fresh = hydra.utils.instantiate(cfg.model)
+    saved = torch.load(tiny_ckpt, map_location="cpu", weights_only=False)["state_dict"]
+    assert any(not torch.equal(v, saved[k]) for k, v in fresh.state_dict().items())
+    init_weights(fresh, tiny_ckpt)
+    for key, value in fresh.state_dict().items():
+        assert torch.equal(value, saved[key]), key
+    wider = hydra.utils.instantiate(compose_cfg("model.net.edge_channels=24").model)
+    with pytest.raises(CheckpointError, match="do not fit this run's model"):
+        init_weights(wider, tiny_ckpt)
+    with pytest.raises(CheckpointError, match="does not exist"):
+        init_weights(fresh, tmp_path / "missing.ckpt")
+
+
+def test_init_from_starts_a_run_from_given_weights_but_never_overrides_a_resume(
+    compose_cfg, tiny_ckpt, monkeypatch
+):
+    """A new run starts from init_from's weights; a run that resumes keeps its own."""
+    import normalstitch.train as train_mod
+
+    calls = []
+    monkeypatch.setattr(train_mod, "init_weights", lambda model, path: calls.append(path))
+    cfg = compose_cfg(f"init_from={tiny_ckpt}", "trainer.max_epochs=1")
+    train(cfg)
+    assert calls == [str(tiny_ckpt)]
+    # the same run directory again: ckpt_path=last resumes and init_from is ignored
+    cfg.trainer.max_epochs = 2
+    train(cfg)
+    assert calls == [str(tiny_ckpt)]
