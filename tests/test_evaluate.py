@@ -162,3 +162,48 @@ def test_evaluate_variants_are_columns_from_one_pass(compose_cfg, tiny_ckpt, tmp
     cfg.variants = {"bad": {"refine": "none", "sigma": 1.0}}
     with pytest.raises(ValueError, match="unknown keys"):
         evaluate(cfg)
+
+
+def test_a_run_stopped_midway_keeps_its_per_shape_rows(compose_cfg, tmp_path, monkeypatch):
+    """per_shape.csv is rewritten after every shape, so a crash keeps the finished ones;
+    merge= combines runs and refuses the same (method, shape) twice."""
+    from normalstitch import baselines
+    from normalstitch.evaluate import merge_runs, read_per_shape
+
+    cfg = compose_cfg("network=false", *TINY_EVAL, "data.val_categories=[none]",
+                      "renders=false", config_name="evaluate")
+    cfg.output_dir = str(tmp_path / "a")
+    calls = {"n": 0}
+    real = baselines.make_baselines
+
+    def failing_baselines(**kwargs):
+        out = real(**kwargs)
+        first = out[0]
+        original = first.predict
+
+        def predict(points, idx):
+            calls["n"] += 1
+            if calls["n"] > 1:  # the second shape
+                raise RuntimeError("killed")
+            return original(points, idx)
+
+        first.predict = predict
+        return out
+
+    monkeypatch.setattr(baselines, "make_baselines", failing_baselines)
+    with pytest.raises(RuntimeError, match="killed"):
+        evaluate(cfg)
+    kept = read_per_shape(tmp_path / "a" / "per_shape.csv")
+    assert {r.shape for r in kept} == {"sphere"} and len(kept) == 2  # pca + jet, shape 1
+    monkeypatch.setattr(baselines, "make_baselines", real)
+    cfg.output_dir = str(tmp_path / "b")
+    cfg.shard = "1/2"  # the shape the first run did not finish
+    evaluate(cfg)
+    merged = merge_runs([tmp_path / "a", tmp_path / "b"], tmp_path / "m")
+    assert {r.shape for r in merged} == {"sphere", "box"}
+    assert "| **Average** |" in (tmp_path / "m" / "results.md").read_text()
+    with pytest.raises(ValueError, match="appears in two runs"):
+        merge_runs([tmp_path / "b", tmp_path / "b"], tmp_path / "m2")
+    with pytest.raises(ValueError, match="shard must be"):
+        cfg.shard = "2/2"
+        evaluate(cfg)

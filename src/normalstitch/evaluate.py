@@ -230,7 +230,10 @@ def evaluate(cfg: DictConfig) -> list[MethodResult]:
             pred = baseline.predict(shape.points, shape.eval_idx)
             secs = time.perf_counter() - t0
             results.append(score(baseline.name, shape, pred, secs, len(shape.eval_idx), keep=keep))
-        log.info("%s done", shape.name)
+        # per_shape.csv / results.csv after every shape: a run stopped midway (time limit,
+        # crash, Ctrl-C) keeps what it measured, and `merge=` can combine it with the rest
+        write_csvs(results, out_dir)
+        log.info("%s done (%d/%d)", shape.name, i + 1, len(shapes))
 
     title = f"{cfg.split}, shard {shard}" if shard else cfg.split
     write_tables(results, out_dir, f"Evaluation on {title} ({len(shapes)} shapes)")
