@@ -285,6 +285,22 @@ inference_defaults:
     ran 1.41x faster (benchmarks/inference_options.py on 24 held-out analytic clouds);
     qst_points=64 cost +0.86 degrees and was rejected
 evaluation:
+  meshes_val_inference_defaults:
+    date: '2026-12-16'
+    command: python -m normalstitch.evaluate data=meshes variants=stitching renders=false
+      (two processes, merged by experiments/inference_accuracy_tables.py)
+    clouds: 30 (beast, cow, decimated-knight, decimated-max, halftunnel x 6 categories); 48
+      scored in all (None/Med/Gradient of all 11 meshes)
+    rmse_avg_complete: {select: 15.02, mean: 14.15, mean_auto_default: 13.06, pca_medium: 16.57,
+      jet_small: 24.24}
+    rmse_default:
+      none: 7.52
+      low: 11.26
+      med: 18.36
+      high: 26.24
+      gradient: 7.53
+      stripes: 7.42
+    results: experiments/results/inference_accuracy/
   meshes_val:
     command: python -m normalstitch.evaluate data=meshes
     rmse_avg: 14.43
