@@ -111,3 +111,28 @@ def test_init_from_starts_a_run_from_given_weights_but_never_overrides_a_resume(
     cfg.trainer.max_epochs = 2
     train(cfg)
     assert calls == [str(tiny_ckpt)]
+
+
+def test_resume_path_logic(tmp_path):
+    """ckpt_path=last resumes only where last.ckpt exists; a path is used as given; null
+    never resumes."""
+    from types import SimpleNamespace
+
+    from omegaconf import OmegaConf
+
+    from normalstitch.train import _resume_path
+
+    ckpt_dir = tmp_path / "checkpoints"
+    callback = SimpleNamespace(dirpath=str(ckpt_dir), CHECKPOINT_NAME_LAST="last",
+                               FILE_EXTENSION=".ckpt")
+    trainer = SimpleNamespace(checkpoint_callback=callback)
+    last = OmegaConf.create({"ckpt_path": "last"})
+    assert _resume_path(last, trainer) is None               # nothing to resume yet
+    ckpt_dir.mkdir()
+    (ckpt_dir / "last.ckpt").write_bytes(b"x")
+    assert _resume_path(last, trainer) == str(ckpt_dir / "last.ckpt")
+    given = OmegaConf.create({"ckpt_path": "/some/where.ckpt"})
+    assert _resume_path(given, trainer) == "/some/where.ckpt"
+    assert _resume_path(OmegaConf.create({"ckpt_path": None}), trainer) is None
+    # no checkpoint callback (callbacks.model_checkpoint=null): nothing to resume from
+    assert _resume_path(last, SimpleNamespace(checkpoint_callback=None)) is None
