@@ -52,8 +52,31 @@ def main() -> None:
                  f"{args.label}, every scored cloud ({len({r.shape for r in results})} clouds; "
                  f"complete: {', '.join(complete)}; None/Med/Gradient only: "
                  f"{', '.join(partial)})")
-    print((args.out / "complete" / "results.md").read_text().split("### PGP5")[0])
-    print((args.out / "all" / "results.md").read_text().split("### PGP5")[0])
+    print(compact_table([r for r in results if split_name(r.shape)[0] in complete]))
+
+
+COMPACT = ["select", "mean", "mean+plane", "mean+jet", "mean+auto t0.05 h0.15", "pca_small",
+           "pca_medium", "jet_small", "jet_large"]
+
+
+def compact_table(results) -> str:
+    """The README's RMSE table: the main variants and baselines (default in bold)."""
+    from normalstitch.data import CATEGORY_LABELS
+    from normalstitch.evaluate import summarise
+
+    summary = summarise(results)
+    cols = [c for c in COMPACT if c in summary]
+    names = {"select": "select (paper)", "mean+auto t0.05 h0.15": "**mean+auto (default)**"}
+    lines = ["| | " + " | ".join(names.get(c, c) for c in cols) + " |",
+             "|---|" + "---:|" * len(cols)]
+    for cat in [*CATEGORIES, "average"]:
+        label = "**Average**" if cat == "average" else CATEGORY_LABELS[cat]
+        cells = []
+        for c in cols:
+            value = f"{summary[c][cat]['rmse']:.2f}"
+            cells.append(f"**{value}**" if c == "mean+auto t0.05 h0.15" else value)
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":
