@@ -412,3 +412,33 @@ def test_no_default_model_says_how_to_get_one(ball, tmp_path, monkeypatch):
         estimate_normals(ball)
     assert "checkpoint=" in str(info.value) and "ckpt=" in str(info.value)
     assert isinstance(info.value, CheckpointError) and isinstance(info.value, ValueError)
+
+
+@pytest.mark.data
+def test_shipped_model_beats_pca_112_on_held_out_meshes():
+    """The shipped model (its own stitching/refinement defaults) on meshes/val clouds it
+    never saw, at 20k points (clean and medium noise of two meshes), against the best
+    single-scale baseline of the benchmark table (PCA, 112 neighbours) on the same points:
+    lower on average and on every clean cloud (measured 2026-12-16: 16.8 vs 19.4 on average,
+    14.9 vs 20.2 on clean cow, 7.0 vs 13.5 on clean screwdriver)."""
+    from normalstitch.baselines import make_baselines
+    from normalstitch.data.sources import MeshSource
+    from normalstitch.io import shared_data_dir
+    from normalstitch.metrics import angle_errors_deg, rmse_deg
+
+    root = shared_data_dir()
+    if root is None or not (root / "meshes" / "val").is_dir():
+        pytest.skip("shared data meshes/val not available (set NORMALSTITCH_SHARED_DATA)")
+    shapes = MeshSource(split="val", names=["cow", "screwdriver"], num_points=20000,
+                        categories=["none", "med"], eval_points=1000, seed=1042).shapes()
+    (pca,) = make_baselines(methods=("pca",), scales=("medium",))
+    ours, theirs = [], []
+    for shape in shapes:
+        gt = shape.normals[shape.eval_idx]
+        pred = estimate_normals(shape.points, device="cpu")[shape.eval_idx]
+        ours.append(float(rmse_deg(angle_errors_deg(pred, gt))))
+        base = pca.predict(shape.points, shape.eval_idx)
+        theirs.append(float(rmse_deg(angle_errors_deg(base, gt))))
+        if shape.category == "none":
+            assert ours[-1] < theirs[-1], (shape.name, ours[-1], theirs[-1])
+    assert np.mean(ours) < np.mean(theirs) - 1.0, (ours, theirs)
