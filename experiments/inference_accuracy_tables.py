@@ -22,7 +22,7 @@ from pathlib import Path
 
 from normalstitch.data import CATEGORIES
 from normalstitch.data.protocol import split_name
-from normalstitch.evaluate import read_per_shape, write_tables
+from normalstitch.evaluate import check_unique, read_per_shape, write_tables
 
 
 def main() -> None:
@@ -34,11 +34,7 @@ def main() -> None:
     args = ap.parse_args()
 
     results = [r for run in args.runs for r in read_per_shape(run / "per_shape.csv")]
-    seen = set()
-    for r in results:
-        if (r.method, r.shape) in seen:
-            raise SystemExit(f"{r.method} on {r.shape} appears twice")
-        seen.add((r.method, r.shape))
+    check_unique(results)
     cats_of = defaultdict(set)
     for r in results:
         cats_of[split_name(r.shape)[0]].add(r.category)

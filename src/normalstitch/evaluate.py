@@ -277,6 +277,15 @@ def read_per_shape(path: Path) -> list[MethodResult]:
         ]
 
 
+def check_unique(results: list[MethodResult]) -> None:
+    """Raises ValueError when a (method, shape) pair occurs twice (e.g. a shard merged twice)."""
+    seen: set[tuple[str, str]] = set()
+    for r in results:
+        if (r.method, r.shape) in seen:
+            raise ValueError(f"evaluate merge: {r.method} on {r.shape} appears in two runs")
+        seen.add((r.method, r.shape))
+
+
 def merge_runs(run_dirs: list[str | Path], out_dir: Path) -> list[MethodResult]:
     """Merges the ``per_shape.csv`` of several (sharded) runs into one set of tables.
 
@@ -290,11 +299,7 @@ def merge_runs(run_dirs: list[str | Path], out_dir: Path) -> list[MethodResult]:
         if not path.is_file():
             raise ValueError(f"evaluate merge: {path} does not exist (did that run finish?)")
         results += read_per_shape(path)
-    seen: set[tuple[str, str]] = set()
-    for r in results:
-        if (r.method, r.shape) in seen:
-            raise ValueError(f"evaluate merge: {r.method} on {r.shape} appears in two runs")
-        seen.add((r.method, r.shape))
+    check_unique(results)
     shapes = {r.shape for r in results}
     write_tables(results, Path(out_dir),
                  f"Evaluation merged from {len(run_dirs)} runs ({len(shapes)} shapes)")

@@ -89,9 +89,7 @@ class StitchEvalCallback(L.Callback):
         self.sigma = float(sigma)
         self.strategy = strategy
         self.log_per_shape = log_per_shape
-        self.refine = RefineOptions.from_config(
-            dict(refine) if isinstance(refine, Mapping) else refine
-        )
+        self.refine = RefineOptions.from_config(refine)
         # keyed by (set id, shape id); set id 0 when batches carry no set_id
         self._stitchers: dict[tuple[int, int], Stitcher] = {}
         self._net_s: dict[int, float] = {}

@@ -22,7 +22,7 @@ cloud streams through. :func:`guided_fit_naive` is the per-point reference used 
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -112,7 +112,7 @@ class RefineOptions:
 
     def with_mode(self, mode: str | None) -> RefineOptions:
         """These settings with another mode (``None`` keeps this one)."""
-        return self if mode is None else RefineOptions(**{**asdict(self), "mode": mode})
+        return self if mode is None else replace(self, mode=mode)
 
     @property
     def active(self) -> bool:
@@ -295,7 +295,9 @@ def refine_normals(
     if n < k:
         raise ValueError(f"refine_normals: {n} points, fewer than refine.neighbours={k}")
     if tree is None:
-        tree = cKDTree(points, balanced_tree=False, compact_nodes=False)
+        from normalstitch.geometry.knn import build_tree
+
+        tree = build_tree(points)
     order = {"plane": 1, "jet": 2}.get(options.mode, options.order)
     current = normals.astype(np.float32)
     refined_any = np.zeros(n, dtype=bool)
