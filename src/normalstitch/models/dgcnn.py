@@ -28,6 +28,7 @@ __all__ = [
     "at_least_float32",
     "EdgeConv",
     "ResidualDGCNN",
+    "batch_norm_act_max",
     "batch_norm_rows",
     "bn_scale_shift",
     "edge_conv_naive",
@@ -37,6 +38,8 @@ __all__ = [
     "gather_max",
     "gather_neighbors",
     "gather_rows",
+    "max_values",
+    "neighbour_sums_and_extreme",
 ]
 
 
@@ -113,6 +116,27 @@ def feature_knn_naive(x: Tensor, k: int, dilation: int = 1) -> Tensor:
     return torch.stack(out)
 
 
+def max_values(x: Tensor, dim: int) -> Tensor:
+    """``x.amax(dim)`` with a cheaper backward: the gradient goes to the arg max.
+
+    ``amax``'s backward compares the input with the result, masks and divides over the
+    whole input (it splits the gradient between ties); ``max(dim)`` records the indices and
+    scatters through them, which measured 1.7-3x faster forward + backward on the
+    ``(B, K, k, C)`` edge tensors here. Values are identical; at exact ties the gradient
+    goes to one of the tied entries (a valid subgradient) instead of being shared.
+
+    Args:
+        x: any tensor.
+        dim: the reduced dimension.
+
+    Returns:
+        ``x`` reduced by its maximum along ``dim``.
+    """
+    if not (torch.is_grad_enabled() and x.requires_grad):
+        return x.amax(dim=dim)
+    return x.max(dim=dim).values
+
+
 def _flat_index(idx: Tensor) -> Tensor:
     """(B, K, k) per-patch indices -> (B*K*k,) indices into the B*K stacked point rows."""
     batch, num_points = idx.shape[:2]
@@ -153,7 +177,7 @@ def gather_max(rows: Tensor, idx: Tensor) -> Tensor:
     """
     if torch.is_grad_enabled() and rows.requires_grad:
         # eval mode with autograd on (e.g. gradients w.r.t. the input): the plain version
-        return gather_rows(rows, idx).amax(dim=2)
+        return max_values(gather_rows(rows, idx), dim=2)
     batch, num_points, channels = rows.shape
     table = rows.reshape(batch * num_points, channels)
     slots = _flat_index(idx).view(batch * num_points, -1).t().contiguous()  # (k, B*K)
@@ -230,6 +254,50 @@ def _update_running_stats(
         bn.running_var.lerp_(unbiased.to(bn.running_var.dtype), momentum)
 
 
+def batch_norm_act_max(bn: nn.modules.batchnorm._BatchNorm, x: Tensor, dim: int,
+                       slope: float) -> Tensor:
+    """``LeakyReLU(BN(x)).amax(dim)`` for channels-last ``x``, reducing before activating.
+
+    BatchNorm (batch statistics in training, running ones in eval) is per channel affine
+    with scale ``s`` and LeakyReLU is monotone increasing, so the maximum over ``dim`` of
+    the activated tensor is the activation of ``s * ext + b`` with ``ext`` the maximum of
+    ``x`` where ``s >= 0`` and its minimum where ``s < 0``. Only the batch statistics
+    (one ``var_mean`` pass, differentiable) and the extreme touch the full tensor; the
+    normalisation and activation, forward and backward, run on the reduced one. The
+    running statistics are updated as ``F.batch_norm`` would.
+
+    Args:
+        bn: the BatchNorm module (mode, affine parameters and buffers honoured).
+        x: (..., C) features, channels last; statistics are over all other dimensions.
+        dim: the reduced dimension (not the last).
+        slope: LeakyReLU negative slope.
+
+    Returns:
+        ``x`` with ``dim`` reduced, (..., C).
+    """
+    channels = x.shape[-1]
+    if _uses_batch_stats(bn):
+        flat = at_least_float32(x).reshape(-1, channels)
+        var, mean = torch.var_mean(flat, dim=0, unbiased=False)
+        _update_running_stats(bn, mean.detach(), var.detach(), flat.shape[0])
+        scale = torch.rsqrt(var + bn.eps)
+        if bn.weight is not None:
+            scale = scale * bn.weight
+        shift = -mean * scale
+        if bn.bias is not None:
+            shift = shift + bn.bias
+    else:
+        scale, shift = bn_scale_shift(bn)
+    scale, shift = scale.to(x.dtype), shift.to(x.dtype)
+    if bn.weight is None or bool((bn.weight >= 0).all()):
+        extreme = max_values(x, dim)
+    else:
+        # sign * x, its max, sign again: the max where s >= 0 and the min where s < 0
+        sign = torch.where(scale >= 0, 1.0, -1.0).to(x.dtype)
+        extreme = max_values(x * sign, dim) * sign
+    return F.leaky_relu(torch.addcmul(shift, extreme, scale), slope)
+
+
 def edge_conv_naive(
     x: Tensor, idx: Tensor, conv: nn.Conv2d, bn: nn.BatchNorm2d, slope: float = 0.2
 ) -> Tensor:
@@ -287,6 +355,41 @@ def edge_max_eval(p: Tensor, q: Tensor, idx: Tensor, scale: Tensor, shift: Tenso
     return F.leaky_relu(torch.addcmul(shift + q * scale, extreme, scale.abs()), slope)
 
 
+def neighbour_sums_and_extreme(
+    p: Tensor, q: Tensor, idx: Tensor, sign: Tensor | None = None
+) -> tuple[Tensor, Tensor, Tensor]:
+    """The per-point terms of :func:`edge_max_train` (no autograd; pass detached tensors).
+
+    The arg max uses ``max(dim=2)``, several times faster on CPU than ``argmax(dim=2)``
+    across the strided neighbour axis (160-220 ms against 30 ms per 32x256x20x64 layer
+    here); ties keep the first slot either way. ``T`` is accumulated one neighbour slot at a
+    time (a ``(B*K, O)`` ``index_add_`` per slot) instead of expanding ``Q`` to every edge.
+
+    Args:
+        p: (B, K, O) neighbour half ``P``.
+        q: (B, K, O) centre half ``Q``.
+        idx: (B, K, k) neighbour indices.
+        sign: optional (O,) +-1 per channel: the extreme is the arg max of ``sign * P``.
+
+    Returns:
+        ``(S, T, point)``: (B, K, O) ``S_i = sum_{j in N(i)} P_j``, (B, K, O)
+        ``T_j = sum_{i: j in N(i)} Q_i``, and (B, K, O) int64 index (into the K points) of
+        the neighbour whose ``sign * P`` is largest, per channel.
+    """
+    batch, num_points, channels = p.shape
+    rows = batch * num_points
+    signed = gather_rows(p if sign is None else p * sign, idx)  # (B, K, k, O)
+    pick = signed.max(dim=2).indices  # (B, K, O) neighbour slot
+    s_sum = signed.sum(dim=2)
+    if sign is not None:
+        s_sum.mul_(sign)  # exact: sign is +-1
+    q_rows = q.reshape(rows, channels)
+    t_sum = torch.zeros_like(q_rows)
+    for slot in _flat_index(idx).view(rows, -1).t():
+        t_sum.index_add_(0, slot, q_rows)
+    return s_sum, t_sum.view(batch, num_points, channels), torch.gather(idx, 2, pick)
+
+
 def edge_max_train(p: Tensor, q: Tensor, idx: Tensor, bn: nn.modules.batchnorm._BatchNorm,
                    slope: float) -> Tensor:
     """``max_j LeakyReLU(BN(P_j + Q_i))`` with batch statistics over all edges, exactly.
@@ -322,20 +425,12 @@ def edge_max_train(p: Tensor, q: Tensor, idx: Tensor, bn: nn.modules.batchnorm._
     flat = _flat_index(idx)
     deg = torch.bincount(flat, minlength=batch * num_points).view(batch, num_points, 1).to(p.dtype)
     gamma = bn.weight if bn.weight is not None else None
+    sign = None if gamma is None else torch.where(gamma >= 0, 1.0, -1.0).to(p.dtype)
     with torch.no_grad():
-        pd, qd = pc.detach(), qc.detach()
-        nbr = gather_rows(pd, idx)  # (B, K, k, O)
-        s_sum = nbr.sum(dim=2)
-        t_sum = torch.zeros(batch * num_points, channels, device=p.device, dtype=p.dtype)
-        t_sum.index_add_(0, flat, qd.unsqueeze(2).expand(-1, -1, kk, -1).reshape(-1, channels))
-        t_sum = t_sum.view(batch, num_points, channels)
-        if gamma is not None:
-            nbr.mul_(torch.where(gamma >= 0, 1.0, -1.0).to(nbr.dtype))
-        pick = nbr.argmax(dim=2)  # (B, K, O) which neighbour slot is extreme
-        point = torch.gather(idx, 2, pick)  # (B, K, O) its point index
+        s_sum, t_sum, point = neighbour_sums_and_extreme(pc.detach(), qc.detach(), idx, sign)
     extreme = torch.gather(pc, 1, point)
     sum_y = (deg * pc).sum(dim=(0, 1)) + kk * qc.sum(dim=(0, 1))
-    cross = (qc * s_sum).sum(dim=(0, 1)) + ((pc - pd) * t_sum).sum(dim=(0, 1))
+    cross = (qc * s_sum).sum(dim=(0, 1)) + ((pc - pc.detach()) * t_sum).sum(dim=(0, 1))
     sum_y2 = (deg * pc.square()).sum(dim=(0, 1)) + kk * qc.square().sum(dim=(0, 1)) + 2 * cross
     mean_c = sum_y / count
     var = (sum_y2 / count - mean_c.square()).clamp_min(0.0)

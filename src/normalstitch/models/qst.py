@@ -10,6 +10,7 @@ from normalstitch.geometry.rotation import quaternion_to_matrix
 from normalstitch.models.dgcnn import (
     _uses_batch_stats,
     at_least_float32,
+    batch_norm_act_max,
     batch_norm_rows,
     bn_scale_shift,
     edge_max_eval,
@@ -18,6 +19,7 @@ from normalstitch.models.dgcnn import (
     feature_knn_rows,
     gather_neighbors,
     gather_rows,
+    max_values,
 )
 
 __all__ = ["QuaternionSpatialTransformer"]
@@ -154,7 +156,7 @@ class QuaternionSpatialTransformer(nn.Module):
                         return F.leaky_relu(top + shift, slope)
                     edge = torch.addmm(shift, edge, weight.t())
             edge = F.leaky_relu(edge, slope)
-        return edge.view(batch, num_points, kk, -1).amax(dim=2)
+        return max_values(edge.view(batch, num_points, kk, -1), dim=2)
 
     def forward(self, points: Tensor) -> tuple[Tensor, Tensor]:
         """Predicts the rotation and applies it.
@@ -196,7 +198,7 @@ class QuaternionSpatialTransformer(nn.Module):
         weight = conv.weight.flatten(1).to(rows.dtype)
         if _uses_batch_stats(bn):
             out = batch_norm_rows(bn, (rows @ weight.t()).view(-1, weight.shape[0]))
-            return act(out.view(*rows.shape[:2], -1)).amax(dim=1)
+            return max_values(act(out.view(*rows.shape[:2], -1)), dim=1)
         scale, shift = (t.to(rows.dtype) for t in bn_scale_shift(bn))
         # BatchNorm folded, and the max over points taken before the monotone activation
         return act(torch.addmm(shift, rows.reshape(-1, rows.shape[-1]), (weight * scale[:, None]).t())
