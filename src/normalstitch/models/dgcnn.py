@@ -28,7 +28,6 @@ __all__ = [
     "at_least_float32",
     "EdgeConv",
     "ResidualDGCNN",
-    "batch_norm_act_max",
     "batch_norm_rows",
     "bn_scale_shift",
     "edge_conv_naive",
@@ -252,50 +251,6 @@ def _update_running_stats(
         unbiased = var * (count / max(count - 1, 1))
         bn.running_mean.lerp_(mean.to(bn.running_mean.dtype), momentum)
         bn.running_var.lerp_(unbiased.to(bn.running_var.dtype), momentum)
-
-
-def batch_norm_act_max(bn: nn.modules.batchnorm._BatchNorm, x: Tensor, dim: int,
-                       slope: float) -> Tensor:
-    """``LeakyReLU(BN(x)).amax(dim)`` for channels-last ``x``, reducing before activating.
-
-    BatchNorm (batch statistics in training, running ones in eval) is per channel affine
-    with scale ``s`` and LeakyReLU is monotone increasing, so the maximum over ``dim`` of
-    the activated tensor is the activation of ``s * ext + b`` with ``ext`` the maximum of
-    ``x`` where ``s >= 0`` and its minimum where ``s < 0``. Only the batch statistics
-    (one ``var_mean`` pass, differentiable) and the extreme touch the full tensor; the
-    normalisation and activation, forward and backward, run on the reduced one. The
-    running statistics are updated as ``F.batch_norm`` would.
-
-    Args:
-        bn: the BatchNorm module (mode, affine parameters and buffers honoured).
-        x: (..., C) features, channels last; statistics are over all other dimensions.
-        dim: the reduced dimension (not the last).
-        slope: LeakyReLU negative slope.
-
-    Returns:
-        ``x`` with ``dim`` reduced, (..., C).
-    """
-    channels = x.shape[-1]
-    if _uses_batch_stats(bn):
-        flat = at_least_float32(x).reshape(-1, channels)
-        var, mean = torch.var_mean(flat, dim=0, unbiased=False)
-        _update_running_stats(bn, mean.detach(), var.detach(), flat.shape[0])
-        scale = torch.rsqrt(var + bn.eps)
-        if bn.weight is not None:
-            scale = scale * bn.weight
-        shift = -mean * scale
-        if bn.bias is not None:
-            shift = shift + bn.bias
-    else:
-        scale, shift = bn_scale_shift(bn)
-    scale, shift = scale.to(x.dtype), shift.to(x.dtype)
-    if bn.weight is None or bool((bn.weight >= 0).all()):
-        extreme = max_values(x, dim)
-    else:
-        # sign * x, its max, sign again: the max where s >= 0 and the min where s < 0
-        sign = torch.where(scale >= 0, 1.0, -1.0).to(x.dtype)
-        extreme = max_values(x * sign, dim) * sign
-    return F.leaky_relu(torch.addcmul(shift, extreme, scale), slope)
 
 
 def edge_conv_naive(

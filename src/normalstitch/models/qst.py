@@ -10,7 +10,6 @@ from normalstitch.geometry.rotation import quaternion_to_matrix
 from normalstitch.models.dgcnn import (
     _uses_batch_stats,
     at_least_float32,
-    batch_norm_act_max,
     batch_norm_rows,
     bn_scale_shift,
     edge_max_eval,
