@@ -210,3 +210,16 @@ def test_synthetic_config_end_to_end():
     b = next(iter(dm.train_dataloader()))
     assert b["points"].shape == (8, 16, 3)
     assert len(dm.val_shapes) == 1 and dm.val_patch_sets[0].overlap >= cfg.data.overlap
+
+
+def test_epoch_batch_sampler_reads_the_epoch_when_iteration_starts():
+    """Lightning makes the loader's iterator before set_epoch when it resumes a run: the
+    keys must follow the epoch set before the first batch, not the one at iter() time."""
+    from normalstitch.data.datasets import EpochBatchSampler
+
+    sampler = EpochBatchSampler(3)
+    assert list(sampler) == [(0, 0), (0, 1), (0, 2)]
+    keys = iter(sampler)
+    sampler.set_epoch(4)
+    assert list(keys) == [(4, 0), (4, 1), (4, 2)]
+    assert len(sampler) == 3

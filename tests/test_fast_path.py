@@ -165,3 +165,43 @@ def test_qst_subsample(train: bool) -> None:
     assert qst._subsample(pts[:, :6]).shape == (3, 6, 3)
     with pytest.raises(ValueError, match="num_points"):
         QuaternionSpatialTransformer(num_points=0)
+
+
+def test_neighbour_sums_and_extreme_equal_a_per_edge_loop() -> None:
+    """S, T and the signed arg max of the training path against explicit per-edge loops."""
+    from normalstitch.models.dgcnn import neighbour_sums_and_extreme
+
+    gen = _gen(3)
+    batch, points, kk, channels = 2, 9, 4, 5
+    p = torch.randn(batch, points, channels, generator=gen, dtype=torch.float64)
+    q = torch.randn(batch, points, channels, generator=gen, dtype=torch.float64)
+    idx = torch.randint(0, points, (batch, points, kk), generator=gen)
+    sign = torch.tensor([1.0, -1.0, 1.0, -1.0, -1.0], dtype=torch.float64)
+    s_sum, t_sum, point = neighbour_sums_and_extreme(p, q, idx, sign)
+    s_ref, t_ref = torch.zeros_like(p), torch.zeros_like(q)
+    point_ref = torch.zeros_like(point)
+    for b in range(batch):
+        for i in range(points):
+            for c in range(channels):
+                best = None
+                for slot in range(kk):
+                    j = int(idx[b, i, slot])
+                    s_ref[b, i, c] += p[b, j, c]
+                    t_ref[b, j, c] += q[b, i, c]
+                    value = float(sign[c] * p[b, j, c])
+                    if best is None or value > best:  # ties keep the first slot
+                        best, point_ref[b, i, c] = value, j
+    torch.testing.assert_close(s_sum, s_ref, rtol=0, atol=1e-12)
+    torch.testing.assert_close(t_sum, t_ref, rtol=0, atol=1e-12)
+    assert torch.equal(point, point_ref)
+
+
+def test_max_values_has_amax_gradients_without_ties() -> None:
+    from normalstitch.models.dgcnn import max_values
+
+    x = torch.randn(3, 7, 4, 6, generator=_gen(4), dtype=torch.float64, requires_grad=True)
+    weight = torch.randn(3, 7, 6, generator=_gen(5), dtype=torch.float64)
+    (grad_fast,) = torch.autograd.grad((max_values(x, 2) * weight).sum(), x)
+    (grad_ref,) = torch.autograd.grad((x.amax(2) * weight).sum(), x)
+    torch.testing.assert_close(max_values(x, 2), x.amax(2), rtol=0, atol=0)
+    torch.testing.assert_close(grad_fast, grad_ref, rtol=0, atol=0)

@@ -7,9 +7,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+import lightning as L
 import pytest
+import torch
 
 from normalstitch.train import train
+from tests.conftest import train_tiny
 
 ROOT = Path(__file__).resolve().parents[1]
 GROUPS = {
@@ -136,3 +139,42 @@ def test_resume_path_logic(tmp_path):
     assert _resume_path(OmegaConf.create({"ckpt_path": None}), trainer) is None
     # no checkpoint callback (callbacks.model_checkpoint=null): nothing to resume from
     assert _resume_path(last, SimpleNamespace(checkpoint_callback=None)) is None
+
+
+class CrashAtStep(L.Callback):
+    """Test helper: raises at the start of training batch ``step`` (a simulated kill after
+    the epoch-end checkpoint of the epoch before)."""
+
+    def __init__(self, step: int):
+        self.step = step
+
+    def on_train_batch_start(self, trainer, pl_module, batch, batch_idx):
+        if trainer.global_step == self.step:
+            raise RuntimeError(f"simulated crash at step {self.step}")
+
+
+def _weights(path) -> dict:
+    return torch.load(path, map_location="cpu", weights_only=False)["state_dict"]
+
+
+def test_crashed_and_resumed_run_ends_with_the_uninterrupted_run_weights(tmp_path):
+    """Kill after epoch 1 of 3, rerun the same command: the resumed run's final weights are
+    bit-identical to a run that was never interrupted (dropout 0: the resumed run's global
+    RNG state differs, everything else is restored from last.ckpt)."""
+    common = ["trainer.max_epochs=3", "model.net.dropout=0", "seed=3",
+              "callbacks.model_checkpoint.every_n_epochs=1"]
+    train_tiny(tmp_path / "straight", *common)
+    crash = [f"+callbacks.crash._target_={__name__}.CrashAtStep", "+callbacks.crash.step=3"]
+    with pytest.raises(RuntimeError, match="simulated crash at step 3"):
+        train_tiny(tmp_path / "resumed", *common, *crash)
+    saved = torch.load(tmp_path / "resumed" / "checkpoints" / "last.ckpt", map_location="cpu",
+                       weights_only=False)
+    assert saved["global_step"] == 2  # the epoch-1 checkpoint (2 batches an epoch)
+    train_tiny(tmp_path / "resumed", *common)  # ckpt_path=last (the default) resumes
+    straight = _weights(tmp_path / "straight" / "checkpoints" / "last.ckpt")
+    resumed = _weights(tmp_path / "resumed" / "checkpoints" / "last.ckpt")
+    assert straight.keys() == resumed.keys()
+    for key in straight:
+        assert torch.equal(straight[key], resumed[key]), key
+    # the rerun trained on from the epoch-1 checkpoint (the comparison above is not vacuous)
+    assert not all(torch.equal(resumed[k], saved["state_dict"][k]) for k in resumed)

@@ -80,8 +80,17 @@ class EpochBatchSampler(Sampler):
         self.epoch = int(epoch)
 
     def __iter__(self) -> Iterator[tuple[int, int]]:
-        """Yield ``(epoch, batch_index)`` for every batch of the current epoch."""
-        return iter([(self.epoch, b) for b in range(self.num_batches)])
+        """Yield ``(epoch, batch_index)`` for every batch of the current epoch.
+
+        A generator, so the epoch is read at the first batch, not when the iterator is
+        made: on a resume Lightning builds the loader's iterator *before* it calls
+        :meth:`set_epoch`, and an eager list replayed epoch 0's batches after every resume.
+        """
+        epoch = None
+        for b in range(self.num_batches):
+            if epoch is None:
+                epoch = self.epoch
+            yield epoch, b
 
     def __len__(self) -> int:
         """Batches per epoch."""
