@@ -178,3 +178,39 @@ def test_crashed_and_resumed_run_ends_with_the_uninterrupted_run_weights(tmp_pat
         assert torch.equal(straight[key], resumed[key]), key
     # the rerun trained on from the epoch-1 checkpoint (the comparison above is not vacuous)
     assert not all(torch.equal(resumed[k], saved["state_dict"][k]) for k in resumed)
+
+
+def test_jobs_write_their_summary_and_report_lists_completed_and_failed(compose_cfg, tmp_path):
+    """Two jobs through train.run in-process (what each multirun job does): a completed
+    basic model and a full one that crashes in training; report makes the ablation table
+    from the completed job's metrics and lists the failed job as failed."""
+    from omegaconf import open_dict
+
+    from normalstitch.report import build_report, load_jobs
+    from normalstitch.train import run
+
+    sweep = tmp_path / "sweep"
+    done = compose_cfg("model.net.variant=basic", "logger=csv")
+    with open_dict(done):
+        done.paths.output_dir = str(sweep / "0")
+        del done["hydra"]  # as in the app: the job's config has no hydra node
+    assert run(done) is not None
+    crash = compose_cfg("model.net.variant=full", "logger=csv",
+                        f"+callbacks.crash._target_={__name__}.CrashAtStep",
+                        "+callbacks.crash.step=1")
+    with open_dict(crash):
+        crash.paths.output_dir = str(sweep / "1")
+        del crash["hydra"]
+    with pytest.raises(RuntimeError, match="simulated crash"):
+        run(crash)
+    jobs = load_jobs(sweep)
+    assert [(j.path.name, j.status) for j in jobs] == [("0", "completed"), ("1", "failed")]
+    completed = jobs[0].metrics
+    assert completed["val/rmse_avg"] == pytest.approx(
+        sum(completed[f"val/rmse/{c}"] for c in ("none", "high")) / 2)
+    text = build_report(jobs)
+    runs = text.split("## Runs")[1] if "## Runs" in text else text
+    failed_line = next(ln for ln in runs.splitlines() if ln.startswith("| 1 "))
+    assert "failed" in failed_line
+    average = next(ln for ln in text.splitlines() if ln.startswith("| Average"))
+    assert f"{completed['val/rmse_avg']:.2f}" in average

@@ -123,9 +123,16 @@ def write_run_summary(cfg: DictConfig, status: str, metrics: dict[str, float]) -
     return path
 
 
-@hydra.main(version_base="1.3", config_path="../../conf", config_name="train")
-def main(cfg: DictConfig) -> float | None:
-    """Hydra app; returns the monitored metric so sweepers can optimise it."""
+def run(cfg: DictConfig) -> float | None:
+    """One job of the Hydra app: trains, then writes ``metrics.json`` whatever happened
+    (``status: failed`` and the exception re-raised when training fails, so a multirun's
+    report lists the failed job) and prints the summary.
+
+    Needs a set ``HydraConfig`` (the app's, or a composed one in tests).
+
+    Returns:
+        The monitored metric (None when missing or NaN), for sweepers to optimise.
+    """
     try:
         metrics = train(cfg)
     except BaseException:
@@ -135,6 +142,12 @@ def main(cfg: DictConfig) -> float | None:
     print_summary(metrics, cfg.monitor)
     value = metrics.get(cfg.monitor)
     return None if value is None or math.isnan(value) else value
+
+
+@hydra.main(version_base="1.3", config_path="../../conf", config_name="train")
+def main(cfg: DictConfig) -> float | None:
+    """Hydra app; returns the monitored metric so sweepers can optimise it."""
+    return run(cfg)
 
 
 if __name__ == "__main__":
