@@ -43,8 +43,23 @@ def test_evaluate_network_and_baselines_on_generated_clouds(compose_cfg, tiny_ck
     methods = {r.method for r in results}
     assert methods == {"ours", "pca_small", "jet_small"}
     assert len(results) == 3 * 4                     # 3 methods x (2 shapes x 2 categories)
+    # every baseline figure is the RMSE of the same baseline run directly on the same cloud,
+    # scored on its eval_idx rows (recomputed here, not read back from the tables)
+    import hydra
+
+    from normalstitch.baselines import make_baselines
+    from normalstitch.metrics.angles import angle_errors_deg, rmse_deg
+
+    shapes = {(s.name, s.category): s for s in hydra.utils.instantiate(cfg.data.val_source).shapes()}
+    by_name = {b.name: b for b in make_baselines(methods=tuple(cfg.baselines.methods),
+                                                 scales=tuple(cfg.baselines.scales))}
     for r in results:
-        assert 0.0 <= r.rmse <= 90.0 and 0.0 <= r.pgp5 <= r.pgp10 <= 1.0
+        assert r.pgp5 <= r.pgp10
+        if r.method in by_name:
+            shape = shapes[(r.shape, r.category)]
+            pred = by_name[r.method].predict(shape.points, shape.eval_idx)
+            expect = rmse_deg(angle_errors_deg(pred, shape.normals[shape.eval_idx]))
+            assert r.rmse == pytest.approx(expect, abs=1e-4), r
     out = tmp_path / "eval"
     md = (out / "results.md").read_text()
     assert "| **Average** |" in md and "Time per point" in md
@@ -89,9 +104,11 @@ def test_evaluate_cli_writes_tables(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "RMSE" in proc.stdout
     assert (tmp_path / "run" / "results.md").is_file()
-    values = np.loadtxt(tmp_path / "run" / "results.csv", delimiter=",", skiprows=1,
-                        usecols=2)
-    assert np.all((values >= 0) & (values <= 90))
+    rows = list(csv.DictReader((tmp_path / "run" / "results.csv").open()))
+    # clean 600-point sphere + box at 18 neighbours: ~14 degrees (the box's edges); random
+    # or misaligned normals score ~65
+    values = {(row["method"], row["category"]): float(row["rmse"]) for row in rows}
+    assert 0.0 < values[("pca_small", "none")] < 25.0
 
 
 def test_score_uses_the_evaluation_subset_only():

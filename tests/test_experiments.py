@@ -247,7 +247,9 @@ def test_default_model_preset_fast_dev_run(compose_cfg):
     cfg = compose_cfg("+experiment=default_model", *TINY, *small, "trainer.fast_dev_run=true",
                       "logger=[]")
     metrics = train(cfg)
-    assert np.isfinite(metrics["val/rmse_avg"])
+    # stitched validation ran on every category and the monitor is their mean
+    cats = [metrics[f"val/rmse/{c}"] for c in cfg.data.val_categories]
+    assert metrics["val/rmse_avg"] == pytest.approx(np.mean(cats), abs=1e-4)
 
 
 # ----------------------------------------------------------------------------- trainers

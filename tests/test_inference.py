@@ -57,10 +57,14 @@ def test_estimator_report(tiny_model, ball):
     assert report.overlap >= 3.0  # at least the requested r, coverage adds patches
     # the tiny checkpoint ships conf/stitch/default.yaml's refinement (not "none")
     assert set(report.seconds) == {"patches", "network", "stitching", "refine"}
-    assert 0.0 <= report.refined_fraction <= 1.0
-    _, plain = NormalEstimator(tiny_model, device="cpu", refine="none").predict(ball)
+    plain_normals, plain = NormalEstimator(tiny_model, device="cpu", refine="none").predict(ball)
     assert set(plain.seconds) == {"patches", "network", "stitching"}
     assert plain.refined_fraction == 0.0
+    # the reported share is the share of rows the refinement actually changed (same network
+    # pass: inference is deterministic)
+    changed = (_angle_deg(normals, plain_normals) > 1e-3).mean()
+    assert report.refined_fraction > 0.0
+    assert abs(report.refined_fraction - changed) <= 2.0 / ball.shape[0]
 
 
 def test_nan_and_inf_rows_dropped_with_warning_and_stay_aligned(tiny_model, ball):
