@@ -139,9 +139,13 @@ def test_planar_cloud_works(tiny_model):
     _assert_unit(normals, 400)
 
 
-def test_integer_coordinates_work(tiny_model, ball):
-    normals, _ = NormalEstimator(tiny_model, device="cpu").predict((ball * 1000).astype(np.int32))
+def test_integer_coordinates_equal_the_same_float_coordinates(tiny_model, ball):
+    grid = np.round(ball * 1000)
+    estimator = NormalEstimator(tiny_model, device="cpu")
+    normals, _ = estimator.predict(grid.astype(np.int32))
     _assert_unit(normals, ball.shape[0])
+    expected, _ = estimator.predict(grid.astype(np.float64))
+    np.testing.assert_allclose(normals, expected, atol=1e-5)
 
 
 @pytest.mark.parametrize("copies", [2, 40])
