@@ -600,3 +600,43 @@ def test_atomic_outputs_get_ordinary_permissions(tmp_path):
         os.umask(old)
     for name in ("a.txt", "b.npy", "c.ply"):
         assert (tmp_path / name).stat().st_mode & 0o777 == 0o644, name
+
+
+def _utm_cloud() -> tuple[np.ndarray, np.ndarray]:
+    """A 0.5 m grid around UTM northing 5.4e6 (float32 spacing there is 0.5 m)."""
+    gx, gy = np.meshgrid(np.arange(45.0) * 0.5, np.arange(44.0) * 0.5)
+    pts = np.stack([500_123.25 + gx.ravel(), 5_400_000.75 + gy.ravel(),
+                    312.125 + 0.01 * gx.ravel()], axis=1)
+    normals = np.tile(np.array([0.0, 0.0, 1.0], dtype=np.float32), (len(pts), 1))
+    return pts, normals
+
+
+@pytest.mark.parametrize("suffix", SUPPORTED_WRITE_SUFFIXES)
+def test_geo_referenced_clouds_survive_every_writer(tmp_path: Path, suffix: str) -> None:
+    """Absolute coordinates of a UTM cloud read back to 1e-6 m from every format (float32
+    storage would move them by up to 0.25 m and merge distinct x values)."""
+    from normalstitch.io.cloud import to_float32_points
+
+    absolute, normals = _utm_cloud()
+    points, offset = to_float32_points(absolute)  # what a reader hands to the estimator
+    path = tmp_path / f"utm{suffix}"
+    write_point_cloud(path, points, normals, offset=offset)
+    back = read_point_cloud(path)
+    restored = back.points.astype(np.float64) + back.offset
+    np.testing.assert_allclose(restored, absolute, rtol=0, atol=1e-6)
+    assert len(np.unique(restored[:, 0])) == len(np.unique(absolute[:, 0]))
+    np.testing.assert_allclose(back.normals, normals, atol=1e-6)
+
+
+def test_ordinary_clouds_stay_float32_on_disk(tmp_path: Path) -> None:
+    from normalstitch.io.cloud import needs_float64
+
+    pts = np.random.default_rng(0).uniform(-1, 1, (50, 3))  # float64 array, unit-scale cloud
+    assert not needs_float64(pts) and not needs_float64(pts.astype(np.float32))
+    assert needs_float64(_utm_cloud()[0])
+    write_point_cloud(tmp_path / "a.ply", pts)
+    assert PlyData.read(str(tmp_path / "a.ply"))["vertex"]["x"].dtype == np.float32
+    write_point_cloud(tmp_path / "a.npy", pts)
+    assert np.load(tmp_path / "a.npy").dtype == np.float32
+    write_point_cloud(tmp_path / "b.ply", _utm_cloud()[0])
+    assert PlyData.read(str(tmp_path / "b.ply"))["vertex"]["x"].dtype == np.float64

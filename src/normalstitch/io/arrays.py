@@ -66,11 +66,16 @@ def read_npz(path: str | os.PathLike) -> PointCloud:
     return PointCloud(points=pts, normals=normals, path=str(path), offset=offset)
 
 
-def write_npy(path: str | os.PathLike, points: np.ndarray, normals: np.ndarray | None) -> None:
-    """Writes float32 (N, 3) or (N, 6) atomically."""
-    table = points if normals is None else np.concatenate([points, normals], axis=1)
+def write_npy(path: str | os.PathLike, points: np.ndarray, normals: np.ndarray | None,
+              double: bool = False) -> None:
+    """Writes (N, 3) or (N, 6) atomically: float32, or float64 with ``double`` (one array
+    holds one dtype, so the normals are widened with the coordinates)."""
+    dtype = np.float64 if double else np.float32
+    table = np.asarray(points, dtype=np.float64)
+    if normals is not None:
+        table = np.concatenate([table, np.asarray(normals, dtype=np.float32)], axis=1)
     with atomic_write(path, "wb") as handle:
-        np.save(handle, np.asarray(table, dtype=np.float32))
+        np.save(handle, table.astype(dtype))
 
 
 def write_npz(

@@ -155,6 +155,33 @@ def drop_non_finite(cloud: PointCloud) -> tuple[PointCloud, np.ndarray]:
     return cleaned, kept
 
 
+def needs_float64(points: np.ndarray) -> bool:
+    """True when float32 cannot hold these coordinates to the cloud's own precision.
+
+    A writer casting geo-referenced coordinates (UTM northings of 5e6: float32 spacing 0.5)
+    to float32 silently moves points by up to 0.25 m and merges distinct ones. The test:
+    the float32 round-trip error of the finite rows against float32 resolution *relative to
+    the cloud's extent* (what :func:`to_float32_points` keeps by recentring). Ordinary
+    clouds, float64 arrays of them included, stay float32; far-from-origin ones need float64.
+
+    Args:
+        points: (N, 3) absolute coordinates.
+
+    Returns:
+        Whether a writer should store the coordinates as float64.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    good = pts[np.isfinite(pts).all(axis=1)]
+    if good.size == 0:
+        return False
+    extent = float((good.max(axis=0) - good.min(axis=0)).max())
+    scale = extent if extent > 0 else float(np.abs(good).max())
+    error = float(np.abs(good.astype(np.float32).astype(np.float64) - good).max())
+    # 4x float32's relative spacing: a cloud whose every coordinate is float32 already, or
+    # is centred on its extent, never trips it
+    return error > scale * 2.0**-22
+
+
 def to_float32_points(
     points: np.ndarray, recenter: bool | None = None
 ) -> tuple[np.ndarray, np.ndarray]:

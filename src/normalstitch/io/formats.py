@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from normalstitch.io.arrays import read_npy, read_npz, write_npy, write_npz
-from normalstitch.io.cloud import PointCloud, finite_mask, to_float32_points
+from normalstitch.io.cloud import PointCloud, finite_mask, needs_float64, to_float32_points
 from normalstitch.io.errors import io_error
 from normalstitch.io.las import read_las, write_las
 from normalstitch.io.mesh import read_mesh_vertices
@@ -91,9 +91,12 @@ def write_point_cloud(
 ) -> None:
     """Writes a point cloud atomically (a crash never leaves a partial file), by suffix.
 
-    ``.ply`` (binary little-endian float32), ``.xyz``/``.txt`` (3 or 6 ``%.6f`` columns),
-    ``.npy`` ((N, 3|6) float32), ``.npz`` (``points``, ``normals``, ``offset``), ``.pcd``
-    (binary float32, PCL ``normal_x`` fields), ``.las``/``.laz`` (``nx ny nz`` extra dims).
+    ``.ply`` (binary little-endian), ``.xyz``/``.txt`` (3 or 6 ``%.6f`` columns),
+    ``.npy`` ((N, 3|6)), ``.npz`` (``points``, ``normals``, ``offset``), ``.pcd``
+    (binary, PCL ``normal_x`` fields), ``.las``/``.laz`` (``nx ny nz`` extra dims).
+    Coordinates are float32 unless float32 would move points (:func:`needs_float64`, e.g.
+    UTM coordinates); then ``.ply``/``.pcd``/``.npy`` store them as float64 (PLY
+    ``double``, PCD ``F 8``, ``<f8``). Normals are float32.
 
     Args:
         path: destination; its folder is created.
@@ -145,12 +148,10 @@ def write_point_cloud(
                 "Drop them first with drop_non_finite, or write .ply/.npy/.pcd.",
             )
         write_las(path, absolute, normals)
-    elif suffix == ".ply":
-        write_ply(path, absolute, normals)
-    elif suffix == ".pcd":
-        write_pcd(path, absolute, normals)
-    elif suffix == ".npy":
-        write_npy(path, absolute, normals)
+    elif suffix in (".ply", ".pcd", ".npy"):
+        # float32 unless that would move points (geo-referenced coordinates: float64)
+        writer = {".ply": write_ply, ".pcd": write_pcd, ".npy": write_npy}[suffix]
+        writer(path, absolute, normals, double=needs_float64(absolute))
     else:
         table = absolute if normals is None else np.concatenate([absolute, normals], axis=1)
         write_text_matrix(path, table, fmt="%.6f")

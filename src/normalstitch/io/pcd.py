@@ -58,16 +58,28 @@ def read_pcd(path: str | os.PathLike) -> PointCloud:
     return PointCloud(points=points, normals=normals, path=str(path), offset=offset)
 
 
-def write_pcd(path: str | os.PathLike, points: np.ndarray, normals: np.ndarray | None) -> None:
-    """Writes a binary PCD with float32 x, y, z[, normal_x, normal_y, normal_z], atomically."""
+def write_pcd(path: str | os.PathLike, points: np.ndarray, normals: np.ndarray | None,
+              double: bool = False) -> None:
+    """Writes a binary PCD with x, y, z[, normal_x, normal_y, normal_z], atomically.
+
+    Args:
+        path: destination ``.pcd``.
+        points: (N, 3) coordinates.
+        normals: (N, 3) or None (always ``F 4``).
+        double: coordinates as ``F 8`` (float64) instead of ``F 4``.
+    """
     import pypcd4
 
+    coord = np.float64 if double else np.float32
     fields: tuple[str, ...] = ("x", "y", "z")
-    columns = [np.asarray(points, dtype=np.float32)]
+    types = [coord] * 3
+    # one table per dtype would be needed for mixed fields; float64 holds float32 exactly
+    columns = [np.asarray(points, dtype=np.float64)]
     if normals is not None:
         fields += _NORMAL_FIELDS
-        columns.append(np.asarray(normals, dtype=np.float32))
+        types += [np.float32] * 3
+        columns.append(np.asarray(normals, dtype=np.float32).astype(np.float64))
     table = np.concatenate(columns, axis=1)
-    pcd = pypcd4.PointCloud.from_points(table, fields, tuple([np.float32] * len(fields)))
+    pcd = pypcd4.PointCloud.from_points(table, fields, tuple(types))
     with atomic_path(path) as tmp:
         pcd.save(tmp, encoding=pypcd4.Encoding.BINARY)

@@ -63,15 +63,18 @@ def ply_vertices(path: str | os.PathLike) -> tuple[PlyData, np.ndarray]:
     return ply, np.stack([np.asarray(vertex[c], dtype=np.float64) for c in "xyz"], axis=1)
 
 
-def write_ply(path: str | os.PathLike, points: np.ndarray, normals: np.ndarray | None) -> None:
-    """Writes binary little-endian PLY with float32 x, y, z[, nx, ny, nz], atomically.
+def write_ply(path: str | os.PathLike, points: np.ndarray, normals: np.ndarray | None,
+              double: bool = False) -> None:
+    """Writes binary little-endian PLY with x, y, z[, nx, ny, nz], atomically.
 
     Args:
         path: destination ``.ply``.
         points: (N, 3) coordinates.
-        normals: (N, 3) or None.
+        normals: (N, 3) or None (always float32).
+        double: coordinates as PLY ``double`` (float64) instead of ``float``.
     """
-    fields = [("x", "<f4"), ("y", "<f4"), ("z", "<f4")]
+    coord = "<f8" if double else "<f4"
+    fields = [("x", coord), ("y", coord), ("z", coord)]
     if normals is not None:
         fields += [("nx", "<f4"), ("ny", "<f4"), ("nz", "<f4")]
     data = np.empty(points.shape[0], dtype=fields)
