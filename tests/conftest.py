@@ -79,6 +79,7 @@ def train_tiny(out_dir: Path, *overrides: str) -> dict[str, float]:
         with open_dict(cfg):
             cfg.paths.output_dir = str(out_dir)
             cfg.paths.log_dir = str(out_dir / "logs")
+            del cfg["hydra"]  # as in the app: HydraConfig is set, the job config has no node
         return train(cfg)
     finally:
         GlobalHydra.instance().clear()

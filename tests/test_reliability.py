@@ -168,9 +168,10 @@ def test_killed_training_resumes_from_last_checkpoint(tmp_path):
     final = torch.load(last, map_location="cpu", weights_only=False)
     assert final["global_step"] == 4 * 40
     assert final["epoch"] == 3 or final["epoch"] == 4
-    # the rerun's training log starts after the interrupted step, not at 0
+    # one training history across the kill: every step logged exactly once, from 0 (the rows
+    # before the kill kept, those after its checkpoint dropped and logged again)
     import csv
 
     with open(run_dir / "csv" / "metrics.csv") as fh:
         steps = [int(r["step"]) for r in csv.DictReader(fh) if r.get("train/loss")]
-    assert steps and min(steps) >= step_at_kill - 1, (steps[:5], step_at_kill, epoch_at_kill)
+    assert steps == list(range(4 * 40)), (steps[:5], step_at_kill, epoch_at_kill)

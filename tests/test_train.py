@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import math
 import subprocess
 import sys
@@ -162,7 +163,7 @@ def test_crashed_and_resumed_run_ends_with_the_uninterrupted_run_weights(tmp_pat
     bit-identical to a run that was never interrupted (dropout 0: the resumed run's global
     RNG state differs, everything else is restored from last.ckpt)."""
     common = ["trainer.max_epochs=3", "model.net.dropout=0", "seed=3",
-              "callbacks.model_checkpoint.every_n_epochs=1"]
+              "callbacks.model_checkpoint.every_n_epochs=1", "logger=csv"]
     train_tiny(tmp_path / "straight", *common)
     crash = [f"+callbacks.crash._target_={__name__}.CrashAtStep", "+callbacks.crash.step=3"]
     with pytest.raises(RuntimeError, match="simulated crash at step 3"):
@@ -178,6 +179,16 @@ def test_crashed_and_resumed_run_ends_with_the_uninterrupted_run_weights(tmp_pat
         assert torch.equal(straight[key], resumed[key]), key
     # the rerun trained on from the epoch-1 checkpoint (the comparison above is not vacuous)
     assert not all(torch.equal(resumed[k], saved["state_dict"][k]) for k in resumed)
+    # the training history survives the resume: the same rows as the uninterrupted run (the
+    # crashed run's rows after its checkpoint are dropped, not duplicated)
+    def history(run: str) -> list[tuple]:
+        with open(tmp_path / run / "csv" / "metrics.csv") as fh:
+            rows = list(csv.DictReader(fh))
+        return [(r["step"], r["epoch"], r.get("train/loss"), r.get("val/rmse_avg")) for r in rows]
+
+    straight_rows, resumed_rows = history("straight"), history("resumed")
+    assert sum(1 for r in straight_rows if r[3]) == 3  # one validation row per epoch
+    assert resumed_rows == straight_rows
 
 
 def test_jobs_write_their_summary_and_report_lists_completed_and_failed(compose_cfg, tmp_path):

@@ -1,5 +1,6 @@
 csv:
-  _target_: lightning.pytorch.loggers.CSVLogger
+  # keeps metrics.csv across a resume (Lightning's CSVLogger deletes it): utils/loggers.py
+  _target_: normalstitch.utils.loggers.ResumableCSVLogger
   save_dir: ${paths.output_dir}
   name: csv
   version: ""

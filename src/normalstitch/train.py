@@ -33,6 +33,8 @@ def train(cfg: DictConfig) -> dict[str, float]:
     for lg in trainer.loggers:
         lg.log_hyperparams(OmegaConf.to_container(cfg, resolve=True))
     resume = _resume_path(cfg, trainer)
+    if resume is not None:
+        _continue_csv_history(trainer, resume)
     if cfg.get("init_from") and resume is None:
         # A resumed run already holds its own (later) weights; init_from only seeds a new run.
         init_weights(model, cfg.init_from)
@@ -66,6 +68,23 @@ def init_weights(model, path: str | Path) -> None:
             f"match the checkpoint's net config {net_cfg}): {str(exc).splitlines()[0]}"
         ) from exc
     log.info("Initialised the network from %s", path)
+
+
+def _continue_csv_history(trainer: L.Trainer, resume: str) -> None:
+    """Drops the CSV rows the interrupted run logged after the checkpoint it resumes from."""
+    import torch
+
+    from normalstitch.utils.loggers import ResumableCSVLogger
+
+    csv_loggers = [lg for lg in trainer.loggers if isinstance(lg, ResumableCSVLogger)]
+    if not csv_loggers:
+        return
+    step = int(torch.load(resume, map_location="cpu", weights_only=False)["global_step"])
+    for lg in csv_loggers:
+        dropped = lg.truncate_from(step)
+        if dropped:
+            log.info("metrics.csv: dropped %d rows logged from step %d on (logged again now)",
+                     dropped, step)
 
 
 def _resume_path(cfg: DictConfig, trainer: L.Trainer) -> str | None:
