@@ -133,13 +133,78 @@ def test_resume_path_logic(tmp_path):
     last = OmegaConf.create({"ckpt_path": "last"})
     assert _resume_path(last, trainer) is None               # nothing to resume yet
     ckpt_dir.mkdir()
-    (ckpt_dir / "last.ckpt").write_bytes(b"x")
+    torch.save({"state_dict": {}, "global_step": 7}, ckpt_dir / "last.ckpt")
     assert _resume_path(last, trainer) == str(ckpt_dir / "last.ckpt")
     given = OmegaConf.create({"ckpt_path": "/some/where.ckpt"})
     assert _resume_path(given, trainer) == "/some/where.ckpt"
     assert _resume_path(OmegaConf.create({"ckpt_path": None}), trainer) is None
     # no checkpoint callback (callbacks.model_checkpoint=null): nothing to resume from
     assert _resume_path(last, SimpleNamespace(checkpoint_callback=None)) is None
+
+
+def test_a_damaged_last_checkpoint_falls_back_or_names_the_file(tmp_path, caplog):
+    """A truncated last.ckpt: resume from the newest readable checkpoint with a warning
+    naming the damaged file; with none readable, an error that says which file to delete."""
+    import os
+    from types import SimpleNamespace
+
+    from omegaconf import OmegaConf
+
+    from normalstitch.inference import CheckpointError
+    from normalstitch.train import _resume_path
+
+    ckpt_dir = tmp_path / "checkpoints"
+    ckpt_dir.mkdir()
+    trainer = SimpleNamespace(checkpoint_callback=SimpleNamespace(
+        dirpath=str(ckpt_dir), CHECKPOINT_NAME_LAST="last", FILE_EXTENSION=".ckpt"))
+    cfg = OmegaConf.create({"ckpt_path": "last"})
+    for i, name in enumerate(["epoch000.ckpt", "epoch001.ckpt"]):
+        torch.save({"state_dict": {}, "global_step": i}, ckpt_dir / name)
+        os.utime(ckpt_dir / name, (1000 + i, 1000 + i))
+    full = ckpt_dir / "full.bin"
+    torch.save({"state_dict": {"w": torch.zeros(1000)}, "global_step": 9}, full)
+    (ckpt_dir / "last.ckpt").write_bytes(full.read_bytes()[:500])  # truncated mid-save
+    full.unlink()
+    with caplog.at_level("WARNING"):
+        assert _resume_path(cfg, trainer) == str(ckpt_dir / "epoch001.ckpt")
+    assert "instead of the damaged" in caplog.text and "last.ckpt" in caplog.text
+    for name in ["epoch000.ckpt", "epoch001.ckpt"]:
+        (ckpt_dir / name).write_bytes(b"")
+    with pytest.raises(CheckpointError, match=r"last\.ckpt is damaged .* delete .*last\.ckpt"):
+        _resume_path(cfg, trainer)
+
+
+def test_checkpoints_are_written_beside_their_target_and_renamed(tmp_path, monkeypatch):
+    """AtomicCheckpointIO never stages in $TMPDIR, and a failed save keeps the old file."""
+    from normalstitch.utils.checkpoint_io import AtomicCheckpointIO
+
+    elsewhere = tmp_path / "tmpdir"
+    elsewhere.mkdir()
+    monkeypatch.setenv("TMPDIR", str(elsewhere))
+    io = AtomicCheckpointIO()
+    target = tmp_path / "run" / "last.ckpt"
+    io.save_checkpoint({"state_dict": {"w": torch.ones(3)}, "global_step": 1}, target)
+    assert torch.equal(io.load_checkpoint(target)["state_dict"]["w"], torch.ones(3))
+    before = target.read_bytes()
+
+    class Unpicklable:
+        def __reduce__(self):
+            raise RuntimeError("cannot pickle")
+
+    with pytest.raises(RuntimeError, match="cannot pickle"):
+        io.save_checkpoint({"state_dict": {}, "bad": Unpicklable()}, target)
+    assert target.read_bytes() == before
+    assert sorted(p.name for p in target.parent.iterdir()) == ["last.ckpt"]
+    assert not any(elsewhere.iterdir())
+
+
+def test_the_trainer_config_saves_checkpoints_atomically(compose_cfg):
+    import hydra
+
+    from normalstitch.utils.checkpoint_io import AtomicCheckpointIO
+
+    trainer = hydra.utils.instantiate(compose_cfg().trainer)
+    assert isinstance(trainer.strategy.checkpoint_io, AtomicCheckpointIO)
 
 
 class CrashAtStep(L.Callback):

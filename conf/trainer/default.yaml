@@ -19,3 +19,7 @@ enable_progress_bar: true
 enable_model_summary: true
 num_sanity_val_steps: 0
 benchmark: false
+# checkpoints written beside their target and renamed (Lightning's default moves a temp
+# file from $TMPDIR, a non-atomic copy across filesystems): utils/checkpoint_io.py
+plugins:
+  - _target_: normalstitch.utils.checkpoint_io.AtomicCheckpointIO

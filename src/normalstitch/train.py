@@ -88,7 +88,13 @@ def _continue_csv_history(trainer: L.Trainer, resume: str) -> None:
 
 
 def _resume_path(cfg: DictConfig, trainer: L.Trainer) -> str | None:
-    """``ckpt_path: last`` resumes only where a last checkpoint exists (else starts fresh)."""
+    """``ckpt_path: last`` resumes only where a last checkpoint exists (else starts fresh).
+
+    A damaged ``last.ckpt`` (a kill during a save on an older version, a full disk) does not
+    block the rerun: the newest readable checkpoint of the folder is used instead, with a
+    warning naming the damaged file; when none is readable the error says which file to
+    delete. An explicit ``ckpt_path`` is used as given.
+    """
     ckpt = cfg.get("ckpt_path")
     if ckpt != "last":
         return ckpt
@@ -96,10 +102,28 @@ def _resume_path(cfg: DictConfig, trainer: L.Trainer) -> str | None:
     if cb is None or cb.dirpath is None:
         return None
     last = Path(cb.dirpath) / f"{cb.CHECKPOINT_NAME_LAST}{cb.FILE_EXTENSION}"
-    if last.is_file():
-        log.info("Resuming from %s", last)
-        return str(last)
-    return None
+    if not last.is_file():
+        return None
+    from normalstitch.inference import CheckpointError, read_checkpoint
+
+    others = sorted((p for p in last.parent.glob(f"*{cb.FILE_EXTENSION}") if p != last),
+                    key=lambda p: p.stat().st_mtime, reverse=True)
+    damage = None
+    for candidate in [last, *others]:
+        try:
+            read_checkpoint(candidate)
+        except CheckpointError as exc:
+            damage = damage or exc
+            log.warning("Cannot resume from %s: %s", candidate, exc)
+            continue
+        if candidate != last:
+            log.warning("Resuming from %s instead of the damaged %s (%s)", candidate, last, damage)
+        log.info("Resuming from %s", candidate)
+        return str(candidate)
+    raise CheckpointError(
+        f"{last} is damaged ({damage}) and no other checkpoint in {last.parent} is readable: "
+        f"delete {last} to start this run afresh, or pass ckpt_path=null / another run directory."
+    )
 
 
 def print_summary(metrics: dict[str, float], monitor: str) -> None:
