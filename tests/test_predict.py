@@ -218,3 +218,51 @@ def test_every_output_suffix_with_the_shipped_model(tmp_path, suffix, wavy_plane
     cos = np.abs((normals[~bad] * gt[~bad]).sum(axis=1))
     angles = np.degrees(np.arccos(np.clip(cos, 0, 1)))
     assert np.median(angles) < 2.0, (suffix, np.median(angles))
+
+
+def _no_work(monkeypatch):
+    import normalstitch.inference as inference
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("the inference started before the output was checked")
+
+    monkeypatch.setattr(inference, "load_model", refuse)
+
+
+@pytest.mark.parametrize("case, match", [
+    ("suffix", "unsupported output suffix"),
+    ("directory", "is a directory"),
+    ("file_parent", "is a file"),
+    ("read_only", "is not writable"),
+])
+def test_bad_output_fails_before_reading_or_inference(tmp_path, ball, monkeypatch, case, match):
+    from normalstitch.io import PointCloudError
+
+    points, _ = ball
+    src = tmp_path / "in.xyz"
+    write_point_cloud(src, points)
+    out = {"suffix": tmp_path / "out.xyzw", "directory": tmp_path,
+           "file_parent": src / "out.ply", "read_only": tmp_path / "ro" / "sub" / "out.ply"}[case]
+    if case == "read_only":
+        (tmp_path / "ro").mkdir(mode=0o500)
+        # root may write anywhere: report the folder unwritable as a normal user's would be
+        real_access = os.access
+        monkeypatch.setattr(os, "access", lambda p, mode: False if Path(p) == tmp_path / "ro"
+                            else real_access(p, mode))
+    _no_work(monkeypatch)
+    with pytest.raises(PointCloudError, match=match):
+        _predict(input=str(src), output=str(out))
+
+
+def test_nan_rows_bound_for_las_fail_before_inference(tmp_path, ball, monkeypatch):
+    from normalstitch.io import PointCloudError
+
+    points, _ = ball
+    points = points.copy()
+    points[3] = np.nan
+    src = tmp_path / "in.npy"
+    np.save(src, points.astype(np.float32))
+    _no_work(monkeypatch)
+    with pytest.raises(PointCloudError, match="NaN/inf coordinates .* LAS cannot store"):
+        _predict(input=str(src), output=str(tmp_path / "out.las"))
+    assert not (tmp_path / "out.las").exists()

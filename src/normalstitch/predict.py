@@ -24,10 +24,12 @@ def predict_file(cfg: DictConfig) -> dict:
         A summary dict (points, dropped, patches, overlap, ms per point, output path).
     """
     from normalstitch.inference import NormalEstimator, load_model
-    from normalstitch.io import read_point_cloud, write_point_cloud
+    from normalstitch.io import check_output_path, read_point_cloud, write_point_cloud
 
     src, dst = Path(cfg.input), Path(cfg.output)
+    check_output_path(dst)  # a bad output fails now, not after the inference
     cloud = read_point_cloud(src)
+    check_output_path(dst, cloud.points)  # NaN rows bound for LAS, before the work
     model = load_model(cfg.ckpt, device=cfg.device or "cpu")
     estimator = NormalEstimator(
         model, patch_size=cfg.patch_size, overlap=cfg.overlap, num_patches=cfg.num_patches,

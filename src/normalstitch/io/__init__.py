@@ -16,6 +16,7 @@ from normalstitch.io.errors import PointCloudError
 from normalstitch.io.formats import (
     SUPPORTED_READ_SUFFIXES,
     SUPPORTED_WRITE_SUFFIXES,
+    check_output_path,
     read_point_cloud,
     write_point_cloud,
 )
@@ -29,6 +30,7 @@ __all__ = [
     "SUPPORTED_WRITE_SUFFIXES",
     "PointCloud",
     "PointCloudError",
+    "check_output_path",
     "drop_non_finite",
     "finite_mask",
     "read_mesh",

@@ -82,6 +82,55 @@ def read_point_cloud(path: str | os.PathLike) -> PointCloud:
     return reader(path)
 
 
+def check_output_path(path: str | os.PathLike, points: np.ndarray | None = None) -> Path:
+    """Checks, before any work, that :func:`write_point_cloud` can write ``path``.
+
+    ``predict`` calls it before reading the input, so a typo in the output costs nothing
+    instead of a whole inference (45 minutes on 10M points).
+
+    Args:
+        path: the intended output file.
+        points: optionally the (N, 3) absolute coordinates to be written: ``.las``/``.laz``
+            cannot store NaN/inf rows, which is then reported now, not after the work.
+
+    Returns:
+        ``path`` as a :class:`~pathlib.Path`.
+
+    Raises:
+        PointCloudError: unknown suffix, ``path`` is a directory, an existing parent is a
+            file, the folder cannot be created or written, or NaN rows bound for LAS.
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise io_error(path, "is a directory, not an output file", "Name a file in it, e.g. out.ply.")
+    suffix = path.suffix.lower()
+    if suffix not in SUPPORTED_WRITE_SUFFIXES:
+        raise io_error(
+            path,
+            f"unsupported output suffix {path.suffix!r}",
+            f"Supported: {' '.join(SUPPORTED_WRITE_SUFFIXES)}.",
+        )
+    # the nearest existing ancestor decides: a file there, or a folder we may not write
+    ancestor = path.parent
+    while not ancestor.exists() and ancestor != ancestor.parent:
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise io_error(path, f"its folder {str(ancestor)!r} is a file", "Choose another output folder.")
+    if not os.access(ancestor, os.W_OK | os.X_OK):
+        raise io_error(path, f"the folder {str(ancestor)!r} is not writable",
+                       "Choose a folder you can write, or fix its permissions.")
+    if points is not None and suffix in (".las", ".laz"):
+        bad = ~finite_mask(np.asarray(points))
+        if bad.any():
+            raise io_error(
+                path,
+                f"{int(bad.sum())} points have NaN/inf coordinates (first: row "
+                f"{int(np.argmax(bad))}), which LAS cannot store",
+                "Drop them first with drop_non_finite, or write .ply/.npy/.pcd.",
+            )
+    return path
+
+
 def write_point_cloud(
     path: str | os.PathLike,
     points: np.ndarray,
@@ -109,14 +158,8 @@ def write_point_cloud(
     Raises:
         PointCloudError: unknown suffix or arrays of the wrong shape.
     """
-    path = Path(path)
+    path = check_output_path(path)
     suffix = path.suffix.lower()
-    if suffix not in SUPPORTED_WRITE_SUFFIXES:
-        raise io_error(
-            path,
-            f"unsupported output suffix {path.suffix!r}",
-            f"Supported: {' '.join(SUPPORTED_WRITE_SUFFIXES)}.",
-        )
     points = np.asarray(points)
     if points.ndim != 2 or points.shape[1] != 3 or points.shape[0] == 0:
         raise io_error(
@@ -139,14 +182,7 @@ def write_point_cloud(
     absolute = points.astype(np.float64) + off
     if suffix in (".las", ".laz"):
         # LAS stores coordinates as scaled integers: NaN/inf have no representation
-        bad = ~finite_mask(absolute)
-        if bad.any():
-            raise io_error(
-                path,
-                f"{int(bad.sum())} points have NaN/inf coordinates (first: row "
-                f"{int(np.argmax(bad))}), which LAS cannot store",
-                "Drop them first with drop_non_finite, or write .ply/.npy/.pcd.",
-            )
+        check_output_path(path, absolute)
         write_las(path, absolute, normals)
     elif suffix in (".ply", ".pcd", ".npy"):
         # float32 unless that would move points (geo-referenced coordinates: float64)
