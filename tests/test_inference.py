@@ -351,7 +351,7 @@ def test_qst_subsample_and_precision_options(tiny_model, ball):
     assert auto == ("bf16" if native else "32")
     with pytest.raises(ValueError, match="precision must be one of"):
         NormalEstimator(tiny_model, device="cpu", precision="fp8")
-    with pytest.raises(ValueError, match="qst_points must be >= 0"):
+    with pytest.raises(ValueError, match="qst_points .* must be an integer >= 0"):
         NormalEstimator(tiny_model, device="cpu", qst_points=-1)
 
 
@@ -450,3 +450,77 @@ def test_shipped_model_beats_pca_112_on_held_out_meshes():
         if shape.category == "none":
             assert ours[-1] < theirs[-1], (shape.name, ours[-1], theirs[-1])
     assert np.mean(ours) < np.mean(theirs) - 1.0, (ours, theirs)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"patch_size": 0}, "patch_size must be an integer >= 2, got 0"),
+    ({"patch_size": 63.7}, "patch_size must be an integer >= 2, got 63.7"),
+    ({"patch_size": True}, "patch_size must be an integer >= 2, got True"),
+    ({"overlap": 0}, "overlap must be a finite number > 0, got 0"),
+    ({"overlap": float("inf")}, "overlap must be a finite number > 0, got inf"),
+    ({"overlap": -1.0}, "overlap must be a finite number > 0"),
+    ({"batch_size": 0}, "batch_size must be an integer >= 1, got 0"),
+    ({"num_patches": 0}, "num_patches must be an integer >= 1, got 0"),
+    ({"sigma": 0.0}, "sigma must be a finite number > 0"),
+    ({"strategy": "median"}, "strategy must be one of"),
+    ({"precision": "fp8"}, "precision must be one of"),
+    ({"device": "bogus"}, "device='bogus' is not a torch device"),
+])
+def test_invalid_settings_are_refused_not_replaced(tiny_model, kwargs, match):
+    """Zero, fractional, boolean and out-of-range settings raise a ValueError naming the
+    argument; before, 0 became the checkpoint default and 63.7 ran as 63."""
+    with pytest.raises(ValueError, match=match):
+        NormalEstimator(tiny_model, **kwargs)
+
+
+def test_whole_number_floats_are_integers(tiny_model):
+    assert NormalEstimator(tiny_model, device="cpu", patch_size=16.0).patch_size == 16
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="needs a torch without CUDA")
+def test_cuda_on_a_cpu_only_torch_is_a_clear_error(tiny_model):
+    with pytest.raises(ValueError, match="device='cuda', but this torch build has no usable CUDA"):
+        NormalEstimator(tiny_model, device="cuda")
+
+
+def test_bfloat16_and_half_tensors_are_accepted(tiny_model, ball):
+    estimator = NormalEstimator(tiny_model, device="cpu")
+    grid = torch.from_numpy(np.round(ball * 64) / 64)  # exactly representable in bf16
+    expected, _ = estimator.predict(grid.double().numpy())
+    for dtype in (torch.bfloat16, torch.float16):
+        normals, _ = estimator.predict(grid.to(dtype))
+        np.testing.assert_allclose(normals, expected, atol=1e-5)
+
+
+def test_a_checkpoint_with_an_invalid_inference_block_is_named_on_load(tiny_ckpt, tmp_path):
+    raw = torch.load(tiny_ckpt, map_location="cpu", weights_only=False)
+    raw["hyper_parameters"]["inference"]["overlap"] = -1
+    bad = tmp_path / "edited.ckpt"
+    torch.save(raw, bad)
+    with pytest.raises(CheckpointError, match=r"edited\.ckpt: its inference block is invalid: "
+                                              r"overlap must be a finite number > 0"):
+        load_model(bad)
+
+
+@pytest.mark.parametrize("setting, match", [
+    ("precision=fp8", "precision must be one of"),
+    ("overlap=-1", "overlap must be a finite number > 0"),
+    ("strategy=median", "strategy must be one of"),
+    ("patch_size=0", "patch_size must be an integer >= 2"),
+])
+def test_export_refuses_an_unusable_inference_block(tiny_ckpt, tmp_path, setting, match):
+    from normalstitch.export import main as export_main
+
+    out = tmp_path / "slim.ckpt"
+    with pytest.raises(SystemExit, match=match):
+        export_main([str(tiny_ckpt), str(out), "--set", setting])
+    assert not out.exists()
+
+
+def test_export_with_a_missing_provenance_fails_before_writing(tiny_ckpt, tmp_path):
+    from normalstitch.export import main as export_main
+
+    out = tmp_path / "slim.ckpt"
+    with pytest.raises(SystemExit, match="--provenance .*missing.yaml does not exist"):
+        export_main([str(tiny_ckpt), str(out), "--provenance", str(tmp_path / "missing.yaml")])
+    assert not out.exists()

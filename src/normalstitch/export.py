@@ -71,17 +71,17 @@ def _merge_inference(saved: dict[str, Any], sets: dict[str, Any]) -> dict[str, A
     and is validated here, so a bad value fails the export rather than the first user."""
     from dataclasses import asdict
 
-    from normalstitch.stitching import STRATEGIES
+    from normalstitch.inference import check_inference_settings
     from normalstitch.stitching.refine import RefineOptions
 
     merged = {**saved, **{k: v for k, v in sets.items() if k != "refine"}}
     if "refine" in sets:
         base = asdict(RefineOptions.from_config(saved.get("refine")))
         merged["refine"] = asdict(RefineOptions(**{**base, **sets["refine"]}))
-    if merged.get("strategy") is not None and merged["strategy"] not in STRATEGIES:
-        raise SystemExit(f"export: strategy must be one of {STRATEGIES}, got "
-                         f"{merged['strategy']!r}")
-    return merged
+    try:
+        return check_inference_settings(merged)
+    except ValueError as exc:  # the checkpoint would be unusable: refuse to write it
+        raise SystemExit(f"export: {exc}") from None
 
 
 def export_checkpoint(src: Path, dst: Path, inference: dict[str, Any] | None = None) -> dict:
@@ -126,9 +126,18 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--provenance", type=Path, default=None,
                     help="YAML file copied beside the output as <dst>.yaml")
     args = ap.parse_args(argv)
+    if args.provenance is not None:
+        # before writing anything: a missing or unparsable provenance must not leave a
+        # checkpoint shipped without it
+        if not args.provenance.is_file():
+            raise SystemExit(f"export: --provenance {args.provenance} does not exist")
+        try:
+            OmegaConf.load(args.provenance)
+        except Exception as exc:  # yaml raises several types
+            raise SystemExit(f"export: --provenance {args.provenance} is not valid YAML "
+                             f"({type(exc).__name__}: {exc})") from None
     slim = export_checkpoint(args.src, args.dst, _parse_sets(args.set))
     if args.provenance is not None:
-        OmegaConf.load(args.provenance)  # refuse to ship a file that does not parse
         with atomic_path(args.dst.with_suffix(".yaml")) as tmp:
             shutil.copyfile(args.provenance, tmp)
     size = args.dst.stat().st_size / 2**20

@@ -7,11 +7,14 @@ This is the one inference path: :func:`estimate_normals` (Python API), ``normals
 from __future__ import annotations
 
 import logging
+import math
+import numbers
 import time
 import warnings
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -28,8 +31,93 @@ PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"
 DEFAULT_CHECKPOINT = PRETRAINED_DIR / "default.ckpt"
 
 
+#: Patches per network call when neither the caller nor the checkpoint says (memory bound:
+#: about 64 x K x 1024 floats in the spatial transformer).
+DEFAULT_BATCH_SIZE = 64
+
 #: Network precisions of :class:`NormalEstimator`.
 PRECISIONS = ("32", "bf16", "auto")
+
+
+def _integer(name: str, value: Any, minimum: int) -> int:
+    """``value`` as an int >= ``minimum``; bools, fractions and strings are refused."""
+    integral = isinstance(value, numbers.Integral) or (
+        isinstance(value, float) and math.isfinite(value) and value.is_integer())
+    if isinstance(value, bool) or not integral or int(value) < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def _positive(name: str, value: Any) -> float:
+    """``value`` as a finite float > 0; bools, strings, 0, negatives, NaN and inf are refused."""
+    if (isinstance(value, bool) or not isinstance(value, numbers.Real)
+            or not math.isfinite(float(value)) or float(value) <= 0):
+        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+    return float(value)
+
+
+def check_inference_settings(settings: dict[str, Any], where: str = "") -> dict[str, Any]:
+    """Validates an inference block (a checkpoint's, or arguments merged over it).
+
+    ``None`` means "not set" and is kept; every other value must be valid, so that ``0``,
+    ``63.7`` or ``True`` never silently become a default or get truncated.
+
+    Args:
+        settings: any of ``patch_size``, ``overlap``, ``num_patches``, ``batch_size``,
+            ``sigma``, ``strategy``, ``precision``, ``qst_points`` (``refine`` is checked by
+            :class:`RefineOptions`).
+        where: prefix for messages, e.g. ``"checkpoint x.ckpt: "``.
+
+    Returns:
+        The settings with numbers converted (ints and floats).
+
+    Raises:
+        ValueError: naming the setting, its value and what it must be.
+    """
+    from normalstitch.stitching import STRATEGIES
+
+    out = dict(settings)
+    try:
+        for key, minimum in (("patch_size", 2), ("num_patches", 1), ("batch_size", 1)):
+            if out.get(key) is not None:
+                out[key] = _integer(key, out[key], minimum)
+        for key in ("overlap", "sigma"):
+            if out.get(key) is not None:
+                out[key] = _positive(key, out[key])
+        if out.get("qst_points") is not None:
+            out["qst_points"] = _integer("qst_points (0 = all K)", out["qst_points"], 0)
+        if out.get("strategy") is not None and out["strategy"] not in STRATEGIES:
+            raise ValueError(f"strategy must be one of {STRATEGIES}, got {out['strategy']!r}")
+        if out.get("precision") is not None and str(out["precision"]) not in PRECISIONS:
+            raise ValueError(f"precision must be one of {PRECISIONS}, got {out['precision']!r}")
+    except ValueError as exc:
+        raise ValueError(f"{where}{exc}") from None
+    return out
+
+
+def resolve_device(device: str | torch.device | None) -> torch.device:
+    """The torch device for ``device`` (None: CUDA when available, else CPU).
+
+    Raises:
+        ValueError: an unknown device name, or a CUDA/MPS device this torch cannot use
+            (instead of torch's AssertionError deep inside the first transfer).
+    """
+    if device is None or device == "":
+        return _default_device()
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError) as exc:
+        raise ValueError(f"device={device!r} is not a torch device ({exc}); use 'cpu' or "
+                         "'cuda' / 'cuda:N'") from None
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"device={device!r}, but this torch build has no usable CUDA "
+                         "(torch.cuda.is_available() is False); use device='cpu'")
+    if dev.type == "cuda" and dev.index is not None and dev.index >= torch.cuda.device_count():
+        raise ValueError(f"device={device!r}, but only {torch.cuda.device_count()} CUDA "
+                         "device(s) exist")
+    if dev.type == "mps" and not torch.backends.mps.is_available():
+        raise ValueError(f"device={device!r}, but MPS is not available here; use device='cpu'")
+    return dev
 
 
 def _resolve_precision(requested: str, device: torch.device) -> str:
@@ -119,6 +207,11 @@ def model_from_checkpoint(raw: dict, path: Path):
         raise CheckpointError(
             f"{path} was not written by normalstitch.train (no 'net' hyper-parameters)."
         )
+    try:
+        check_inference_settings(dict(hparams.get("inference") or {}))
+        RefineOptions.from_config((hparams.get("inference") or {}).get("refine"))
+    except (ValueError, TypeError) as exc:  # an edited or foreign block: say so on load
+        raise CheckpointError(f"Checkpoint {path}: its inference block is invalid: {exc}") from exc
     # Build from the dict already in memory rather than load_from_checkpoint(path), which
     # would read and unpickle the file a second time.
     try:
@@ -200,28 +293,36 @@ class NormalEstimator:
         precision: str | None = None,
         refine: str | dict | RefineOptions | None = None,
     ) -> None:
-        defaults = dict(getattr(model.hparams, "inference", None) or {})
-        self.device = torch.device(device) if device else _default_device()
-        self.model = model.to(self.device).eval()
-        self.patch_size = int(patch_size or defaults.get("patch_size") or 256)
-        self.num_patches = num_patches
-        self.overlap = float(overlap or defaults.get("overlap") or 12.0)
-        self.batch_size = int(batch_size or defaults.get("batch_size") or 64)
-        self.sigma = float(sigma or defaults.get("sigma") or 0.5)
-        self.strategy = strategy or defaults.get("strategy") or "select"
-        self.seed = seed
-        qst = defaults.get("qst_points") if qst_points is None else qst_points
-        if qst is not None and (isinstance(qst, bool) or int(qst) < 0):
-            raise ValueError(f"NormalEstimator: qst_points must be >= 0 (0 = all), got {qst!r}")
-        self.qst_points = int(qst) if qst else None  # None: all K points
-        requested = str(precision or defaults.get("precision") or "32")
-        if requested not in PRECISIONS:
+        saved = check_inference_settings(
+            dict(getattr(model.hparams, "inference", None) or {}),
+            "NormalEstimator: the model's saved inference block: ")
+        given = check_inference_settings(
+            {"patch_size": patch_size, "overlap": overlap, "num_patches": num_patches,
+             "batch_size": batch_size, "sigma": sigma, "strategy": strategy,
+             "qst_points": qst_points, "precision": precision}, "NormalEstimator: ")
+        # None = "the checkpoint's"; a checkpoint made by normalstitch.train saves every
+        # key but batch_size (which is not a property of the model)
+        settings = {**saved, **{k: v for k, v in given.items() if v is not None}}
+        missing = [k for k in ("patch_size", "overlap", "sigma", "strategy") if settings.get(k) is None]
+        if missing:
             raise ValueError(
-                f"NormalEstimator: precision must be one of {PRECISIONS}, got {requested!r}"
-            )
+                f"NormalEstimator: the model saves no inference default for {missing} and "
+                "none was passed; pass them (e.g. patch_size=256, overlap=12, sigma=0.5, "
+                "strategy='mean')")
+        self.device = resolve_device(device)
+        self.model = model.to(self.device).eval()
+        self.patch_size = settings["patch_size"]
+        self.num_patches = settings.get("num_patches")
+        self.overlap = settings["overlap"]
+        self.batch_size = settings.get("batch_size") or DEFAULT_BATCH_SIZE
+        self.sigma = settings["sigma"]
+        self.strategy = settings["strategy"]
+        self.seed = seed
+        self.qst_points = settings.get("qst_points") or None  # None (and 0): all K points
+        requested = str(settings.get("precision") or "32")
         #: the precision in use: "auto" resolves to bf16 only where the hardware has it
         self.precision = _resolve_precision(requested, self.device)
-        self.refine = resolve_refine(refine, defaults.get("refine"))
+        self.refine = resolve_refine(refine, saved.get("refine"))
 
     def _predict_patches(self, local: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The network on (B, K, 3) normalised patches with this estimator's QST subsample
@@ -398,6 +499,10 @@ def validate_cloud(points: np.ndarray, patch_size: int) -> tuple[np.ndarray, np.
         finite_points: (F, 3) float32, centred on their bounding-box centre.
         finite_mask: (N,) bool, which input rows are kept.
     """
+    if isinstance(points, torch.Tensor):
+        # numpy has no bfloat16/float16 view of a tensor: widen those (exact) first
+        t = points.detach().cpu()
+        points = (t.float() if t.is_floating_point() and t.dtype != torch.float64 else t).numpy()
     arr = np.asarray(points)
     if arr.ndim != 2 or arr.shape[1] != 3:
         raise ValueError(f"points must have shape (N, 3), got {arr.shape}.")
