@@ -224,3 +224,12 @@ def test_a_run_stopped_midway_keeps_its_per_shape_rows(compose_cfg, tmp_path, mo
     with pytest.raises(ValueError, match="shard must be"):
         cfg.shard = "2/2"
         evaluate(cfg)
+
+
+def test_a_misspelt_split_is_an_error_not_the_val_split(compose_cfg, tmp_path):
+    cfg = compose_cfg("network=false", *TINY_EVAL, "split=tset", "renders=false",
+                      config_name="evaluate")
+    cfg.output_dir = str(tmp_path / "eval")
+    with pytest.raises(ValueError, match="split must be 'val' or 'test', got 'tset'"):
+        evaluate(cfg)
+    assert not (tmp_path / "eval").exists()

@@ -290,3 +290,14 @@ def test_jobs_write_their_summary_and_report_lists_completed_and_failed(compose_
     assert "failed" in failed_line
     average = next(ln for ln in text.splitlines() if ln.startswith("| Average"))
     assert f"{completed['val/rmse_avg']:.2f}" in average
+
+
+@pytest.mark.parametrize("override, match", [
+    ("data.patch_size=abc", "data.patch_size must be an integer >= 2, got 'abc'"),
+    ("data.batch_size=0", "data.batch_size must be an integer >= 1, got 0"),
+    ("data.overlap=-2", "data.overlap must be a finite number > 0"),
+    ("model.optimizer.lr=fast", r"model.optimizer .*'lr': 'fast'"),
+])
+def test_bad_hyper_parameters_name_their_key(compose_cfg, override, match):
+    with pytest.raises(ValueError, match=match):
+        train(compose_cfg(override, "trainer.max_epochs=1"))

@@ -188,7 +188,13 @@ def evaluate(cfg: DictConfig) -> list[MethodResult]:
     from normalstitch.baselines import make_baselines
 
     out_dir = Path(cfg.output_dir)
-    source_cfg = cfg.data.get(f"{cfg.split}_source") or cfg.data.get("val_source")
+    if cfg.split not in ("val", "test"):
+        raise ValueError(f"evaluate: split must be 'val' or 'test', got {cfg.split!r}")
+    source_cfg = cfg.data.get(f"{cfg.split}_source")
+    if source_cfg is None:
+        # as in training: a data config without a test source tests on its validation one
+        log.info("data config has no %s_source: evaluating its val_source", cfg.split)
+        source_cfg = cfg.data.get("val_source")
     if source_cfg is None:
         raise ValueError(f"data config has no {cfg.split}_source / val_source to evaluate on.")
     shapes = hydra.utils.instantiate(source_cfg).shapes()

@@ -7,8 +7,6 @@ This is the one inference path: :func:`estimate_normals` (Python API), ``normals
 from __future__ import annotations
 
 import logging
-import math
-import numbers
 import time
 import warnings
 from collections.abc import Callable
@@ -23,6 +21,7 @@ from normalstitch.geometry.knn import build_tree
 from normalstitch.geometry.patches import iter_inference_patches, normalize_patches
 from normalstitch.stitching import Stitcher, distance_weights
 from normalstitch.stitching.refine import RefineOptions, refine_normals
+from normalstitch.utils.checks import integer_at_least, positive_number
 
 log = logging.getLogger(__name__)
 
@@ -37,23 +36,6 @@ DEFAULT_BATCH_SIZE = 64
 
 #: Network precisions of :class:`NormalEstimator`.
 PRECISIONS = ("32", "bf16", "auto")
-
-
-def _integer(name: str, value: Any, minimum: int) -> int:
-    """``value`` as an int >= ``minimum``; bools, fractions and strings are refused."""
-    integral = isinstance(value, numbers.Integral) or (
-        isinstance(value, float) and math.isfinite(value) and value.is_integer())
-    if isinstance(value, bool) or not integral or int(value) < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    return int(value)
-
-
-def _positive(name: str, value: Any) -> float:
-    """``value`` as a finite float > 0; bools, strings, 0, negatives, NaN and inf are refused."""
-    if (isinstance(value, bool) or not isinstance(value, numbers.Real)
-            or not math.isfinite(float(value)) or float(value) <= 0):
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-    return float(value)
 
 
 def check_inference_settings(settings: dict[str, Any], where: str = "") -> dict[str, Any]:
@@ -80,12 +62,12 @@ def check_inference_settings(settings: dict[str, Any], where: str = "") -> dict[
     try:
         for key, minimum in (("patch_size", 2), ("num_patches", 1), ("batch_size", 1)):
             if out.get(key) is not None:
-                out[key] = _integer(key, out[key], minimum)
+                out[key] = integer_at_least(key, out[key], minimum)
         for key in ("overlap", "sigma"):
             if out.get(key) is not None:
-                out[key] = _positive(key, out[key])
+                out[key] = positive_number(key, out[key])
         if out.get("qst_points") is not None:
-            out["qst_points"] = _integer("qst_points (0 = all K)", out["qst_points"], 0)
+            out["qst_points"] = integer_at_least("qst_points (0 = all K)", out["qst_points"], 0)
         if out.get("strategy") is not None and out["strategy"] not in STRATEGIES:
             raise ValueError(f"strategy must be one of {STRATEGIES}, got {out['strategy']!r}")
         if out.get("precision") is not None and str(out["precision"]) not in PRECISIONS:

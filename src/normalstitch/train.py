@@ -24,8 +24,8 @@ def train(cfg: DictConfig) -> dict[str, float]:
     Never reads ``sys.argv``, so tests call it with a composed config.
     """
     L.seed_everything(cfg.seed, workers=True)
-    datamodule = hydra.utils.instantiate(cfg.data)
-    model = hydra.utils.instantiate(cfg.model)
+    datamodule = _instantiate(cfg.data)
+    model = _instantiate(cfg.model)
     loggers = instantiate_dict(cfg.get("logger"))
     trainer: L.Trainer = hydra.utils.instantiate(
         cfg.trainer, callbacks=instantiate_dict(cfg.get("callbacks")), logger=loggers or False
@@ -45,6 +45,19 @@ def train(cfg: DictConfig) -> dict[str, float]:
         trainer.test(model, datamodule=datamodule, ckpt_path=best or None)
         metrics.update({k: float(v) for k, v in trainer.callback_metrics.items() if v.numel() == 1})
     return metrics
+
+
+def _instantiate(node: DictConfig):
+    """``hydra.utils.instantiate`` that lets a bad-value ``ValueError`` (which names the key,
+    e.g. ``data.patch_size must be an integer``) through instead of Hydra's wrapper."""
+    from hydra.errors import InstantiationException
+
+    try:
+        return hydra.utils.instantiate(node)
+    except InstantiationException as exc:
+        if isinstance(exc.__cause__, ValueError):
+            raise exc.__cause__ from None
+        raise
 
 
 def init_weights(model, path: str | Path) -> None:

@@ -17,6 +17,7 @@ from normalstitch.data.datasets import (
 )
 from normalstitch.data.shapes import Shape
 from normalstitch.geometry import InferencePatches
+from normalstitch.utils.checks import integer_at_least, positive_number
 
 __all__ = ["PatchDataModule", "ShapeSource"]
 
@@ -91,16 +92,22 @@ class PatchDataModule(L.LightningDataModule):
         self.train_source = train_source
         self.val_source = val_source
         self.test_source = test_source
-        self.patch_size = int(patch_size)
-        self.num_patches = num_patches
-        self.overlap = None if num_patches is not None else overlap
+        # named as in the config, so `data.patch_size=abc` says which key is wrong
+        self.patch_size = integer_at_least("data.patch_size", patch_size, 2)
+        self.num_patches = (None if num_patches is None
+                            else integer_at_least("data.num_patches", num_patches, 1))
+        self.overlap = (None if num_patches is not None
+                        else positive_number("data.overlap", overlap))
         self.val_num_patches = _check_counts(val_num_patches)
-        self.batch_size = int(batch_size)
-        self.val_batch_size = int(val_batch_size or batch_size)
-        self.patches_per_shape = int(patches_per_shape)
-        self.augment_rotation = bool(augment_rotation)
-        self.num_workers = int(num_workers)
-        self.seed = int(seed)
+        self.batch_size = integer_at_least("data.batch_size", batch_size, 1)
+        self.val_batch_size = (self.batch_size if val_batch_size is None
+                               else integer_at_least("data.val_batch_size", val_batch_size, 1))
+        self.patches_per_shape = integer_at_least("data.patches_per_shape", patches_per_shape, 1)
+        if not isinstance(augment_rotation, bool):
+            raise ValueError(f"data.augment_rotation must be true or false, got {augment_rotation!r}")
+        self.augment_rotation = augment_rotation
+        self.num_workers = integer_at_least("data.num_workers", num_workers, 0)
+        self.seed = integer_at_least("data.seed", seed, 0)
         self.train_shapes: list[Shape] = []
         self.val_shapes: list[Shape] = []
         self.test_shapes: list[Shape] = []

@@ -161,10 +161,16 @@ class NormalStitchModule(L.LightningModule):
 
     @override
     def configure_optimizers(self) -> Any:
-        optimizer = hydra.utils.instantiate(self.hparams.optimizer)(params=self.parameters())
+        try:
+            optimizer = hydra.utils.instantiate(self.hparams.optimizer)(params=self.parameters())
+        except (TypeError, ValueError) as exc:  # e.g. lr=fast: torch's message names no key
+            raise ValueError(f"model.optimizer {dict(self.hparams.optimizer)}: {exc}") from exc
         if not self.hparams.scheduler or self.hparams.scheduler.get("_target_") is None:
             return optimizer
-        scheduler = hydra.utils.instantiate(self.hparams.scheduler)(optimizer=optimizer)
+        try:
+            scheduler = hydra.utils.instantiate(self.hparams.scheduler)(optimizer=optimizer)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"model.scheduler {dict(self.hparams.scheduler)}: {exc}") from exc
         return {
             "optimizer": optimizer,
             "lr_scheduler": {"scheduler": scheduler, "interval": self.hparams.scheduler_interval},
