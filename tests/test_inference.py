@@ -107,13 +107,29 @@ def test_identical_points_rejected(tiny_model):
         NormalEstimator(tiny_model, device="cpu").predict(np.full((100, 3), 2.5))
 
 
-@pytest.mark.parametrize("noise", [0.0, 1e-9])
-def test_collinear_points_rejected(tiny_model, noise):
+@pytest.mark.parametrize("noise, outlier", [(0.0, False), (1e-9, False), (1e-5, False),
+                                            (0.0, True), (1e-6, True)])
+def test_collinear_points_rejected(tiny_model, noise, outlier):
+    """Also a line with 1e-5 jitter or one outlier, which lift the second singular value
+    above the plain spectral test."""
     t = np.linspace(-3, 7, 300)[:, None]
     pts = t * np.array([1.0, -2.0, 0.5]) + np.array([4.0, 5.0, 6.0])
     pts += np.random.default_rng(0).normal(scale=noise, size=pts.shape)
+    if outlier:
+        pts[17] += np.array([0.0, 3.0, 2.0])
     with pytest.raises(ValueError, match="collinear"):
         NormalEstimator(tiny_model, device="cpu").predict(pts)
+
+
+def test_a_thin_cylinder_is_not_called_collinear():
+    """A pole 1 m long with a 5 mm radius has normals: the collinearity test leaves it be."""
+    from normalstitch.inference import validate_cloud
+
+    rng = np.random.default_rng(0)
+    angle, height = rng.uniform(0, 2 * np.pi, 2000), rng.uniform(0, 1, 2000)
+    pole = np.stack([0.005 * np.cos(angle), 0.005 * np.sin(angle), height], axis=1)
+    pts, finite = validate_cloud(pole, 16)
+    assert finite.all() and pts.shape == (2000, 3)
 
 
 @pytest.mark.parametrize(
@@ -156,7 +172,40 @@ def test_exact_duplicates_get_normals(tiny_model, ball, copies):
     _assert_unit(normals, pts.shape[0])
 
 
-@pytest.mark.parametrize(("scale", "offset"), [(1e3, 1e6), (1e-6, 0.0), (1e-6, 1e-3), (1e3, 0.0)])
+def test_duplicates_cost_nothing_and_share_their_point_normal(tiny_model, ball):
+    """A sphere plus 1,000 copies of one of its points: every copy gets that point's
+    normal, and the sphere's normals are exactly those of the sphere alone."""
+    estimator = NormalEstimator(tiny_model, device="cpu")
+    alone, _ = estimator.predict(ball)
+    pts = np.concatenate([ball[:7], np.repeat(ball[5:6], 1000, axis=0), ball[7:]])
+    normals, report = estimator.predict(pts)
+    assert report.num_points == len(pts)
+    copies = normals[7:1007]
+    assert (copies == normals[5]).all()
+    np.testing.assert_array_equal(np.concatenate([normals[:7], normals[1007:]]), alone)
+
+
+def test_unique_rows_matches_a_dict_reference():
+    from normalstitch.geometry import unique_rows, unique_rows_naive
+
+    rng = np.random.default_rng(0)
+    base = rng.normal(size=(30, 3)).astype(np.float32)
+    pts = base[rng.integers(0, 30, 200)]
+    pts[3] = [0.0, -0.0, 1.0]
+    pts[9] = [-0.0, 0.0, 1.0]  # the same point as row 3
+    keep, inverse = unique_rows(pts)
+    ref_keep, ref_inverse = unique_rows_naive(pts)
+    np.testing.assert_array_equal(keep, ref_keep)
+    np.testing.assert_array_equal(inverse, ref_inverse)
+    np.testing.assert_array_equal(pts[keep][inverse], pts)
+    assert unique_rows(base) == (None, None)
+
+
+@pytest.mark.parametrize(("scale", "offset"), [
+    (1e3, 1e6), (1e-6, 0.0), (1e-6, 1e-3), (1e3, 0.0),
+    # beyond float32's squared-distance range: scaled to unit extent in float64 first
+    (1e20, 0.0), (1e20, 3e21), (1e-25, 0.0), (1e200, 0.0), (1e-200, 1e-199),
+])
 def test_scale_and_offset_of_input_do_not_matter(tiny_model, ball, scale, offset):
     est = NormalEstimator(tiny_model, device="cpu", seed=3)
     ref, _ = est.predict(ball)

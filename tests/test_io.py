@@ -640,3 +640,23 @@ def test_ordinary_clouds_stay_float32_on_disk(tmp_path: Path) -> None:
     assert np.load(tmp_path / "a.npy").dtype == np.float32
     write_point_cloud(tmp_path / "b.ply", _utm_cloud()[0])
     assert PlyData.read(str(tmp_path / "b.ply"))["vertex"]["x"].dtype == np.float64
+
+
+def test_coordinates_beyond_float32_range_are_named_not_called_nan(tmp_path: Path) -> None:
+    path = tmp_path / "huge.xyz"
+    pts = np.random.default_rng(0).uniform(-1, 1, (20, 3)) * 1e200
+    np.savetxt(path, pts)
+    with pytest.raises(PointCloudError, match="beyond float32's range"):
+        read_point_cloud(path)
+
+
+def test_a_vertex_only_obj_is_a_point_cloud(tmp_path: Path) -> None:
+    path = tmp_path / "points.obj"
+    path.write_text("# exported points\nv 0 0 0\nv 1 0 0\nv 0 1 0.5\nv 1 1 1 0.2 0.3 0.4\n")
+    cloud = read_point_cloud(path)
+    np.testing.assert_array_equal(
+        cloud.points, np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0.5], [1, 1, 1]], np.float32))
+    empty = tmp_path / "empty.obj"
+    empty.write_text("# nothing here\n")
+    with pytest.raises(PointCloudError, match="no vertices"):
+        read_point_cloud(empty)

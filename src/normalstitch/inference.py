@@ -7,6 +7,7 @@ This is the one inference path: :func:`estimate_normals` (Python API), ``normals
 from __future__ import annotations
 
 import logging
+import math
 import time
 import warnings
 from collections.abc import Callable
@@ -17,6 +18,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from normalstitch.geometry.duplicates import unique_rows
 from normalstitch.geometry.knn import build_tree
 from normalstitch.geometry.patches import iter_inference_patches, normalize_patches
 from normalstitch.stitching import Stitcher, distance_weights
@@ -29,6 +31,14 @@ log = logging.getLogger(__name__)
 PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"
 DEFAULT_CHECKPOINT = PRETRAINED_DIR / "default.ckpt"
 
+
+#: Clouds whose extent lies outside this range are scaled to unit extent (in float64)
+#: before the float32 cast of :func:`validate_cloud`; normals are scale-invariant.
+UNIT_SCALE_RANGE = (1e-4, 1e4)
+
+#: Relative off-line spread (90th percentile of distances to the main line, over the
+#: extent) at or below which :func:`validate_cloud` calls a cloud collinear.
+COLLINEAR_TOLERANCE = 1e-4
 
 #: Patches per network call when neither the caller nor the checkpoint says (memory bound:
 #: about 64 x K x 1024 floats in the spatial transformer).
@@ -371,6 +381,16 @@ class NormalEstimator:
         if not variants:
             raise ValueError("predict_variants: name at least one variant")
         pts, finite = validate_cloud(points, self.patch_size)
+        # exact duplicates: estimate on the distinct points, every copy gets its point's
+        # normal (groups larger than K would otherwise fill patches with one position)
+        keep, copies = unique_rows(pts)
+        if keep is not None:
+            pts = pts[keep]
+            if pts.shape[0] < self.patch_size:
+                raise ValueError(
+                    f"The cloud has {pts.shape[0]} distinct finite points, fewer than the "
+                    f"patch size {self.patch_size}; pass a smaller patch_size (at most "
+                    f"{pts.shape[0]}).")
         n = pts.shape[0]
 
         # Patches are streamed: only the FPS centres, an (N,) coverage mask and one batch of
@@ -433,7 +453,7 @@ class NormalEstimator:
             normals_np, info = refine_normals(pts, stitched[strategy], options, tree=tree)
             refine_s = time.perf_counter() - t5
             full = np.full((finite.shape[0], 3), np.nan, dtype=np.float32)
-            full[finite] = normals_np
+            full[finite] = normals_np if copies is None else normals_np[copies]
             seconds = {"patches": patch_s, "network": net_s, "stitching": stitch_s[strategy]}
             if options.active:
                 seconds["refine"] = refine_s
@@ -478,7 +498,8 @@ def validate_cloud(points: np.ndarray, patch_size: int) -> tuple[np.ndarray, np.
         patch_size: K, the number of points per patch.
 
     Returns:
-        finite_points: (F, 3) float32, centred on their bounding-box centre.
+        finite_points: (F, 3) float32, centred on their bounding-box centre; scaled to
+            unit extent when the extent is outside :data:`UNIT_SCALE_RANGE`.
         finite_mask: (N,) bool, which input rows are kept.
     """
     if isinstance(points, torch.Tensor):
@@ -506,10 +527,20 @@ def validate_cloud(points: np.ndarray, patch_size: int) -> tuple[np.ndarray, np.
             f"{patch_size}; pass a smaller patch_size (at most {pts.shape[0]})."
         )
     lo, hi = pts.min(axis=0), pts.max(axis=0)
-    pts = pts - (lo + hi) / 2.0
-    extent = float(np.linalg.norm(hi - lo))
+    # halves first: (lo + hi) and (hi - lo) overflow float64 near 1e308
+    pts = pts - (lo / 2.0 + hi / 2.0)
+    extent = float((hi / 2.0 - lo / 2.0).max()) * 2.0
     if extent == 0.0:
         raise ValueError("All points of the cloud coincide: normals are undefined.")
+    if not math.isfinite(extent):
+        raise ValueError("The cloud's extent overflows float64 (coordinates near 1e308): "
+                         "rescale it first.")
+    if not UNIT_SCALE_RANGE[0] <= extent <= UNIT_SCALE_RANGE[1]:
+        # Normals do not depend on scale, but float32 does: squared distances overflow
+        # above ~1e19 and underflow below ~1e-19, and out there plausible-looking but wrong
+        # normals came back. Such clouds are scaled to unit extent in float64 first;
+        # ordinary ones are left bit-identical.
+        pts = pts / extent
     # Collinear clouds have no surface, so no normal: the spread orthogonal to the main axis
     # is then negligible against the extent.
     sample = pts[:: max(1, pts.shape[0] // 200_000)]
@@ -517,6 +548,24 @@ def validate_cloud(points: np.ndarray, patch_size: int) -> tuple[np.ndarray, np.
     if sv[1] <= 1e-6 * sv[0]:
         raise ValueError(
             "The cloud is collinear (all points on one line): normals are undefined."
+        )
+    # The spectrum above is not robust: one outlier, or jitter of 1e-5, lifts sv[1] above
+    # the threshold. Robustly: most points (90 %) within 1e-4 of the extent from one line
+    # through the median, along the main axis, also means there is no surface.
+    inliers = sample
+    for _ in range(2):  # refit on the 90 % closest: outliers tilt a plain least-squares line
+        centre = np.median(inliers, axis=0)
+        axis = np.linalg.svd(inliers - centre, full_matrices=False)[2][0]
+        rel = sample - centre
+        off_line = np.linalg.norm(rel - np.outer(rel @ axis, axis), axis=1)
+        spread = float(np.quantile(off_line, 0.9))
+        inliers = sample[off_line <= spread]
+    size = float((sample.max(axis=0) - sample.min(axis=0)).max())
+    if spread <= COLLINEAR_TOLERANCE * size:
+        raise ValueError(
+            f"The cloud is (nearly) collinear: 90% of its points lie within {spread:.3g} of "
+            f"one line across an extent of {size:.3g} (below {COLLINEAR_TOLERANCE:g} of it); "
+            "normals are undefined there. Remove the line-like part or the outliers."
         )
     return pts.astype(np.float32), finite
 

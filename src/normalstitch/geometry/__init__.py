@@ -1,5 +1,6 @@
 """Pure geometric functions: kNN, farthest point sampling, patches, rotations."""
 
+from normalstitch.geometry.duplicates import unique_rows, unique_rows_naive
 from normalstitch.geometry.knn import build_tree, knn, knn_naive
 from normalstitch.geometry.patches import (
     InferencePatches,
@@ -38,4 +39,6 @@ __all__ = [
     "quaternion_to_matrix_naive",
     "random_rotations",
     "sample_training_patches",
+    "unique_rows",
+    "unique_rows_naive",
 ]

@@ -208,4 +208,12 @@ def to_float32_points(
             recenter = bool(np.abs(good).max() > LARGE_COORDINATE)
         if recenter:
             offset = 0.5 * (good.min(axis=0) + good.max(axis=0))
+        reach = float(np.abs(good - offset).max())
+        if reach > np.finfo(np.float32).max:
+            # a plain cast turns these into inf, which every later step calls "NaN/inf"
+            raise PointCloudError(
+                f"coordinates reach {reach:.3g} from the cloud's centre, beyond float32's "
+                f"range ({np.finfo(np.float32).max:.3g}); rescale the cloud (normals do not "
+                "depend on scale), or pass the float64 array to estimate_normals directly"
+            )
     return (pts - offset).astype(np.float32), offset

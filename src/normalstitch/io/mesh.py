@@ -102,8 +102,23 @@ def read_mesh(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
 
 
 def read_mesh_vertices(path: str | os.PathLike) -> np.ndarray:
-    """(V, 3) float64 vertices of an OFF/OBJ file in file order (faces may be absent)."""
-    return _read_trimesh(Path(path))[0]
+    """(V, 3) float64 vertices of an OFF/OBJ file in file order (faces may be absent).
+
+    A vertex-only OBJ (``v x y z`` lines, a common point-cloud export) loses its vertices
+    when loaded as a mesh; it is read as trimesh's point cloud instead.
+    """
+    path = Path(path)
+    vertices = _read_trimesh(path)[0]
+    if vertices.shape[0] == 0 and path.suffix.lower() == ".obj":
+        import trimesh
+
+        try:
+            cloud = trimesh.load(str(path), process=False)
+        except Exception as err:  # as in _trimesh_load
+            raise library_error(path, "OBJ file", err) from err
+        if isinstance(cloud, trimesh.PointCloud):
+            vertices = np.asarray(cloud.vertices, dtype=np.float64).reshape(-1, 3)
+    return vertices
 
 
 def _trimesh_load(path: Path) -> object:
