@@ -573,3 +573,12 @@ def test_export_with_a_missing_provenance_fails_before_writing(tiny_ckpt, tmp_pa
     with pytest.raises(SystemExit, match="--provenance .*missing.yaml does not exist"):
         export_main([str(tiny_ckpt), str(out), "--provenance", str(tmp_path / "missing.yaml")])
     assert not out.exists()
+
+
+def test_the_nan_rows_warning_names_the_callers_line(tiny_model, ball):
+    pts = ball.copy()
+    pts[4] = np.nan
+    estimator = NormalEstimator(tiny_model, device="cpu")
+    with pytest.warns(UserWarning, match="1 of 400 points have NaN/inf") as record:
+        estimator.predict(pts)
+    assert [Path(w.filename).name for w in record] == [Path(__file__).name]

@@ -660,3 +660,13 @@ def test_a_vertex_only_obj_is_a_point_cloud(tmp_path: Path) -> None:
     empty.write_text("# nothing here\n")
     with pytest.raises(PointCloudError, match="no vertices"):
         read_point_cloud(empty)
+
+
+def test_an_error_quotes_at_most_200_characters_of_a_bad_line(tmp_path: Path) -> None:
+    path = tmp_path / "long.xyz"
+    path.write_text("0 0 0\n" + " ".join(["1.5"] * 5000) + "\n")
+    with pytest.raises(PointCloudError) as info:
+        read_point_cloud(path)
+    message = str(info.value)
+    assert "line 2 has 5000 columns" in message and "characters)" in message
+    assert len(message) < 600

@@ -266,3 +266,30 @@ def test_nan_rows_bound_for_las_fail_before_inference(tmp_path, ball, monkeypatc
     with pytest.raises(PointCloudError, match="NaN/inf coordinates .* LAS cannot store"):
         _predict(input=str(src), output=str(tmp_path / "out.las"))
     assert not (tmp_path / "out.las").exists()
+
+
+def test_a_terminated_predict_leaves_no_temporary_file(tmp_path, ball, monkeypatch):
+    """SIGTERM while the output is being written: the handler turns it into SystemExit, the
+    atomic writer removes its temporary file, an existing output stays as it was."""
+    import signal
+
+    import normalstitch.io.ply as ply
+    from normalstitch.predict import _terminate
+
+    points, _ = ball
+    src, dst = tmp_path / "in.xyz", tmp_path / "out.ply"
+    write_point_cloud(src, points)
+    dst.write_bytes(b"previous result")
+    real_write = ply.PlyData.write
+
+    def killed_midway(self, stream):
+        stream.write(b"ply\n")
+        _terminate(signal.SIGTERM, None)  # what the installed handler does on `kill`
+
+    monkeypatch.setattr(ply.PlyData, "write", killed_midway)
+    with pytest.raises(SystemExit) as info:
+        write_point_cloud(dst, points)
+    assert info.value.code == 128 + signal.SIGTERM
+    assert dst.read_bytes() == b"previous result"
+    assert _leftovers(tmp_path) == []
+    monkeypatch.setattr(ply.PlyData, "write", real_write)

@@ -163,3 +163,16 @@ def test_missing_values_are_dashes(tmp_path):
 def test_not_a_folder(tmp_path):
     with pytest.raises(SystemExit):
         main([str(tmp_path / "nope")])
+
+
+def test_a_malformed_metrics_json_is_named_and_the_rest_reported(tmp_path, capsys):
+    for i, v in enumerate(["basic", "full"]):
+        cfg = {"model": {"net": {"variant": v}}, "data": {"patch_size": 32, "num_patches": 40}}
+        _hydra_job(tmp_path, i, cfg, [f"model.net.variant={v}"], [_val_row(10.0 + i, 1)])
+    (tmp_path / "1" / "metrics.json").write_text('{"status": "completed", "metr')  # cut off
+    jobs = load_jobs(tmp_path)
+    assert [j.status for j in jobs] == ["unknown", "unreadable"]
+    assert "1/metrics.json: malformed" in capsys.readouterr().err
+    # both jobs still make the table, the damaged one from its CSV history
+    assert jobs[1].metrics["val/rmse_avg"] == 13.5
+    assert "| Average | 12.50 | 13.50 |" in build_report(jobs)

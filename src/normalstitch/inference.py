@@ -486,6 +486,18 @@ def resolve_refine(
     return RefineOptions.from_config({**asdict(base), **dict(requested)})
 
 
+def _caller_stacklevel() -> int:
+    """``stacklevel`` of the first frame outside normalstitch and torch (whose ``no_grad``
+    decorators add frames), so a warning names the user's line, not a library's."""
+    import sys
+
+    skip = (str(Path(__file__).resolve().parent), str(Path(torch.__file__).resolve().parent))
+    frame, level = sys._getframe(1), 1
+    while frame is not None and str(Path(frame.f_code.co_filename).resolve()).startswith(skip):
+        frame, level = frame.f_back, level + 1
+    return level
+
+
 def validate_cloud(points: np.ndarray, patch_size: int) -> tuple[np.ndarray, np.ndarray]:
     """Checks a cloud and returns its finite points, centred, as float32.
 
@@ -518,7 +530,7 @@ def validate_cloud(points: np.ndarray, patch_size: int) -> tuple[np.ndarray, np.
         warnings.warn(
             f"{dropped} of {arr.shape[0]} points have NaN/inf coordinates; they are skipped "
             "and get NaN normals in the output.",
-            stacklevel=3,
+            stacklevel=_caller_stacklevel(),
         )
     pts = arr[finite]
     if pts.shape[0] < patch_size:

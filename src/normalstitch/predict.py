@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import signal
 from pathlib import Path
 
 import hydra
@@ -63,9 +64,19 @@ def predict_file(cfg: DictConfig) -> dict:
     return summary
 
 
+def _terminate(signum: int, frame) -> None:
+    """SIGTERM/SIGHUP as an exception, so the atomic writer removes its temporary file."""
+    raise SystemExit(128 + signum)
+
+
 @hydra.main(version_base="1.3", config_path="../../conf", config_name="predict")
 def main(cfg: DictConfig) -> None:
-    """Hydra app."""
+    """Hydra app. ``kill`` (SIGTERM) and a closed terminal (SIGHUP) unwind like Ctrl-C: no
+    temporary ``.<name>.*`` file stays beside the output. Only SIGKILL, which no process
+    can catch, can leave one (it never replaces the output itself)."""
+    for sig in (signal.SIGTERM, getattr(signal, "SIGHUP", None)):
+        if sig is not None:
+            signal.signal(sig, _terminate)
     summary = predict_file(cfg)
     print(
         f"{summary['points']} normals -> {summary['output']} "

@@ -58,7 +58,8 @@ class Job:
         config: its configuration (resolved where possible).
         overrides: the command-line overrides that made this job.
         metrics: final metric values by name.
-        status: ``completed``, ``failed`` or ``unknown`` (no ``metrics.json``).
+        status: ``completed``, ``failed``, ``unknown`` (no ``metrics.json``) or
+            ``unreadable`` (a malformed one: named on stderr, the CSV metrics still used).
     """
 
     path: Path
@@ -163,7 +164,15 @@ def load_job(job_dir: Path, select: str = "last") -> Job:
     job_dir = Path(job_dir)
     record: dict[str, Any] = {}
     if (job_dir / METRICS_JSON).is_file():
-        record = json.loads((job_dir / METRICS_JSON).read_text())
+        try:
+            record = json.loads((job_dir / METRICS_JSON).read_text())
+            if not isinstance(record, dict):
+                raise ValueError(f"a JSON {type(record).__name__}, not an object")
+        except (ValueError, UnicodeDecodeError) as exc:  # JSONDecodeError is a ValueError
+            # one damaged file must not hide the other jobs: name it, report the rest
+            print(f"report: skipping the summary {job_dir / METRICS_JSON}: malformed "
+                  f"({type(exc).__name__}: {str(exc)[:200]})", file=sys.stderr)
+            record = {"status": "unreadable"}
     if isinstance(record.get("config"), dict):
         config = OmegaConf.create(record["config"])
     elif (job_dir / ".hydra" / "config.yaml").is_file():

@@ -56,7 +56,7 @@ def read_text_matrix(
         line_no, line = _first_data_line(path)
         raise io_error(
             path,
-            f"line {line_no} has {table.shape[1]} columns ({line!r}); expected "
+            f"line {line_no} has {table.shape[1]} columns ({_quote(line)}); expected "
             f"{_cols(allowed_columns)} columns of {what}",
             "Give a file with the expected columns.",
         )
@@ -88,7 +88,7 @@ def read_text_matrix_naive(
                 expected = _cols(allowed_columns) if width is None else str(width)
                 raise io_error(
                     path,
-                    f"line {line_no} has {len(tokens)} columns ({raw.rstrip()!r}); "
+                    f"line {line_no} has {len(tokens)} columns ({_quote(raw)}); "
                     f"expected {expected} columns of {what}",
                     "Give every line the same, expected number of columns.",
                 )
@@ -98,7 +98,7 @@ def read_text_matrix_naive(
             except ValueError as err:
                 raise io_error(
                     path,
-                    f"line {line_no} has a value that is not a number ({raw.rstrip()!r})",
+                    f"line {line_no} has a value that is not a number ({_quote(raw)})",
                     "Fix or remove that line.",
                 ) from err
     if not rows:
@@ -116,6 +116,19 @@ def write_text_matrix(path: str | os.PathLike, table: np.ndarray, fmt: str = "%.
     """
     with atomic_write(path, "w") as handle:
         np.savetxt(handle, table, fmt=fmt, delimiter=" ")
+
+
+#: Longest excerpt of a bad line an error message quotes (a binary or minified file can
+#: have "lines" of megabytes).
+QUOTE_CHARS = 200
+
+
+def _quote(line: str) -> str:
+    """``repr`` of a line for an error message, cut to :data:`QUOTE_CHARS` characters."""
+    text = line.rstrip()
+    if len(text) <= QUOTE_CHARS:
+        return repr(text)
+    return f"{text[:QUOTE_CHARS]!r}... ({len(text):,} characters)"
 
 
 def _first_data_line(path: Path) -> tuple[int, str]:
