@@ -14,6 +14,9 @@ sigma: null
 strategy: null        # select | mean (null: the checkpoint's)
 refine: null          # none | plane | jet | auto, or {mode: auto, threshold: 0.1, ...}
                       # (null: the checkpoint's; docs/stitching.md "Guided refinement")
+orient: none          # none | up | mst, or {mode: viewpoint, viewpoint: [x, y, z]} (a sensor
+                      # position, file coordinates; default the origin), {mode: direction,
+                      # direction: [0, 0, 1]}; mst: {mode: mst, neighbours: 10}
 device: null          # null: cuda if available, else cpu
 seed: 0
 qst_points: null      # QST subsample per patch (0 = all K; null: the checkpoint's)

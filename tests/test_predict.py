@@ -293,3 +293,24 @@ def test_a_terminated_predict_leaves_no_temporary_file(tmp_path, ball, monkeypat
     assert dst.read_bytes() == b"previous result"
     assert _leftovers(tmp_path) == []
     monkeypatch.setattr(ply.PlyData, "write", real_write)
+
+
+@pytest.mark.parametrize("orient", ["up", "mst"])
+def test_predict_orients_on_request(tmp_path, tiny_ckpt, orient):  # noqa: F811
+    """orient=up: every normal has nz >= 0; orient=mst on a sphere: all outward."""
+    rng = np.random.default_rng(0)
+    p = rng.standard_normal((600, 3))
+    p /= np.linalg.norm(p, axis=1, keepdims=True)
+    src, dst = tmp_path / "ball.xyz", tmp_path / "out.npy"
+    write_point_cloud(src, p)
+    summary = _predict(input=str(src), output=str(dst), ckpt=str(tiny_ckpt), orient=orient,
+                       progress=False)
+    assert summary["orient"] == orient
+    normals = read_point_cloud(dst).normals
+    if orient == "up":
+        assert (normals[:, 2] >= 0).all()
+    else:
+        # the tiny model's normals are rough; the signs must still agree with outward
+        # wherever the normal is within 60 degrees of the true one
+        cos = np.einsum("nd,nd->n", normals, p)
+        assert (cos[np.abs(cos) > 0.5] > 0).mean() > 0.95

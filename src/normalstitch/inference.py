@@ -20,6 +20,7 @@ import torch
 
 from normalstitch.geometry.duplicates import unique_rows
 from normalstitch.geometry.knn import build_tree
+from normalstitch.geometry.orient import OrientOptions, orient_normals
 from normalstitch.geometry.patches import iter_inference_patches, normalize_patches
 from normalstitch.stitching import Stitcher, distance_weights
 from normalstitch.stitching.refine import RefineOptions, refine_normals
@@ -595,8 +596,9 @@ def estimate_normals(
     device: str | torch.device | None = None,
     strategy: str | None = None,
     refine: str | dict | RefineOptions | None = None,
+    orient: str | dict | None = "none",
 ) -> np.ndarray:
-    """Estimates unoriented unit normals of a point cloud with a trained patch-stitching model.
+    """Estimates unit normals of a point cloud with a trained patch-stitching model.
 
     Args:
         points: (N, 3) array of coordinates in any unit. Rows containing NaN/inf are skipped
@@ -611,18 +613,28 @@ def estimate_normals(
         strategy: ``"mean"`` or ``"select"`` (the paper's); default: the checkpoint's.
         refine: guided refinement, ``"none"`` | ``"plane"`` | ``"jet"`` | ``"auto"`` or a
             mapping of its settings (:class:`RefineOptions`); default: the checkpoint's.
+        orient: signs (:mod:`normalstitch.geometry.orient`): ``"none"`` (arbitrary, the
+            method is unoriented), ``"up"``, ``"mst"`` (consistent over the surface, closed
+            parts outward), ``{"mode": "direction", "direction": (x, y, z)}`` or
+            ``{"mode": "viewpoint", "viewpoint": (x, y, z)}`` (a sensor position; the
+            origin by default).
 
     Returns:
-        (N, 3) float32 unit normals (sign arbitrary: the method is unoriented).
+        (N, 3) float32 unit normals.
     """
     model = load_model(checkpoint, device=device or _default_device())
     estimator = NormalEstimator(
         model, patch_size=patch_size, overlap=overlap, batch_size=batch_size, device=device,
         strategy=strategy, refine=refine,
     )
+    options = OrientOptions.from_config(orient)  # a bad mode fails before the work
     normals, report = estimator.predict(points)
     log.info(
         "estimated %d normals with %d patches (r=%.1f) in %.2f ms/point",
         report.num_points, report.num_patches, report.overlap, report.ms_per_point,
     )
-    return normals
+    if options.mode == "none":
+        return normals
+    if isinstance(points, torch.Tensor):
+        points = points.detach().cpu().double().numpy()
+    return orient_normals(np.asarray(points, dtype=np.float64), normals, options)

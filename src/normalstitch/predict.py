@@ -24,11 +24,15 @@ def predict_file(cfg: DictConfig) -> dict:
     Returns:
         A summary dict (points, dropped, patches, overlap, ms per point, output path).
     """
+    import numpy as np
+
+    from normalstitch.geometry.orient import OrientOptions, orient_normals
     from normalstitch.inference import NormalEstimator, load_model
     from normalstitch.io import check_output_path, read_point_cloud, write_point_cloud
 
     src, dst = Path(cfg.input), Path(cfg.output)
     check_output_path(dst)  # a bad output fails now, not after the inference
+    orient = OrientOptions.from_config(to_plain(cfg.get("orient")))
     cloud = read_point_cloud(src)
     check_output_path(dst, cloud.points)  # NaN rows bound for LAS, before the work
     model = load_model(cfg.ckpt, device=cfg.device or "cpu")
@@ -45,6 +49,9 @@ def predict_file(cfg: DictConfig) -> dict:
 
     normals, report = estimator.predict(cloud.points, progress=_progress)
     bar.close()
+    if orient.mode != "none":
+        # absolute coordinates: a viewpoint is given in the file's frame
+        normals = orient_normals(cloud.points.astype(np.float64) + cloud.offset, normals, orient)
     # the offset goes to the writer, which restores absolute coordinates itself (or, for
     # .npz, stores it beside float32 points) so that geo-referenced clouds keep their detail
     write_point_cloud(dst, cloud.points, normals, offset=cloud.offset)
@@ -54,6 +61,7 @@ def predict_file(cfg: DictConfig) -> dict:
         "patches": report.num_patches, "overlap": round(report.overlap, 2),
         "ms_per_point": round(report.ms_per_point, 4),
         "refine": estimator.refine.mode, "refined_fraction": round(report.refined_fraction, 4),
+        "orient": orient.mode,
     }
     log.info("wrote %s", summary)
     if report.num_dropped:

@@ -1,0 +1,58 @@
+"""The training monitor's score of any checkpoint: stitched validation of a preset, no training.
+
+    .venv/bin/python experiments/monitor_score.py src/normalstitch/pretrained/default.ckpt
+    .venv/bin/python experiments/monitor_score.py RUN/checkpoints/last.ckpt --experiment default_model_v2
+
+Composes ``+experiment=NAME`` exactly as ``normalstitch.train`` would (same validation
+clouds, patch sets and stitching settings), loads the checkpoint's weights into the
+model (``train.init_weights``) and runs Lightning's ``validate``: the number is the one the
+run's ``val/rmse_avg`` curve would show for those weights, so a run that starts from a
+checkpoint (``init_from``) can be compared with its starting point. Prints every
+``val/rmse*`` value.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("ckpt", type=Path, help="a full or slim normalstitch checkpoint")
+    ap.add_argument("--experiment", default="default_model_v2")
+    ap.add_argument("overrides", nargs="*", help="extra Hydra overrides")
+    args = ap.parse_args()
+
+    import hydra
+    import lightning as L
+    from hydra import compose, initialize_config_dir
+    from hydra.core.hydra_config import HydraConfig
+
+    import normalstitch  # noqa: F401  (registers the config resolvers)
+    from normalstitch.train import init_weights
+
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose("train", overrides=[f"+experiment={args.experiment}", "logger=[]",
+                                          "callbacks.model_checkpoint=null", "callbacks.progress_bar=null",
+                                          *args.overrides],
+                      return_hydra_config=True)
+    HydraConfig().set_config(cfg)
+    L.seed_everything(cfg.seed, workers=True)
+    datamodule = hydra.utils.instantiate(cfg.data)
+    model = hydra.utils.instantiate(cfg.model)
+    init_weights(model, args.ckpt)
+    callbacks = [c for c in hydra.utils.instantiate(cfg.callbacks).values() if c is not None]
+    trainer = L.Trainer(accelerator="cpu", devices=1, logger=False, callbacks=callbacks,
+                        enable_progress_bar=False, precision=cfg.trainer.precision)
+    trainer.validate(model, datamodule=datamodule)
+    for key, value in sorted(trainer.callback_metrics.items()):
+        if key.startswith("val/rmse") and "/shape/" not in key:
+            print(f"{key:<24s} {float(value):8.3f}")
+
+
+if __name__ == "__main__":
+    main()

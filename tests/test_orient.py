@@ -1,0 +1,78 @@
+"""Orientation of unoriented normals: direction, viewpoint and the MST propagation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from normalstitch.geometry.orient import OrientOptions, orient_mst_naive, orient_normals
+
+
+def _sphere(n: int, seed: int, centre=(0.0, 0.0, 0.0), radius: float = 1.0):
+    rng = np.random.default_rng(seed)
+    p = rng.standard_normal((n, 3))
+    p /= np.linalg.norm(p, axis=1, keepdims=True)
+    signs = np.where(rng.random(n) < 0.5, -1.0, 1.0)[:, None]
+    return p * radius + np.asarray(centre), (p * signs).astype(np.float32), p
+
+
+def test_mst_makes_two_spheres_face_outward():
+    """Two separate spheres (two components) with random signs: every normal ends up
+    outward, as the exact normals say."""
+    a_pts, a_nrm, a_out = _sphere(1500, 0)
+    b_pts, b_nrm, b_out = _sphere(1000, 1, centre=(5.0, 0.0, 0.0), radius=0.5)
+    pts, nrm = np.concatenate([a_pts, b_pts]), np.concatenate([a_nrm, b_nrm])
+    oriented = orient_normals(pts, nrm, "mst")
+    outward = np.concatenate([a_out, b_out])
+    assert (np.einsum("nd,nd->n", oriented, outward) > 0).all()
+    np.testing.assert_array_equal(np.abs(oriented), np.abs(nrm))  # only signs change
+
+
+def test_mst_equals_the_per_node_reference():
+    pts, nrm, _ = _sphere(600, 2)
+    nrm = nrm + np.random.default_rng(3).normal(scale=0.2, size=nrm.shape).astype(np.float32)
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    np.testing.assert_array_equal(orient_normals(pts, nrm, "mst"), orient_mst_naive(pts, nrm))
+
+
+def test_mst_keeps_nan_rows_and_orients_a_creased_surface():
+    """A folded sheet (two half-planes at 90 degrees) stays consistent across the crease."""
+    rng = np.random.default_rng(4)
+    u, v = rng.uniform(0, 1, 2000), rng.uniform(-1, 1, 2000)
+    left = u < 0.5
+    pts = np.where(left[:, None], np.stack([u - 0.5, v, np.zeros_like(u)], 1),
+                   np.stack([np.zeros_like(u), v, u - 0.5], 1))
+    true = np.where(left[:, None], [0.0, 0.0, 1.0], [-1.0, 0.0, 0.0])
+    signs = np.where(rng.random(2000) < 0.5, -1.0, 1.0)[:, None]
+    nrm = (true * signs).astype(np.float32)
+    nrm[7] = np.nan
+    oriented = orient_normals(pts, nrm, "mst")
+    assert np.isnan(oriented[7]).all()
+    agree = np.einsum("nd,nd->n", np.delete(oriented, 7, 0), np.delete(true, 7, 0))
+    assert (agree > 0).all() or (agree < 0).all()
+
+
+def test_direction_and_viewpoint_modes():
+    rng = np.random.default_rng(5)
+    pts = np.c_[rng.uniform(-1, 1, (100, 2)), np.zeros(100)]
+    nrm = np.tile(np.array([0, 0, 1], np.float32), (100, 1)) * rng.choice([-1, 1], (100, 1))
+    assert (orient_normals(pts, nrm, "up")[:, 2] == 1).all()
+    down = orient_normals(pts, nrm, {"mode": "direction", "direction": [0, 0, -2]})
+    assert (down[:, 2] == -1).all()
+    below = orient_normals(pts, nrm, {"mode": "viewpoint", "viewpoint": [0, 0, -10]})
+    assert (below[:, 2] == -1).all()
+    sensor = orient_normals(pts + [0, 0, 3], nrm, "viewpoint")  # default: the origin
+    assert (sensor[:, 2] == -1).all()
+    np.testing.assert_array_equal(orient_normals(pts, nrm, "none"), nrm)
+
+
+@pytest.mark.parametrize("options, match", [
+    ("outward", "mode must be one of"),
+    ({"mode": "direction"}, "needs direction"),
+    ({"mode": "direction", "direction": [0, 0, 0]}, "zero vector"),
+    ({"mode": "viewpoint", "viewpoint": [0, float("nan"), 0]}, "3 finite numbers"),
+    ({"mode": "mst", "neighbours": 0}, "neighbours must be >= 1"),
+])
+def test_bad_orient_options_are_named(options, match):
+    with pytest.raises(ValueError, match=match):
+        OrientOptions.from_config(options)
