@@ -2,8 +2,9 @@
 minimum spanning tree (Hoppe et al. 1992).
 
 Every mode only flips rows (``n`` or ``-n``); NaN rows stay NaN. The MST mode is
-vectorised end to end: a kNN graph weighted by ``1 - |n_i . n_j|`` (scipy's
-``minimum_spanning_tree``), one breadth-first order from a virtual root joined to every
+vectorised end to end: a kNN graph weighted by ``1 - |n_i . n_j|`` plus how much the edge
+runs along the normals (so the tree stays on the surface instead of jumping across thin
+parts; scipy's ``minimum_spanning_tree``), one breadth-first order from a virtual root joined to every
 connected component's seed, and the sign of each point as the parity of "disagreeing"
 tree edges on its path to the root, computed by pointer jumping (``O(N log depth)`` numpy
 steps, no Python loop over points).
@@ -111,15 +112,24 @@ def orient_normals(points: np.ndarray, normals: np.ndarray,
 
 
 def _mst_graph(pts: np.ndarray, nrm: np.ndarray, neighbours: int):
-    """The symmetric kNN graph's minimum spanning forest, weights ``1 - |n_i.n_j|``."""
+    """The symmetric kNN graph's minimum spanning forest, weights
+    ``1 - |n_i.n_j| + (|n_i.d_ij| + |n_j.d_ij|) / 2`` with ``d_ij`` the unit edge direction."""
     n = pts.shape[0]
     k = min(neighbours + 1, n)
     _, idx = build_tree(pts).query(pts, k=k, workers=-1)
     idx = idx.reshape(n, k)[:, 1:]
     rows = np.repeat(np.arange(n), k - 1)
     cols = idx.ravel()
-    dots = np.abs(np.einsum("nd,nd->n", nrm[rows].astype(np.float64), nrm[cols]))
-    weights = 1.0 - np.minimum(dots, 1.0) + _EPS
+    ni, nj = nrm[rows].astype(np.float64), nrm[cols].astype(np.float64)
+    dots = np.abs(np.einsum("nd,nd->n", ni, nj))
+    # Hoppe's 1 - |n_i.n_j| alone prefers the edges across a thin part (the two sides'
+    # normals are parallel) and carries the sign through the part: wrong side out. An edge
+    # along a normal leaves the surface, so its weight also grows with |n . direction|.
+    step = pts[cols] - pts[rows]
+    step /= np.maximum(np.linalg.norm(step, axis=1, keepdims=True), 1e-300)
+    across = 0.5 * (np.abs(np.einsum("nd,nd->n", ni, step))
+                    + np.abs(np.einsum("nd,nd->n", nj, step)))
+    weights = 1.0 - np.minimum(dots, 1.0) + across + _EPS
     graph = coo_matrix((weights, (rows, cols)), shape=(n, n)).tocsr()
     return minimum_spanning_tree(graph.maximum(graph.T))
 
