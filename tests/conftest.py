@@ -14,7 +14,9 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 import normalstitch  # noqa: E402,F401  (registers the ${ns_root:} resolver)
 
-CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
+#: The repository root and its config tree (one definition for every test module).
+ROOT = Path(__file__).resolve().parents[1]
+CONF_DIR = ROOT / "conf"
 
 #: Overrides that make any training config finish in seconds on CPU.
 TINY = [

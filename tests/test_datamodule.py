@@ -1,6 +1,5 @@
 """Tests for normalstitch.data.datamodule / datasets and the conf/data group."""
 
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -9,8 +8,7 @@ import torch
 from normalstitch.data.datamodule import PatchDataModule
 from normalstitch.data.datasets import TrainPatchDataset
 from normalstitch.data.shapes import Shape
-
-CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
+from tests.conftest import CONF_DIR
 
 
 def _sphere_shape(n: int, seed: int, name: str = "sphere") -> Shape:

@@ -23,22 +23,15 @@ from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import OmegaConf, open_dict
 
 from normalstitch.utils.config import register_resolvers
+from tests.conftest import CONF_DIR, TINY
 
-ROOT = Path(__file__).resolve().parents[1]
-CONF_DIR = ROOT / "conf"
 EXPERIMENTS = sorted(p.stem for p in (CONF_DIR / "experiment").glob("*.yaml"))
 # default_model states the shipped model's full sizes instead of a row of sizes.yaml, so it
 # is composed and run by its own tests (at tiny sizes) rather than the grid tests
 # the shipped-model presets train on real meshes at full size; they have tests of their own
 GRID_EXPERIMENTS = [e for e in EXPERIMENTS if not e.startswith("default_model")]
 SCALES = ("cpu", "paper", "tiny")
-# Runs use the tiny scale (seconds on CPU); experiment/sizes.yaml has a `tiny` column.
-TINY = [
-    "scale=tiny",
-    "trainer.accelerator=cpu",
-    "callbacks.progress_bar=null",
-    "trainer.enable_model_summary=false",
-]
+# Runs use conftest's TINY overrides (scale=tiny: experiment/sizes.yaml has a `tiny` column).
 
 
 @pytest.fixture

@@ -17,8 +17,7 @@ from torch.utils.data import DataLoader, Dataset
 
 from normalstitch.models.module import NormalStitchModule
 from normalstitch.models.patch_net import PatchNet
-
-CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
+from tests.conftest import CONF_DIR
 
 #: overrides (relative to the model group) that make the network tiny
 TINY_NET = [

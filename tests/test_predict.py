@@ -12,8 +12,8 @@ import pytest
 
 from normalstitch.data.synthetic import sphere
 from normalstitch.io import read_point_cloud, shared_data_dir, write_point_cloud
+from tests.conftest import ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
 MUG = "scans/table_scene_mug_stereo_textured.pcd"
 
 

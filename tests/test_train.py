@@ -13,9 +13,8 @@ import pytest
 import torch
 
 from normalstitch.train import train
-from tests.conftest import train_tiny
+from tests.conftest import ROOT, train_tiny
 
-ROOT = Path(__file__).resolve().parents[1]
 GROUPS = {
     "data": ["synthetic", "meshes", "pcpnet", "mixed"],
     "trainer": ["default", "cpu", "gpu", "ddp", "ddp_cpu", "multinode"],
