@@ -57,7 +57,7 @@ def main() -> None:
     print("|---|---|---|---|")
     rows = []
     for shape in source.shapes():
-        vertices, faces = read_mesh(files[shape.name])
+        vertices, faces = read_mesh(files[shape.base_name])
         truth = shape.normals.astype(np.float64)
         if signed_volume(normalize_mesh(vertices, faces), faces) < 0:
             truth = -truth
@@ -85,7 +85,7 @@ def main() -> None:
         else:
             o3d_cell = "not installed"
         rows.append(cells)
-        print(f"| {shape.name} {shape.category} | {100 * cells[0][0]:.1f} % ({cells[0][1]:.1f} s)"
+        print(f"| {shape.base_name} {shape.category} | {100 * cells[0][0]:.1f} % ({cells[0][1]:.1f} s)"
               f" | {100 * cells[1][0]:.1f} % ({cells[1][1]:.1f} s) | {o3d_cell} |")
     mean = np.mean([[c[0] for c in r] for r in rows], axis=0)
     print(f"| **mean** | {100 * mean[0]:.1f} % | {100 * mean[1]:.1f} % | |")
