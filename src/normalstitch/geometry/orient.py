@@ -7,7 +7,8 @@ runs along the normals (so the tree stays on the surface instead of jumping acro
 parts; scipy's ``minimum_spanning_tree``), one breadth-first order from a virtual root joined to every
 connected component's seed, and the sign of each point as the parity of "disagreeing"
 tree edges on its path to the root, computed by pointer jumping (``O(N log depth)`` numpy
-steps, no Python loop over points).
+steps, no Python loop over points); finally each component is flipped if most of its
+normals face its centroid (a vote, robust where the seed's own normal is poor).
 """
 
 from __future__ import annotations
@@ -24,7 +25,8 @@ __all__ = ["ORIENT_MODES", "OrientOptions", "orient_normals", "orient_mst_naive"
 
 #: ``none`` keeps the signs; ``direction`` makes every normal face ``direction``
 #: (``up`` is +z); ``viewpoint`` makes them face a sensor position; ``mst`` propagates one
-#: sign over the surface (each connected part seeded by its extreme point facing outward).
+#: sign over the surface (each connected part outward: seeded by its highest point, then
+#: flipped if most of its normals face its centroid).
 ORIENT_MODES = ("none", "up", "direction", "viewpoint", "mst")
 
 # scipy's sparse graphs drop explicit zeros, i.e. edges between parallel normals: keep them
@@ -178,8 +180,25 @@ def _orient_mst(pts: np.ndarray, nrm: np.ndarray, neighbours: int) -> np.ndarray
     while not np.array_equal(up, up[up]):
         flip ^= flip[up]
         up = up[up]
-    out[good] = np.where(flip[:n, None], -q, q)
+    out[good] = _outward_by_vote(p, np.where(flip[:n, None], -q, q), labels, count)
     return out
+
+
+def _outward_by_vote(pts: np.ndarray, nrm: np.ndarray, labels: np.ndarray,
+                     count: int) -> np.ndarray:
+    """Flips every component whose normals mostly face its centroid.
+
+    The seed alone decides badly where its normal is poor (a sharp tip: a screwdriver's
+    18-neighbour PCA normals came out all inward); the propagated signs are consistent, so
+    one vote per component over all its points, ``sum sign(n . (p - centroid))``, picks
+    the outward side of a closed part robustly.
+    """
+    sums = np.zeros((count, 3))
+    np.add.at(sums, labels, pts)
+    centroid = sums / np.bincount(labels, minlength=count)[:, None]
+    facing = np.sign(np.einsum("nd,nd->n", nrm.astype(np.float64), pts - centroid[labels]))
+    votes = np.bincount(labels, weights=facing, minlength=count)
+    return np.where((votes < 0)[labels][:, None], -nrm, nrm)
 
 
 def orient_mst_naive(points: np.ndarray, normals: np.ndarray, neighbours: int = 10) -> np.ndarray:
@@ -206,4 +225,4 @@ def orient_mst_naive(points: np.ndarray, normals: np.ndarray, neighbours: int = 
                     if float(np.dot(nrm[nb].astype(np.float64), nrm[node])) < 0:
                         nrm[nb] = -nrm[nb]
                     queue.append(nb)
-    return nrm
+    return _outward_by_vote(pts, nrm, labels, count)
