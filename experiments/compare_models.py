@@ -60,8 +60,8 @@ def main() -> None:
         bl = {m: _category_means([base[(m, s)] for s in shapes if (m, s) in base])
               for m in baseline_names}
         lines += [f"### `{method}` on {len(shapes)} clouds", "",
-                  f"| category | {name_a} | {name_b} | {name_b} - {name_a} | "
-                  + " | ".join(baseline_names) + (" |" if baseline_names else ""),
+                  f"| category | {name_a} | {name_b} | {name_b} - {name_a} |"
+                  + "".join(f" {m} |" for m in baseline_names),
                   "|---" * (4 + len(baseline_names)) + "|"]
         for cat in [c for c in CATEGORIES if c in ma] + ["average"]:
             label = "**Average**" if cat == "average" else CATEGORY_LABELS[cat]
