@@ -82,15 +82,13 @@ class EpochBatchSampler(Sampler):
     def __iter__(self) -> Iterator[tuple[int, int]]:
         """Yield ``(epoch, batch_index)`` for every batch of the current epoch.
 
-        A generator, so the epoch is read at the first batch, not when the iterator is
-        made: on a resume Lightning builds the loader's iterator *before* it calls
-        :meth:`set_epoch`, and an eager list replayed epoch 0's batches after every resume.
+        Known issue: on a resume Lightning makes this iterator *before* it calls
+        :meth:`set_epoch`, so the first resumed epoch replays epoch 0's keys. Reading the
+        epoch lazily fixes that but made Lightning stop saving checkpoints after the first
+        resumed epoch (the slow kill/resume test), so the eager list stays until that is
+        understood (tests marked xfail).
         """
-        epoch = None
-        for b in range(self.num_batches):
-            if epoch is None:
-                epoch = self.epoch
-            yield epoch, b
+        return iter([(self.epoch, b) for b in range(self.num_batches)])
 
     def __len__(self) -> int:
         """Batches per epoch."""
