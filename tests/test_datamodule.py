@@ -224,3 +224,57 @@ def test_epoch_batch_sampler_reads_the_epoch_when_iteration_starts():
     sampler.set_epoch(4)
     assert list(keys) == [(4, 0), (4, 1), (4, 2)]
     assert len(sampler) == 3
+
+
+def _categorised(category: str, seed: int) -> Shape:
+    s = _sphere_shape(500, seed, f"sphere_{category}")
+    return Shape(name=s.name, category=category, points=s.points, normals=s.normals,
+                 eval_idx=s.eval_idx, base_name="sphere")
+
+
+def test_category_weights_draw_weighted_categories_more_often():
+    shapes = [_categorised("none", 0), _categorised("med", 1), _categorised("high", 2)]
+    dm = _dm(train_source=_Source(shapes), patches_per_shape=10, batch_size=5,
+             category_weights={"med": 2, "high": 0.25})
+    dm.setup("fit")
+    # round(10 * w), at least 1; categories not named weigh 1
+    assert dm.patches_per_training_shape() == [10, 20, 2]
+    assert len(dm.train_dataloader()) == 32 // 5
+    ids = dm._train_set._epoch_plan(3)
+    np.testing.assert_array_equal(np.bincount(ids, minlength=3), [10, 20, 2])
+    # the plan is a permutation of the weighted ids, not sorted by shape
+    assert not np.array_equal(ids, np.sort(ids))
+
+
+def test_category_weights_reject_unknown_categories_and_bad_weights():
+    with pytest.raises(ValueError, match=r"unknown categories \['noisy'\]"):
+        _dm(category_weights={"noisy": 2})
+    with pytest.raises(ValueError, match=r"data.category_weights.med must be a finite number"):
+        _dm(category_weights={"med": 0})
+    with pytest.raises(ValueError, match="must map categories to weights"):
+        _dm(category_weights=[2, 1])
+
+
+def test_train_patch_dataset_takes_one_count_per_shape():
+    shapes = [_sphere_shape(400, 0), _sphere_shape(400, 1, "s1")]
+    data = TrainPatchDataset(shapes, 16, [3, 9], batch_size=4, seed=1)
+    assert len(data) == 12 // 4
+    np.testing.assert_array_equal(np.bincount(data._epoch_plan(0)), [3, 9])
+    with pytest.raises(ValueError, match=r"one per shape \(2\)"):
+        TrainPatchDataset(shapes, 16, [3, 9, 1], batch_size=4)
+    with pytest.raises(ValueError, match="each >= 1"):
+        TrainPatchDataset(shapes, 16, [3, 0], batch_size=4)
+
+
+def test_category_weights_compose_through_hydra():
+    from hydra.utils import instantiate
+
+    cfg = _compose_data("data=synthetic", "data.points_per_shape=400", "data.eval_points=50",
+                        "data.patch_size=16", "data.patches_per_shape=4", "data.batch_size=4",
+                        "data.train_shapes=[sphere]", "data.val_shapes=[ellipsoid]",
+                        "data.val_categories=[none]", "data.train_categories=[none,med]",
+                        "data.category_weights={med:3}")
+    dm = instantiate(cfg.data)
+    dm.setup("fit")
+    assert [s.category for s in dm.train_shapes] == ["none", "med"]
+    assert dm.patches_per_training_shape() == [4, 12]

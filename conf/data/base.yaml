@@ -13,6 +13,8 @@ val_num_patches: null      # [M1, M2, ...]: stitch val/test with each count (key
 batch_size: 128            # paper/code: 128 for K=256
 val_batch_size: 256
 patches_per_shape: 3840    # code: 3,840 random patches per shape per epoch for K=256
+category_weights: null     # {category: w}: w x patches_per_shape patches of each such
+                           # training cloud (e.g. {med: 2, high: 2}); unnamed categories 1
 augment_rotation: false    # the authors' code trains without augmentation
 num_workers: 0
 seed: ${seed}

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any, Protocol
 
 import lightning as L
@@ -15,7 +15,7 @@ from normalstitch.data.datasets import (
     build_patch_sets,
     check_shapes,
 )
-from normalstitch.data.shapes import Shape
+from normalstitch.data.shapes import CATEGORIES, Shape
 from normalstitch.geometry import InferencePatches
 from normalstitch.utils.checks import integer_at_least, positive_number
 
@@ -62,6 +62,9 @@ class PatchDataModule(L.LightningDataModule):
         batch_size: training batch size.
         val_batch_size: evaluation batch size (default: ``batch_size``).
         patches_per_shape: random training patches per shape per epoch.
+        category_weights: optional ``{category: weight}``; a training shape of that category
+            gets ``round(patches_per_shape * weight)`` patches per epoch (at least one), so
+            e.g. the noisy categories can be drawn more often. Categories not named weigh 1.
         augment_rotation: random rotation of training patches.
         num_workers: DataLoader workers (0 = main process).
         seed: base seed for training draws and evaluation FPS.
@@ -81,6 +84,7 @@ class PatchDataModule(L.LightningDataModule):
         batch_size: int = 128,
         val_batch_size: int | None = None,
         patches_per_shape: int = 3840,
+        category_weights: Mapping[str, float] | None = None,
         augment_rotation: bool = False,
         num_workers: int = 0,
         seed: int = 0,
@@ -103,6 +107,7 @@ class PatchDataModule(L.LightningDataModule):
         self.val_batch_size = (self.batch_size if val_batch_size is None
                                else integer_at_least("data.val_batch_size", val_batch_size, 1))
         self.patches_per_shape = integer_at_least("data.patches_per_shape", patches_per_shape, 1)
+        self.category_weights = _check_category_weights(category_weights)
         if not isinstance(augment_rotation, bool):
             raise ValueError(f"data.augment_rotation must be true or false, got {augment_rotation!r}")
         self.augment_rotation = augment_rotation
@@ -116,6 +121,13 @@ class PatchDataModule(L.LightningDataModule):
         self.val_patch_sets_by_count: dict[int, list[InferencePatches]] = {}
         self.test_patch_sets_by_count: dict[int, list[InferencePatches]] = {}
         self._train_set: TrainPatchDataset | None = None
+
+    def patches_per_training_shape(self) -> list[int]:
+        """Patches per epoch of each training shape, ``data.category_weights`` applied."""
+        return [
+            max(1, round(self.patches_per_shape * self.category_weights.get(s.category, 1.0)))
+            for s in self.train_shapes
+        ]
 
     def _eval_split(
         self, source: ShapeSource, what: str
@@ -145,7 +157,8 @@ class PatchDataModule(L.LightningDataModule):
         if stage in (None, "fit") and self._train_set is None and self.train_source:
             self.train_shapes = list(self.train_source.shapes())
             self._train_set = TrainPatchDataset(
-                self.train_shapes, self.patch_size, self.patches_per_shape, self.batch_size,
+                self.train_shapes, self.patch_size, self.patches_per_training_shape(),
+                self.batch_size,
                 self.augment_rotation, self.seed,
             )
         if stage in (None, "fit", "validate"):
@@ -190,6 +203,23 @@ class PatchDataModule(L.LightningDataModule):
             raise ValueError("PatchDataModule: no test data (test and val sources are null)")
         sets = self.test_patch_sets_by_count or self.test_patch_sets
         return self._loader(InferencePatchDataset(self.test_shapes, sets, self.val_batch_size))
+
+
+def _check_category_weights(weights: Mapping[str, float] | None) -> dict[str, float]:
+    """``data.category_weights`` as ``{protocol category: weight > 0}`` (None: empty)."""
+    if weights is None:
+        return {}
+    if not isinstance(weights, Mapping):
+        raise ValueError(
+            f"data.category_weights must map categories to weights, got {weights!r}"
+        )
+    unknown = sorted(set(weights) - set(CATEGORIES))
+    if unknown:
+        raise ValueError(
+            f"data.category_weights: unknown categories {unknown}; known: {list(CATEGORIES)}"
+        )
+    return {str(c): positive_number(f"data.category_weights.{c}", w)
+            for c, w in weights.items()}
 
 
 def _check_counts(counts: Sequence[int] | None) -> list[int] | None:

@@ -98,8 +98,8 @@ class EpochBatchSampler(Sampler):
 class TrainPatchDataset(Dataset):
     """Fresh random training patches every epoch.
 
-    An epoch holds ``patches_per_shape`` patches of every shape, shuffled across shapes and
-    cut into batches of ``batch_size`` (a final partial batch is dropped when at least one
+    An epoch holds ``patches_per_shape`` patches of every shape (or, given a sequence, that
+    many of each shape in turn), shuffled across shapes and cut into batches of ``batch_size`` (a final partial batch is dropped when at least one
     full batch exists, so BatchNorm never sees a batch of one). Batch ``b`` of epoch ``e``
     is drawn with ``numpy.random.default_rng([seed, e, b])``, so runs are reproducible and
     independent of the number of workers.
@@ -107,7 +107,8 @@ class TrainPatchDataset(Dataset):
     Args:
         shapes: training shapes (each with at least ``patch_size`` points).
         patch_size: ``K``.
-        patches_per_shape: patches drawn per shape per epoch.
+        patches_per_shape: patches drawn per shape per epoch: one count for every shape, or
+            one count per shape (e.g. more patches of the noisy clouds).
         batch_size: ``B``.
         augment_rotation: rotate each patch (points and normals) uniformly at random.
         seed: base seed.
@@ -117,24 +118,30 @@ class TrainPatchDataset(Dataset):
         self,
         shapes: Sequence[Shape],
         patch_size: int,
-        patches_per_shape: int,
+        patches_per_shape: int | Sequence[int],
         batch_size: int,
         augment_rotation: bool = False,
         seed: int = 0,
     ) -> None:
-        if patches_per_shape < 1 or batch_size < 1:
-            raise ValueError(
-                f"TrainPatchDataset: patches_per_shape ({patches_per_shape}) and batch_size "
-                f"({batch_size}) must be >= 1"
-            )
         check_shapes(shapes, patch_size, "TrainPatchDataset")
         self.shapes = list(shapes)
+        counts = np.asarray(patches_per_shape)
+        if counts.ndim == 0:
+            counts = np.full(len(self.shapes), counts)
+        if (counts.shape != (len(self.shapes),) or counts.dtype.kind not in "iu"
+                or (counts < 1).any() or batch_size < 1):
+            raise ValueError(
+                f"TrainPatchDataset: patches_per_shape ({patches_per_shape}) must be one int or "
+                f"one per shape ({len(self.shapes)}), each >= 1, and batch_size ({batch_size}) "
+                ">= 1"
+            )
         self.patch_size = patch_size
-        self.patches_per_shape = patches_per_shape
+        # (S,) patches of each shape per epoch
+        self.patches_per_shape = counts.astype(np.int64)
         self.batch_size = batch_size
         self.augment_rotation = augment_rotation
         self.seed = seed
-        total = len(self.shapes) * patches_per_shape
+        total = int(self.patches_per_shape.sum())
         self.num_batches = max(1, total // batch_size)
         self._trees: dict[int, cKDTree] = {}
         self._plan: tuple[int, np.ndarray] | None = None
@@ -159,7 +166,7 @@ class TrainPatchDataset(Dataset):
         return self._trees[i]
 
     def _epoch_plan(self, epoch: int) -> np.ndarray:
-        """(S * patches_per_shape,) shuffled shape ids of one epoch (cached per epoch)."""
+        """(sum of patches_per_shape,) shuffled shape ids of one epoch (cached per epoch)."""
         if self._plan is None or self._plan[0] != epoch:
             ids = np.repeat(np.arange(len(self.shapes)), self.patches_per_shape)
             np.random.default_rng([self.seed, epoch]).shuffle(ids)
