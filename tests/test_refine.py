@@ -103,6 +103,46 @@ def test_auto_leaves_a_noisy_sphere_nearly_unchanged():
     assert _angle_deg(jet, gt).mean() > 2 * _angle_deg(guide, gt).mean()
 
 
+@pytest.mark.parametrize("order", [1, 2])
+def test_jet_gate_statistic_equals_the_naive_reference(order):
+    pts, gt = _paraboloid(300, 0.8, seed=21)
+    guide = _perturb(gt, 4.0, seed=22)
+    ref_n, ref_res = guided_fit_naive(pts, guide, k=12, tau=0.1, order=order, gate="jet")
+    from scipy.spatial import cKDTree
+
+    _, nbr = cKDTree(pts).query(pts, k=12)
+    got, res = guided_fit(pts, pts[nbr], guide, guide[nbr], 0.1, order, gate="jet")
+    np.testing.assert_allclose(got, ref_n, atol=2e-4)
+    finite = np.isfinite(ref_res)
+    assert finite.mean() > 0.9 and (np.isfinite(res) == finite).all()
+    np.testing.assert_allclose(res[finite], ref_res[finite], rtol=1e-2, atol=1e-5)
+
+
+def test_jet_gate_passes_clean_curvature_that_the_plane_gate_refuses():
+    """A strongly curved clean paraboloid: the plane fit's residual ratio grows with
+    curvature (the plane gate leaves points unrefined), the jet's residual does not."""
+    pts, gt = _paraboloid(2000, 12.0, seed=23)
+    guide = _perturb(gt, 3.0, seed=24)
+    opts = dict(mode="auto", neighbours=16, tau=0.05, order=2, threshold=0.04)
+    _, by_plane = refine_normals(pts, guide, RefineOptions(**opts, gate="plane"))
+    jet_gated, by_jet = refine_normals(pts, guide, RefineOptions(**opts, gate="jet"))
+    assert by_plane["refined_fraction"] < 0.5
+    assert by_jet["refined_fraction"] > 0.95
+    assert _angle_deg(jet_gated, gt).mean() < 0.3 * _angle_deg(guide, gt).mean()
+
+
+def test_jet_gate_refuses_a_noisy_sphere():
+    rng = np.random.default_rng(25)
+    gt = rng.standard_normal((20000, 3))
+    gt /= np.linalg.norm(gt, axis=1, keepdims=True)
+    noisy = gt * (1.0 + 0.006 * np.sqrt(3) * rng.standard_normal((len(gt), 1)))
+    guide = _perturb(gt, 2.0, seed=26)
+    out, info = refine_normals(noisy, guide, RefineOptions(mode="auto", gate="jet",
+                                                           threshold=0.06))
+    assert info["refined_fraction"] < 0.02
+    assert np.median(_angle_deg(out, guide)) < 0.01
+
+
 def test_auto_refines_a_clean_sphere():
     rng = np.random.default_rng(9)
     gt = rng.standard_normal((20000, 3))
@@ -150,6 +190,8 @@ def test_none_is_the_identity_and_refined_normals_are_unit_float32():
 def test_bad_options(kwargs, match):
     with pytest.raises(ValueError, match=match):
         RefineOptions(**kwargs)
+    with pytest.raises(ValueError, match="refine.gate must be one of"):
+        RefineOptions(gate="cubic")
 
 
 def test_options_from_config():

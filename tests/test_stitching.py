@@ -418,3 +418,91 @@ def _eigengap(idx, normals, scores, n) -> torch.Tensor:
     mats.index_add_(0, idx.reshape(-1), outer)
     vals = torch.linalg.eigvalsh(mats)
     return vals[:, 2] - vals[:, 1]
+
+
+# ---------------------------------------------------------------- PatchStitcher (the path)
+
+
+def _patch_chunks(seed: int, m: int, k: int, n: int):
+    """Random patch predictions with local points in the unit ball and expert weights."""
+    idx, normals, weights = random_candidates(seed, m, k, n, tie_levels=None)
+    local = torch.nn.functional.normalize(
+        torch.randn(m, k, 3, generator=torch.Generator().manual_seed(seed + 1)), dim=-1
+    ) * torch.rand(m, k, 1, generator=torch.Generator().manual_seed(seed + 2))
+    return idx, normals, weights, local
+
+
+@pytest.mark.parametrize("chunk", [1, 4, 9])
+def test_patch_stitcher_scores_and_stitches_like_the_one_shot_functions(chunk):
+    from normalstitch.stitching import PatchStitcher
+
+    idx, normals, weights, local = _patch_chunks(5, 11, 8, 40)
+    ps = PatchStitcher(40, ["select", "mean"], sigma=0.4)
+    for start in range(0, 11, chunk):
+        sl = slice(start, start + chunk)
+        ps.add(idx[sl], normals[sl], weights[sl], local[sl], slot_offset=start * 8)
+    scores = weights * distance_weights_naive(local, 0.4)
+    for strategy in ("select", "mean"):
+        want = stitch(idx, normals, scores, 40, strategy)
+        got = ps.result(strategy)
+        torch.testing.assert_close(got.covered, want.covered)
+        torch.testing.assert_close(got.normals[got.covered], want.normals[want.covered])
+    assert ps.strategy == "select" and set(ps.seconds) == {"select", "mean"}
+
+
+def test_patch_stitcher_refines_only_fully_covered_clouds():
+    from normalstitch.stitching import PatchStitcher
+    from normalstitch.stitching.refine import RefineOptions, refine_normals
+
+    rng = np.random.default_rng(3)
+    pts = rng.standard_normal((300, 3))
+    pts /= np.linalg.norm(pts, axis=1, keepdims=True)
+    noisy = torch.nn.functional.normalize(
+        torch.from_numpy(pts).float() + 0.1 * torch.randn(300, 3), dim=-1)
+    # every point once, as 30 patches of 10
+    order = torch.randperm(300, generator=torch.Generator().manual_seed(0)).reshape(30, 10)
+    local = torch.rand(30, 10, 3)
+    jet = RefineOptions(mode="jet", neighbours=12)
+    part = PatchStitcher(300, ["mean"])
+    part.add(order[:20], noisy[order[:20]], torch.ones(20, 10), local[:20])
+    raw, covered, info = part.normals(pts, jet)
+    assert covered.sum() == 200 and np.isnan(raw[~covered]).all()
+    assert info["refined_fraction"] == 0.0
+    full = PatchStitcher(300, "mean")
+    full.add(order, noisy[order], torch.ones(30, 10), local)
+    got, covered, info = full.normals(pts, jet)
+    want, _ = refine_normals(pts, full.result().normals.numpy(), jet)
+    assert covered.all() and info["refined_fraction"] == 1.0 and info["refine_s"] > 0
+    np.testing.assert_array_equal(got, want)
+
+
+def test_patch_stitcher_merged_halves_equal_one_stitcher():
+    from normalstitch.stitching import PatchStitcher
+
+    idx, normals, weights, local = _patch_chunks(8, 10, 6, 30)
+    whole = PatchStitcher(30, ["select", "mean"])
+    whole.add(idx, normals, weights, local)
+    a, b = PatchStitcher(30, ["select", "mean"]), PatchStitcher(30, ["select", "mean"])
+    a.add(idx[:5], normals[:5], weights[:5], local[:5], slot_offset=0)
+    b.add(idx[5:], normals[5:], weights[5:], local[5:], slot_offset=5 * 6)
+    a.merge_state(b.state())
+    for strategy in ("select", "mean"):
+        torch.testing.assert_close(a.result(strategy).normals, whole.result(strategy).normals,
+                                   equal_nan=True)
+    with pytest.raises(ValueError, match="strategies"):
+        PatchStitcher(30, ["mean"]).merge_state(b.state())
+    a.reset()
+    assert a.result("mean").num_uncovered == 30
+
+
+def test_patch_stitcher_validates():
+    from normalstitch.stitching import PatchStitcher
+
+    with pytest.raises(ValueError, match="strategies must be"):
+        PatchStitcher(10, ["median"])
+    with pytest.raises(ValueError, match="strategies must be"):
+        PatchStitcher(10, [])
+    with pytest.raises(ValueError, match="sigma must be"):
+        PatchStitcher(10, ["mean"], sigma=0)
+    with pytest.raises(ValueError, match="was not accumulated"):
+        PatchStitcher(10, ["mean"]).result("select")

@@ -22,8 +22,8 @@ from normalstitch.geometry.duplicates import unique_rows
 from normalstitch.geometry.knn import build_tree
 from normalstitch.geometry.orient import OrientOptions, orient_normals
 from normalstitch.geometry.patches import iter_inference_patches, normalize_patches
-from normalstitch.stitching import Stitcher, distance_weights
-from normalstitch.stitching.refine import RefineOptions, refine_normals
+from normalstitch.stitching import PatchStitcher
+from normalstitch.stitching.refine import RefineOptions
 from normalstitch.utils.checks import integer_at_least, positive_number
 
 log = logging.getLogger(__name__)
@@ -406,9 +406,8 @@ class NormalEstimator:
         )
         patch_s = time.perf_counter() - t0
 
-        strategies = list(dict.fromkeys(strategy for strategy, _ in variants.values()))
-        stitchers = {s: Stitcher(n, strategy=s, device="cpu") for s in strategies}
-        stitch_s = dict.fromkeys(strategies, 0.0)
+        stitcher = PatchStitcher(n, [strategy for strategy, _ in variants.values()],
+                                 sigma=self.sigma, device="cpu")
         net_s = 0.0
         done = 0
         while True:
@@ -425,39 +424,28 @@ class NormalEstimator:
             t2 = time.perf_counter()
             patch_s += t1 - t0
             net_s += t2 - t1
-            scores = weights * distance_weights(local.float(), self.sigma)
-            idx_t, normals, scores = torch.as_tensor(idx_chunk), normals.cpu(), scores.cpu()
-            t_score = time.perf_counter() - t2
-            for strategy, stitcher in stitchers.items():
-                t3 = time.perf_counter()
-                stitcher.update(idx_t, normals, scores, slot_offset=done * self.patch_size)
-                stitch_s[strategy] += t_score + time.perf_counter() - t3
+            stitcher.add(torch.as_tensor(idx_chunk), normals.cpu(), weights.cpu(),
+                         local.cpu(), slot_offset=done * self.patch_size)
             done += idx_chunk.shape[0]
             if progress is not None:
                 progress(done)
 
-        stitched: dict[str, np.ndarray] = {}
-        for strategy, stitcher in stitchers.items():
-            t4 = time.perf_counter()
-            result = stitcher.result()
-            if not bool(result.covered.all()):
+        for strategy in stitcher.stitchers:
+            missing = stitcher.result(strategy).num_uncovered
+            if missing:
                 # iter_inference_patches guarantees coverage; reaching this is a bug, never a
                 # reason to hand out a made-up normal.
-                missing = int((~result.covered).sum())
                 raise RuntimeError(f"{missing} points were covered by no patch (internal error).")
-            stitched[strategy] = result.normals.numpy()
-            stitch_s[strategy] += time.perf_counter() - t4
 
         out: dict[str, tuple[np.ndarray, InferenceReport]] = {}
         for name, (strategy, options) in variants.items():
-            t5 = time.perf_counter()
-            normals_np, info = refine_normals(pts, stitched[strategy], options, tree=tree)
-            refine_s = time.perf_counter() - t5
+            normals_np, _, info = stitcher.normals(pts, options, strategy, tree=tree)
             full = np.full((finite.shape[0], 3), np.nan, dtype=np.float32)
             full[finite] = normals_np if copies is None else normals_np[copies]
-            seconds = {"patches": patch_s, "network": net_s, "stitching": stitch_s[strategy]}
+            seconds = {"patches": patch_s, "network": net_s,
+                       "stitching": stitcher.seconds[strategy]}
             if options.active:
-                seconds["refine"] = refine_s
+                seconds["refine"] = info["refine_s"]
             out[name] = (full, InferenceReport(
                 num_points=int(finite.shape[0]), num_dropped=int((~finite).sum()),
                 patch_size=self.patch_size, num_patches=done,

@@ -14,8 +14,8 @@ from lightning.pytorch.utilities import rank_zero_warn
 from typing_extensions import override
 
 from normalstitch.metrics import METRIC_KEYS, angle_errors_deg, category_table, shape_metrics
-from normalstitch.stitching import STRATEGIES, Stitcher, distance_weights
-from normalstitch.stitching.refine import RefineOptions, refine_normals
+from normalstitch.stitching import STRATEGIES, PatchStitcher
+from normalstitch.stitching.refine import RefineOptions
 
 log = logging.getLogger(__name__)
 
@@ -35,7 +35,8 @@ class StitchEvalCallback(L.Callback):
     """Stitches every evaluation patch into per-point normals and logs benchmark metrics.
 
     Per shape, the module's ``validation_step``/``test_step`` outputs feed one
-    :class:`~normalstitch.stitching.Stitcher` (score = ``patch_weights * w_dist``). At epoch
+    :class:`~normalstitch.stitching.PatchStitcher` (score = ``patch_weights * w_dist``,
+    stitching, refinement: the same path as ``NormalEstimator``). At epoch
     end, RMSE / PGP5 / PGP10 are computed on the shape's ``eval_idx`` points and logged per
     category (``val/rmse/<category>``, ...), as the mean over categories (``val/rmse_avg``,
     ``val/pgp5_avg``, ``val/pgp10_avg``; the benchmark's "Average"), per shape
@@ -91,7 +92,7 @@ class StitchEvalCallback(L.Callback):
         self.log_per_shape = log_per_shape
         self.refine = RefineOptions.from_config(refine)
         # keyed by (set id, shape id); set id 0 when batches carry no set_id
-        self._stitchers: dict[tuple[int, int], Stitcher] = {}
+        self._stitchers: dict[tuple[int, int], PatchStitcher] = {}
         self._net_s: dict[int, float] = {}
         self._stitch_s: dict[int, float] = {}
         self._batch_t0: float | None = None
@@ -245,7 +246,6 @@ class StitchEvalCallback(L.Callback):
                 )
             t0 = _clock(device)
             in_set = set_id == s
-            scores = weights[in_set].float() * distance_weights(points[in_set], self.sigma)
             sids = shape_id[in_set]
             # Batches are sorted by shape or mix a handful of them: one masked update per
             # shape present, each vectorised over that shape's patches.
@@ -255,9 +255,10 @@ class StitchEvalCallback(L.Callback):
                 rows = sids == sid
                 stitcher = self._stitchers.get((s, sid))
                 if stitcher is None:
-                    stitcher = Stitcher(len(shapes[sid].points), self.strategy, device=device)
+                    stitcher = self._new_stitcher(len(shapes[sid].points), device)
                     self._stitchers[(s, sid)] = stitcher
-                stitcher.update(idx[in_set][rows], normals[in_set][rows], scores[rows])
+                stitcher.add(idx[in_set][rows], normals[in_set][rows], weights[in_set][rows],
+                             points[in_set][rows])
             self._stitch_s[s] = self._stitch_s.get(s, 0.0) + _clock(device) - t0
 
     def evaluate(
@@ -287,14 +288,10 @@ class StitchEvalCallback(L.Callback):
                 cov["uncovered"] += len(shape.points)
                 continue
             t0 = _clock(stitcher.device)
-            result = stitcher.result()
-            normals, covered = result.normals.cpu(), result.covered.cpu()
-            if self.refine.active and bool(covered.all()):
-                refined, _ = refine_normals(np.asarray(shape.points), normals.numpy(),
-                                            self.refine)
-                normals = torch.from_numpy(refined)
+            normals_np, covered_np, _ = stitcher.normals(np.asarray(shape.points), self.refine)
+            normals, covered = torch.from_numpy(normals_np), torch.from_numpy(covered_np)
             cov["stitch_s"] += _clock(stitcher.device) - t0
-            cov["uncovered"] += result.num_uncovered
+            cov["uncovered"] += int((~covered).sum())
             used = eval_idx[covered[eval_idx]]
             cov["eval_covered"] += used.numel()
             if used.numel() == 0:
@@ -314,6 +311,9 @@ class StitchEvalCallback(L.Callback):
                 }
             )
         return rows, cov
+
+    def _new_stitcher(self, num_points: int, device: torch.device | str) -> PatchStitcher:
+        return PatchStitcher(num_points, [self.strategy], sigma=self.sigma, device=device)
 
     def _shapes(self, trainer: L.Trainer, stage: str) -> Sequence[Any]:
         dm = getattr(trainer, "datamodule", None)
@@ -353,8 +353,8 @@ class StitchEvalCallback(L.Callback):
         rank = trainer.global_rank
         # row-major order, identical on every process, so the collectives pair up
         for s, sid in torch.nonzero(seen).tolist():
-            stitcher = self._stitchers.get((s, sid)) or Stitcher(
-                len(shapes[sid].points), self.strategy, device=pl_module.device
+            stitcher = self._stitchers.get((s, sid)) or self._new_stitcher(
+                len(shapes[sid].points), pl_module.device
             )
             self._stitchers[(s, sid)] = stitcher
             gathered = {k: trainer.strategy.all_gather(v) for k, v in stitcher.state().items()}

@@ -2,6 +2,7 @@
 
 from normalstitch.stitching.dispatch import stitch
 from normalstitch.stitching.mean import stitch_mean, stitch_mean_naive
+from normalstitch.stitching.patch_stitcher import PatchStitcher
 from normalstitch.stitching.result import StitchResult
 from normalstitch.stitching.select import stitch_select, stitch_select_naive
 from normalstitch.stitching.stitcher import STRATEGIES, Stitcher
@@ -9,6 +10,7 @@ from normalstitch.stitching.weights import distance_weights, distance_weights_na
 
 __all__ = [
     "STRATEGIES",
+    "PatchStitcher",
     "StitchResult",
     "Stitcher",
     "distance_weights",

@@ -11,9 +11,17 @@ smallest eigenvector of the weighted covariance) or a second-order jet (the heig
 at the point). Neighbours across a sharp edge carry other normals, so they drop out and the
 edge stays sharp; on a clean surface the fit is more precise than the network. On noisy
 points it is worse (the fit follows the noise), so ``mode="auto"`` refines only where the
-weighted fit says the surface is clean: its RMS off-plane residual over its RMS in-plane
-spread, ``sqrt(l0 / (l1 + l2))`` with ``l0 <= l1 <= l2`` the weighted covariance's
-eigenvalues, is below ``threshold``.
+weighted fit says the surface is clean, by one of two statistics (``gate``):
+
+- ``plane``: the plane fit's RMS off-plane residual over its RMS in-plane spread,
+  ``sqrt(l0 / (l1 + l2))`` with ``l0 <= l1 <= l2`` the weighted covariance's eigenvalues.
+  Curvature raises it as noise does, so clean but curved points can fail it.
+- ``jet``: the jet fit's weighted RMS residual over the neighbourhood's weighted RMS
+  in-plane radius. A jet follows curvature, so on a clean surface only third-order terms
+  are left (about 0.01 at 16 neighbours of a 100k-point cloud) while 0.5 % noise already
+  gives about 0.1; points where the jet is underdetermined fail it.
+
+A point is refined where its statistic is below ``threshold``.
 
 Everything is vectorised over chunks of points (one cKDTree query per chunk, batched 3x3
 eigen-decompositions and 6x6 solves), so memory is O(N + chunk * k) and a 10-million-point
@@ -29,6 +37,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 __all__ = [
+    "REFINE_GATES",
     "REFINE_MODES",
     "RefineOptions",
     "guided_fit",
@@ -39,6 +48,9 @@ __all__ = [
 #: ``none``: stitched normals as they are; ``plane`` / ``jet``: the guided fit of that order at
 #: every point; ``auto``: the guided fit of order ``order`` where the clean-surface test passes.
 REFINE_MODES = ("none", "plane", "jet", "auto")
+
+#: statistics of ``auto``'s clean-surface test (module docstring).
+REFINE_GATES = ("plane", "jet")
 
 # A jet needs six coefficients; with fewer effective neighbours (Kish's n_eff of the
 # weights) it is underdetermined and the plane fit is kept instead.
@@ -60,8 +72,11 @@ class RefineOptions:
         mode: one of :data:`REFINE_MODES`.
         neighbours: k nearest neighbours of each point (itself included).
         tau: temperature of the normal-agreement weights (smaller: stricter).
-        threshold: ``auto`` refines points whose residual ratio is below this.
+        threshold: ``auto`` refines points whose gate statistic is below this.
         order: fit order used by ``auto``: 1 (plane) or 2 (jet).
+        gate: ``auto``'s clean-surface statistic, one of :data:`REFINE_GATES`. ``"plane"``
+            (the plane fit's residual ratio) is the default so that checkpoints saved before
+            the jet gate existed keep their behaviour.
         iterations: fits in a row, each guided by the previous one's normals.
         chunk_size: points per batched fit (bounds memory).
     """
@@ -71,6 +86,7 @@ class RefineOptions:
     tau: float = 0.05
     threshold: float = 0.15
     order: int = 2
+    gate: str = "plane"
     iterations: int = 1
     chunk_size: int = 65536
 
@@ -85,6 +101,8 @@ class RefineOptions:
             raise ValueError(f"refine.threshold must be >= 0, got {self.threshold!r}")
         if self.order not in (1, 2):
             raise ValueError(f"refine.order must be 1 (plane) or 2 (jet), got {self.order!r}")
+        if self.gate not in REFINE_GATES:
+            raise ValueError(f"refine.gate must be one of {REFINE_GATES}, got {self.gate!r}")
         if isinstance(self.iterations, bool) or int(self.iterations) < 1:
             raise ValueError(f"refine.iterations must be >= 1, got {self.iterations!r}")
         if isinstance(self.chunk_size, bool) or int(self.chunk_size) < 1:
@@ -133,6 +151,7 @@ def guided_fit(
     neighbour_normals: np.ndarray,
     tau: float,
     order: int,
+    gate: str = "plane",
 ) -> tuple[np.ndarray, np.ndarray]:
     """The guided fit of a chunk of points (vectorised).
 
@@ -148,10 +167,13 @@ def guided_fit(
         neighbour_normals: (C, k, 3) the neighbours' current unit normals.
         tau: weight temperature.
         order: 1 (plane) or 2 (jet).
+        gate: which clean-surface statistic to return (:data:`REFINE_GATES`).
 
     Returns:
         normals: (C, 3) float32 unit fitted normals, signed to agree with ``normals_i``.
-        ratio: (C,) float32 residual ratio ``sqrt(l0 / (l1 + l2))`` of the weighted plane fit.
+        statistic: (C,) float32 ``gate`` statistic: the plane fit's residual ratio
+            ``sqrt(l0 / (l1 + l2))``, or the jet's relative RMS residual (inf where the
+            jet is underdetermined).
     """
     tiny = np.finfo(np.float32).tiny
     rel = np.asarray(neighbours, np.float32) - np.asarray(points_i, np.float32)[:, None, :]
@@ -166,23 +188,32 @@ def guided_fit(
     cov = np.matmul((centred * w[..., None]).transpose(0, 2, 1), centred) / wsum[:, None, None]
     evals, evecs = np.linalg.eigh(cov)  # ascending eigenvalues
     evals = np.maximum(evals, 0.0)
-    ratio = np.sqrt(evals[:, 0] / np.maximum(evals[:, 1] + evals[:, 2], tiny))
+    statistic = np.sqrt(evals[:, 0] / np.maximum(evals[:, 1] + evals[:, 2], tiny))
     normal = evecs[:, :, 0]
-    if order == 2:
-        normal = _jet_normals(rel, w, evecs, normal)
+    if order == 2 or gate == "jet":
+        jet, residual = _jet_normals(rel, w, evecs, normal)
+        if order == 2:
+            normal = jet
+        if gate == "jet":
+            statistic = residual
     sign = np.sign((normal * guide).sum(axis=1))
     sign[sign == 0] = 1.0
-    return normal * sign[:, None], ratio
+    return normal * sign[:, None], statistic
 
 
 def _jet_normals(rel: np.ndarray, w: np.ndarray, frames: np.ndarray, plane: np.ndarray
-                 ) -> np.ndarray:
+                 ) -> tuple[np.ndarray, np.ndarray]:
     """Second-order weighted jet normals at the neighbourhoods' origins (the points).
 
     Args:
         rel: (C, k, 3) neighbours relative to their point (unit RMS radius); w: (C, k)
         weights; frames: (C, 3, 3) plane-fit eigenvectors (columns: normal, minor, major
         axis); plane: (C, 3) the plane normals (the fallback).
+
+    Returns:
+        normals: (C, 3) jet normals (``plane`` where the jet is underdetermined).
+        residual: (C,) the jet's weighted RMS residual in units of the weighted RMS in-plane
+            radius (inf where the jet is underdetermined).
     """
     tiny = np.finfo(np.float32).tiny
     local = np.matmul(rel, frames)  # (C, k, 3): (z, y, x) columns
@@ -201,6 +232,8 @@ def _jet_normals(rel: np.ndarray, w: np.ndarray, frames: np.ndarray, plane: np.n
     # A small ridge keeps exactly degenerate neighbourhoods solvable; they fall back below.
     gram += (_RIDGE * np.trace(gram, axis1=1, axis2=2))[:, None, None] * np.eye(6, dtype=np.float32)
     coef = np.linalg.solve(gram, rhs)[..., 0]
+    misfit = z - np.matmul(design, coef[..., None])[..., 0]
+    residual = np.sqrt((w * misfit * misfit).sum(axis=1) / np.maximum(wsum, tiny))
     a, b = coef[:, 1], coef[:, 2]
     # normal of z = f(x, y) at the origin, (z, y, x) components, back to world coordinates
     local_normal = np.stack([np.ones_like(a), -b, -a], axis=-1)
@@ -208,11 +241,12 @@ def _jet_normals(rel: np.ndarray, w: np.ndarray, frames: np.ndarray, plane: np.n
     jet /= np.linalg.norm(jet, axis=1, keepdims=True)
     n_eff = wsum**2 / np.maximum((w * w).sum(axis=1), tiny)
     good = (n_eff >= _MIN_JET_NEIGHBOURS) & np.isfinite(jet).all(axis=1)
-    return np.where(good[:, None], jet, plane)
+    return np.where(good[:, None], jet, plane), np.where(good, residual, np.inf)
 
 
 def guided_fit_naive(
-    points: np.ndarray, normals: np.ndarray, k: int, tau: float, order: int
+    points: np.ndarray, normals: np.ndarray, k: int, tau: float, order: int,
+    gate: str = "plane",
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per-point reference of one :func:`guided_fit` pass over a whole cloud (tests only).
 
@@ -220,10 +254,11 @@ def guided_fit_naive(
     batching.
 
     Args:
-        points: (N, 3); normals: (N, 3) unit guides; k, tau, order: as in :func:`guided_fit`.
+        points: (N, 3); normals: (N, 3) unit guides; k, tau, order, gate: as in
+        :func:`guided_fit`.
 
     Returns:
-        ``(normals, ratio)`` as in :func:`guided_fit`, for every point.
+        ``(normals, statistic)`` as in :func:`guided_fit`, for every point.
     """
     points = np.asarray(points, np.float64)
     normals = np.asarray(normals, np.float64)
@@ -241,7 +276,9 @@ def guided_fit_naive(
         ratios[i] = np.sqrt(lam[0] / max(lam[1] + lam[2], np.finfo(float).tiny))
         n = vec[:, 0]
         n_eff = w.sum() ** 2 / (w * w).sum()
-        if order == 2 and n_eff >= _MIN_JET_NEIGHBOURS:
+        if gate == "jet":
+            ratios[i] = np.inf
+        if (order == 2 or gate == "jet") and n_eff >= _MIN_JET_NEIGHBOURS:
             t1, t2 = vec[:, 2], vec[:, 1]
             rel = q - p
             x, y, z = rel @ t1, rel @ t2, rel @ n
@@ -251,8 +288,11 @@ def guided_fit_naive(
             gram = (a_mat * w[:, None]).T @ a_mat
             gram += _RIDGE * np.trace(gram) * np.eye(6)
             coef = np.linalg.solve(gram, (a_mat * w[:, None]).T @ z)
-            n = n - coef[1] * t1 - coef[2] * t2
-            n /= np.linalg.norm(n)
+            if gate == "jet":
+                ratios[i] = np.sqrt((w * (z - a_mat @ coef) ** 2).sum() / w.sum())
+            if order == 2:
+                n = n - coef[1] * t1 - coef[2] * t2
+                n /= np.linalg.norm(n)
         out[i] = n if n @ normals[i] >= 0 else -n
     return out, ratios
 
@@ -308,7 +348,7 @@ def refine_normals(
             stop = min(start + options.chunk_size, n)
             _, nbr = tree.query(points[start:stop], k=k, workers=-1)
             fit, ratio = guided_fit(points[start:stop], points[nbr], guide[start:stop],
-                                    guide[nbr], options.tau, order)
+                                    guide[nbr], options.tau, order, options.gate)
             take = ratio < options.threshold if options.mode == "auto" else np.ones(
                 stop - start, dtype=bool)
             nxt[start:stop][take] = fit[take]
