@@ -118,6 +118,39 @@ def test_jet_gate_statistic_equals_the_naive_reference(order):
     np.testing.assert_allclose(res[finite], ref_res[finite], rtol=1e-2, atol=1e-5)
 
 
+def test_jet_gate_refinement_equals_a_naive_per_point_reference():
+    """auto + gate=jet: a point is refined where the lower quartile of its neighbours'
+    naive jet residuals is below the threshold (half the cloud noisy, half clean)."""
+    pts, gt = _paraboloid(400, 0.8, seed=27)
+    rng = np.random.default_rng(28)
+    noisy_half = pts[:, 0] > 0
+    pts = pts + noisy_half[:, None] * 0.03 * rng.standard_normal(pts.shape)
+    guide = _perturb(gt, 3.0, seed=29)
+    k, q, h = 12, 0.25, 0.05
+    fit, res = guided_fit_naive(pts, guide, k=k, tau=0.05, order=2, gate="jet")
+    d = np.linalg.norm(pts[:, None] - pts[None], axis=2)
+    nbr = np.argsort(d, axis=1, kind="stable")[:, :k]
+    stat = np.array([np.sort(res[row])[int(np.floor(q * (k - 1)))] for row in nbr])
+    want = np.where((stat < h)[:, None], fit, guide)
+    got, info = refine_normals(pts, guide, RefineOptions(
+        mode="auto", gate="jet", neighbours=k, tau=0.05, threshold=h, gate_quantile=q,
+        chunk_size=53))
+    assert info["refined_fraction"] == pytest.approx((stat < h).mean())
+    assert 0.3 < info["refined_fraction"] < 0.8
+    np.testing.assert_allclose(got, want, atol=2e-4)
+
+
+def test_jet_gate_refines_a_clean_crease_up_to_the_edge():
+    """A point at a sharp edge has a large residual of its own; its neighbours' lower
+    quartile is small, so the clean crease is refined right up to the edge."""
+    pts, gt = _crease(4000, seed=30)
+    guide = _perturb(gt, 5.0, seed=31)
+    out, info = refine_normals(pts, guide, RefineOptions(mode="auto", gate="jet",
+                                                         threshold=0.05))
+    assert info["refined_fraction"] > 0.99
+    assert _angle_deg(out, gt).max() < 1.0
+
+
 def test_jet_gate_passes_clean_curvature_that_the_plane_gate_refuses():
     """A strongly curved clean paraboloid: the plane fit's residual ratio grows with
     curvature (the plane gate leaves points unrefined), the jet's residual does not."""
@@ -192,6 +225,8 @@ def test_bad_options(kwargs, match):
         RefineOptions(**kwargs)
     with pytest.raises(ValueError, match="refine.gate must be one of"):
         RefineOptions(gate="cubic")
+    with pytest.raises(ValueError, match="refine.gate_quantile must be in"):
+        RefineOptions(gate_quantile=1.5)
 
 
 def test_options_from_config():

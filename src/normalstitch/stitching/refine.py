@@ -16,10 +16,13 @@ weighted fit says the surface is clean, by one of two statistics (``gate``):
 - ``plane``: the plane fit's RMS off-plane residual over its RMS in-plane spread,
   ``sqrt(l0 / (l1 + l2))`` with ``l0 <= l1 <= l2`` the weighted covariance's eigenvalues.
   Curvature raises it as noise does, so clean but curved points can fail it.
-- ``jet``: the jet fit's weighted RMS residual over the neighbourhood's weighted RMS
-  in-plane radius. A jet follows curvature, so on a clean surface only third-order terms
-  are left (about 0.01 at 16 neighbours of a 100k-point cloud) while 0.5 % noise already
-  gives about 0.1; points where the jet is underdetermined fail it.
+- ``jet``: a local noise level: the ``gate_quantile`` quantile, over the point's
+  ``neighbours``, of the jet fits' weighted RMS residuals (each over its neighbourhood's
+  weighted RMS in-plane radius). A jet follows curvature, so on a clean surface only
+  third-order terms are left (about 0.01 at 16 neighbours of a 100k-point cloud) while
+  0.5 % noise already gives about 0.1. The quantile over the neighbours matters: at a
+  clean sharp edge a point's own residual is high (neighbours across the edge), yet most
+  of its neighbours sit on clean faces, and edge points are where refinement gains most.
 
 A point is refined where its statistic is below ``threshold``.
 
@@ -77,6 +80,7 @@ class RefineOptions:
         gate: ``auto``'s clean-surface statistic, one of :data:`REFINE_GATES`. ``"plane"``
             (the plane fit's residual ratio) is the default so that checkpoints saved before
             the jet gate existed keep their behaviour.
+        gate_quantile: the ``jet`` gate's quantile of the neighbours' residuals.
         iterations: fits in a row, each guided by the previous one's normals.
         chunk_size: points per batched fit (bounds memory).
     """
@@ -87,6 +91,7 @@ class RefineOptions:
     threshold: float = 0.15
     order: int = 2
     gate: str = "plane"
+    gate_quantile: float = 0.25
     iterations: int = 1
     chunk_size: int = 65536
 
@@ -103,6 +108,9 @@ class RefineOptions:
             raise ValueError(f"refine.order must be 1 (plane) or 2 (jet), got {self.order!r}")
         if self.gate not in REFINE_GATES:
             raise ValueError(f"refine.gate must be one of {REFINE_GATES}, got {self.gate!r}")
+        if not 0.0 <= float(self.gate_quantile) <= 1.0:
+            raise ValueError(
+                f"refine.gate_quantile must be in [0, 1], got {self.gate_quantile!r}")
         if isinstance(self.iterations, bool) or int(self.iterations) < 1:
             raise ValueError(f"refine.iterations must be >= 1, got {self.iterations!r}")
         if isinstance(self.chunk_size, bool) or int(self.chunk_size) < 1:
@@ -171,9 +179,10 @@ def guided_fit(
 
     Returns:
         normals: (C, 3) float32 unit fitted normals, signed to agree with ``normals_i``.
-        statistic: (C,) float32 ``gate`` statistic: the plane fit's residual ratio
-            ``sqrt(l0 / (l1 + l2))``, or the jet's relative RMS residual (inf where the
-            jet is underdetermined).
+        statistic: (C,) float32 per-point statistic of the ``gate``: the plane fit's residual
+            ratio ``sqrt(l0 / (l1 + l2))``, or the jet's relative RMS residual (inf where
+            the jet is underdetermined; ``refine_normals`` takes its quantile over the
+            neighbours).
     """
     tiny = np.finfo(np.float32).tiny
     rel = np.asarray(neighbours, np.float32) - np.asarray(points_i, np.float32)[:, None, :]
@@ -339,19 +348,40 @@ def refine_normals(
 
         tree = build_tree(points)
     order = {"plane": 1, "jet": 2}.get(options.mode, options.order)
+    auto = options.mode == "auto"
+    # the jet gate needs every point's residual before it can take neighbourhood quantiles
+    two_pass = auto and options.gate == "jet"
+    chunks = [(start, min(start + options.chunk_size, n))
+              for start in range(0, n, options.chunk_size)]
     current = normals.astype(np.float32)
     refined_any = np.zeros(n, dtype=bool)
     for _ in range(int(options.iterations)):
         guide = current
-        nxt = guide.copy()
-        for start in range(0, n, options.chunk_size):
-            stop = min(start + options.chunk_size, n)
+        fits = guide.copy()
+        statistic = np.empty(n, dtype=np.float32)
+        for start, stop in chunks:
             _, nbr = tree.query(points[start:stop], k=k, workers=-1)
-            fit, ratio = guided_fit(points[start:stop], points[nbr], guide[start:stop],
-                                    guide[nbr], options.tau, order, options.gate)
-            take = ratio < options.threshold if options.mode == "auto" else np.ones(
-                stop - start, dtype=bool)
-            nxt[start:stop][take] = fit[take]
-            refined_any[start:stop] |= take
-        current = nxt
+            fits[start:stop], statistic[start:stop] = guided_fit(
+                points[start:stop], points[nbr], guide[start:stop], guide[nbr], options.tau,
+                order, options.gate)
+        if two_pass:
+            statistic = _neighbour_quantile(points, tree, statistic, k,
+                                            float(options.gate_quantile), chunks)
+        take = statistic < options.threshold if auto else np.ones(n, dtype=bool)
+        current = np.where(take[:, None], fits, guide)
+        refined_any |= take
     return current.astype(np.float32), {"refined_fraction": float(refined_any.mean())}
+
+
+def _neighbour_quantile(
+    points: np.ndarray, tree: cKDTree, values: np.ndarray, k: int, q: float,
+    chunks: list[tuple[int, int]],
+) -> np.ndarray:
+    """(N,) the ``q`` quantile (lower order statistic) of ``values`` over each point's k
+    nearest neighbours, itself included; neighbours re-queried per chunk (O(N) memory)."""
+    rank = int(np.floor(q * (k - 1)))
+    out = np.empty_like(values)
+    for start, stop in chunks:
+        _, nbr = tree.query(points[start:stop], k=k, workers=-1)
+        out[start:stop] = np.partition(values[nbr], rank, axis=1)[:, rank]
+    return out
