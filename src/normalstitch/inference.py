@@ -24,7 +24,7 @@ from normalstitch.geometry.orient import OrientOptions, orient_normals
 from normalstitch.geometry.patches import iter_inference_patches, normalize_patches
 from normalstitch.stitching import PatchStitcher
 from normalstitch.stitching.refine import RefineOptions
-from normalstitch.utils.checks import integer_at_least, positive_number
+from normalstitch.utils.checks import integer_at_least, positive_number, rows_of_three
 
 log = logging.getLogger(__name__)
 
@@ -507,9 +507,7 @@ def validate_cloud(points: np.ndarray, patch_size: int) -> tuple[np.ndarray, np.
         # numpy has no bfloat16/float16 view of a tensor: widen those (exact) first
         t = points.detach().cpu()
         points = (t.float() if t.is_floating_point() and t.dtype != torch.float64 else t).numpy()
-    arr = np.asarray(points)
-    if arr.ndim != 2 or arr.shape[1] != 3:
-        raise ValueError(f"points must have shape (N, 3), got {arr.shape}.")
+    arr = rows_of_three("points", points)
     if not np.issubdtype(arr.dtype, np.number):
         raise ValueError(f"points must be numeric, got dtype {arr.dtype}.")
     arr = arr.astype(np.float64, copy=False)

@@ -8,6 +8,8 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
+from normalstitch.utils.checks import rows_of_three
+
 # Scales of the PCPNet benchmark's classical baselines (neighbour counts).
 SCALES: dict[str, int] = {"small": 18, "medium": 112, "large": 450}
 # Float64 numbers per working chunk (neighbour coordinates or design matrices): ~64 MB.
@@ -38,9 +40,7 @@ def check_inputs(points: Any, query_idx: Any, k: int, name: str) -> tuple[np.nda
     Returns:
         ``points (N, 3) float64`` and ``query_idx (Q,) int64``.
     """
-    pts = np.asarray(points, dtype=np.float64)
-    if pts.ndim != 2 or pts.shape[1] != 3:
-        raise ValueError(f"{name}: points must be (N, 3), got shape {pts.shape}")
+    pts = rows_of_three(f"{name}: points", points, np.float64)
     if not np.isfinite(pts).all():
         raise ValueError(
             f"{name}: points contain {int((~np.isfinite(pts)).any(1).sum())} non-finite rows"

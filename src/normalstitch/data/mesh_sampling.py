@@ -8,18 +8,16 @@ from __future__ import annotations
 
 import numpy as np
 
+from normalstitch.utils.checks import rows_of_three
+
 #: Faces whose doubled area is at most this fraction of the largest one are degenerate:
 #: their cross product is dominated by rounding, so their "normal" would be noise.
 DEGENERATE_RELATIVE_AREA = 1e-14
 
 
 def _check_mesh(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    vertices = np.asarray(vertices, dtype=np.float64)
-    faces = np.asarray(faces)
-    if vertices.ndim != 2 or vertices.shape[1] != 3:
-        raise ValueError(f"sample_mesh: vertices must have shape (V, 3), got {vertices.shape}")
-    if faces.ndim != 2 or faces.shape[1] != 3:
-        raise ValueError(f"sample_mesh: faces must have shape (F, 3) triangles, got {faces.shape}")
+    vertices = rows_of_three("sample_mesh: vertices", vertices, np.float64)
+    faces = rows_of_three("sample_mesh: faces (triangles)", faces)
     if faces.shape[0] == 0:
         raise ValueError("sample_mesh: the mesh has no faces")
     if not np.issubdtype(faces.dtype, np.integer):

@@ -6,6 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from normalstitch.utils.checks import rows_of_three
+
 #: Metric keys of the PCPNet protocol, in the order of the paper's tables.
 CATEGORIES: tuple[str, ...] = ("none", "low", "med", "high", "gradient", "stripes")
 
@@ -62,9 +64,8 @@ class Shape:
                 f"{where}: category {self.category!r} is not one of "
                 f"{list(CATEGORIES) + [UNKNOWN_CATEGORY]}"
             )
-        points = np.ascontiguousarray(self.points, dtype=np.float32)
-        if points.ndim != 2 or points.shape[1] != 3 or points.shape[0] == 0:
-            raise ValueError(f"{where}: points must have shape (N, 3) with N >= 1, got {points.shape}")
+        points = np.ascontiguousarray(
+            rows_of_three(f"{where}: points", self.points, np.float32, min_rows=1))
         n = points.shape[0]
         normals = np.array(self.normals, dtype=np.float64)  # a copy: rescaled in place below
         if normals.shape != (n, 3):

@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from normalstitch.utils.checks import rows_of_three
+
 __all__ = ["build_tree", "knn", "knn_naive"]
 
 
 def _check_points(name: str, points: np.ndarray) -> np.ndarray:
-    points = np.asarray(points)
-    if points.ndim != 2 or points.shape[1] != 3:
-        raise ValueError(f"{name}: expected an (N, 3) array, got shape {points.shape}")
+    points = rows_of_three(name, points)
     if not np.isfinite(points).all():
         raise ValueError(f"{name}: contains NaN or inf coordinates; drop those points first")
     return points

@@ -20,6 +20,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import breadth_first_order, connected_components, minimum_spanning_tree
 
 from normalstitch.geometry.knn import build_tree
+from normalstitch.utils.checks import rows_of_three
 
 __all__ = ["ORIENT_MODES", "OrientOptions", "orient_normals", "orient_mst_naive"]
 
@@ -95,11 +96,10 @@ def orient_normals(points: np.ndarray, normals: np.ndarray,
         (N, 3) float32 normals, each row ``+n`` or ``-n`` of the input.
     """
     opts = OrientOptions.from_config(options)
-    pts = np.asarray(points, dtype=np.float64)
-    nrm = np.asarray(normals, dtype=np.float32)
-    if pts.ndim != 2 or pts.shape[1] != 3 or nrm.shape != pts.shape:
-        raise ValueError(f"orient: points and normals must both be (N, 3), got "
-                         f"{pts.shape} and {nrm.shape}")
+    pts = rows_of_three("orient: points", points, np.float64)
+    nrm = rows_of_three("orient: normals", normals, np.float32)
+    if nrm.shape != pts.shape:
+        raise ValueError(f"orient: points {pts.shape} and normals {nrm.shape} differ in N")
     if opts.mode == "none":
         return nrm.copy()
     if opts.mode in ("up", "direction"):

@@ -18,6 +18,7 @@ from scipy.spatial import cKDTree
 from normalstitch.geometry.knn import build_tree, knn
 from normalstitch.geometry.rotation import random_rotations
 from normalstitch.geometry.sampling import farthest_point_sample
+from normalstitch.utils.checks import rows_of_three
 
 __all__ = [
     "InferencePatches",
@@ -35,10 +36,7 @@ _MAX_COVER_ROUNDS = 32
 
 
 def _check_cloud(name: str, points: np.ndarray) -> np.ndarray:
-    points = np.asarray(points)
-    if points.ndim != 2 or points.shape[1] != 3:
-        raise ValueError(f"{name}: expected (N, 3) points, got shape {points.shape}")
-    return points
+    return rows_of_three(f"{name}: points", points)
 
 
 def normalize_patches(

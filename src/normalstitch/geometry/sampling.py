@@ -7,13 +7,13 @@ import math
 import fpsample
 import numpy as np
 
+from normalstitch.utils.checks import rows_of_three
+
 __all__ = ["farthest_point_sample", "farthest_point_sample_naive", "fps_start_index"]
 
 
 def _check(points: np.ndarray, m: int, name: str) -> np.ndarray:
-    points = np.asarray(points)
-    if points.ndim != 2 or points.shape[1] != 3:
-        raise ValueError(f"{name}: expected (N, 3) points, got shape {points.shape}")
+    points = rows_of_three(f"{name}: points", points)
     n = points.shape[0]
     if not isinstance(m, (int, np.integer)) or m < 0:
         raise ValueError(f"{name}: m must be a non-negative integer, got {m!r}")

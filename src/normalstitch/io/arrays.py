@@ -10,6 +10,7 @@ import numpy as np
 from normalstitch.io.cloud import PointCloud, to_float32_points
 from normalstitch.io.errors import io_error, library_error
 from normalstitch.utils.atomic import atomic_write
+from normalstitch.utils.checks import rows_of_three_problem
 
 
 def read_npy(path: str | os.PathLike) -> PointCloud:
@@ -46,10 +47,11 @@ def read_npz(path: str | os.PathLike) -> PointCloud:
         stored_offset = archive["offset"] if "offset" in keys else None
     finally:
         archive.close()
-    if points.ndim != 2 or points.shape[1] != 3:
+    problem = rows_of_three_problem(points, "'points'")
+    if problem:
         raise io_error(
             path,
-            f"'points' has shape {points.shape}, expected (N, 3)",
+            problem,
             "Store points as an (N, 3) array.",
         )
     if points.shape[0] == 0:

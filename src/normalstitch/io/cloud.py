@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from normalstitch.io.errors import PointCloudError
+from normalstitch.utils.checks import rows_of_three, rows_of_three_problem
 
 #: Above this absolute coordinate float32 keeps less than ~1 cm detail (its spacing at
 #: 1e5 is ~0.008), so readers recentre such clouds in float64 before the cast.
@@ -56,10 +57,9 @@ class PointCloud:
                     "from `points, offset = to_float32_points(points)`"
                 )
         self.points = np.ascontiguousarray(raw, dtype=np.float32)
-        if self.points.ndim != 2 or self.points.shape[1] != 3:
-            raise PointCloudError(
-                f"{name}: points must have shape (N, 3), got {self.points.shape}"
-            )
+        problem = rows_of_three_problem(self.points, f"{name}: points")
+        if problem:
+            raise PointCloudError(problem)
         n = self.points.shape[0]
         if self.normals is not None:
             self.normals = np.ascontiguousarray(self.normals, dtype=np.float32)
@@ -108,9 +108,7 @@ def finite_mask(points: np.ndarray) -> np.ndarray:
     Returns:
         (N,) bool, True where the row has no NaN or inf.
     """
-    points = np.asarray(points)
-    if points.ndim != 2 or points.shape[1] != 3:
-        raise ValueError(f"finite_mask: points must have shape (N, 3), got {points.shape}")
+    points = rows_of_three("finite_mask: points", points)
     return np.isfinite(points).all(axis=1)
 
 

@@ -16,6 +16,7 @@ from normalstitch.io.mesh import read_mesh_vertices
 from normalstitch.io.pcd import read_pcd, write_pcd
 from normalstitch.io.ply import read_ply_cloud, write_ply
 from normalstitch.io.text import read_text_matrix, write_text_matrix
+from normalstitch.utils.checks import rows_of_three_problem
 
 TEXT_SUFFIXES = (".xyz", ".txt", ".pwn", ".xyzn")
 SUPPORTED_READ_SUFFIXES: tuple[str, ...] = (
@@ -161,10 +162,11 @@ def write_point_cloud(
     path = check_output_path(path)
     suffix = path.suffix.lower()
     points = np.asarray(points)
-    if points.ndim != 2 or points.shape[1] != 3 or points.shape[0] == 0:
+    problem = rows_of_three_problem(points, "points", min_rows=1)
+    if problem:
         raise io_error(
             path,
-            f"points must have shape (N, 3) with N >= 1, got {points.shape}",
+            problem,
             "Pass an (N, 3) array.",
         )
     if normals is not None:

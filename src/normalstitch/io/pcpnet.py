@@ -10,6 +10,7 @@ import numpy as np
 from normalstitch.io.cloud import PointCloud, to_float32_points
 from normalstitch.io.errors import io_error
 from normalstitch.io.text import read_text_matrix, write_text_matrix
+from normalstitch.utils.checks import rows_of_three_problem
 
 
 def read_pcpnet_shape(root: str | os.PathLike, name: str) -> PointCloud:
@@ -98,10 +99,11 @@ def write_pcpnet_normals(path: str | os.PathLike, normals: np.ndarray) -> None:
         normals: (N, 3) normals.
     """
     normals = np.asarray(normals)
-    if normals.ndim != 2 or normals.shape[1] != 3 or normals.shape[0] == 0:
+    problem = rows_of_three_problem(normals, "normals", min_rows=1)
+    if problem:
         raise io_error(
             path,
-            f"normals must have shape (N, 3) with N >= 1, got {normals.shape}",
+            problem,
             "Pass one normal per point.",
         )
     write_text_matrix(path, normals.astype(np.float64), fmt="%.6f")

@@ -39,6 +39,8 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
+from normalstitch.utils.checks import rows_of_three
+
 __all__ = [
     "REFINE_GATES",
     "REFINE_MODES",
@@ -331,8 +333,8 @@ def refine_normals(
     normals = np.asarray(normals)
     if not options.active:
         return normals.astype(np.float32, copy=False), {"refined_fraction": 0.0}
-    points = np.asarray(points)
-    if points.ndim != 2 or points.shape[1] != 3 or normals.shape != points.shape:
+    points = rows_of_three("refine_normals: points", points)
+    if normals.shape != points.shape:
         raise ValueError(
             f"refine_normals: points {points.shape} and normals {normals.shape} must both be "
             "(N, 3)"

@@ -25,6 +25,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from normalstitch.utils.atomic import atomic_path  # noqa: E402
+from normalstitch.utils.checks import rows_of_three
 
 MAX_RENDER_POINTS = 50_000
 # (elevation, azimuth) pairs: a front-ish and a back-ish view show both sides of a shape.
@@ -49,10 +50,7 @@ def subsample(n: int, max_points: int, seed: int = 0) -> np.ndarray:
 
 
 def _check_points(points: np.ndarray, name: str = "points") -> np.ndarray:
-    points = np.asarray(points, dtype=np.float32)
-    if points.ndim != 2 or points.shape[1] != 3:
-        raise ValueError(f"{name} must have shape (N, 3), got {points.shape}")
-    return points
+    return rows_of_three(name, points, np.float32)
 
 
 def _set_equal_box(ax: plt.Axes, points: np.ndarray) -> None:
