@@ -16,7 +16,7 @@ import pytest
 import torch
 
 from normalstitch.models import EdgeConv, PatchNet, QuaternionSpatialTransformer
-from normalstitch.models.dgcnn import edge_conv_naive, feature_knn
+from normalstitch.models.ops import edge_conv_naive, feature_knn
 from normalstitch.models.patch_net import use_naive_edges
 from tests.test_models import TINY
 
@@ -157,19 +157,19 @@ def test_qst_subsample(train: bool) -> None:
     pts = torch.randn(3, 50, 3, generator=_gen())
     canonical, rot = qst(pts)
     assert canonical.shape == (3, 50, 3) and rot.shape == (3, 3, 3)
-    seen = qst._subsample(pts)
+    seen = qst._subsample(pts, qst.num_points)
     assert seen.shape == (3, 10, 3)
     if not train:  # deterministic in eval
-        assert torch.equal(seen, qst._subsample(pts))
+        assert torch.equal(seen, qst._subsample(pts, qst.num_points))
     # fewer points than the subsample size: all of them
-    assert qst._subsample(pts[:, :6]).shape == (3, 6, 3)
+    assert qst._subsample(pts[:, :6], qst.num_points).shape == (3, 6, 3)
     with pytest.raises(ValueError, match="num_points"):
         QuaternionSpatialTransformer(num_points=0)
 
 
 def test_neighbour_sums_and_extreme_equal_a_per_edge_loop() -> None:
     """S, T and the signed arg max of the training path against explicit per-edge loops."""
-    from normalstitch.models.dgcnn import neighbour_sums_and_extreme
+    from normalstitch.models.ops import neighbour_sums_and_extreme
 
     gen = _gen(3)
     batch, points, kk, channels = 2, 9, 4, 5
@@ -197,7 +197,7 @@ def test_neighbour_sums_and_extreme_equal_a_per_edge_loop() -> None:
 
 
 def test_max_values_has_amax_gradients_without_ties() -> None:
-    from normalstitch.models.dgcnn import max_values
+    from normalstitch.models.ops import max_values
 
     x = torch.randn(3, 7, 4, 6, generator=_gen(4), dtype=torch.float64, requires_grad=True)
     weight = torch.randn(3, 7, 6, generator=_gen(5), dtype=torch.float64)

@@ -135,8 +135,8 @@ def test_a_thin_cylinder_is_not_called_collinear():
 @pytest.mark.parametrize(
     ("points", "match"),
     [
-        (np.zeros((10, 2)), r"shape \(N, 3\)"),
-        (np.zeros(30), r"shape \(N, 3\)"),
+        (np.zeros((10, 2)), r"points must be \(N, 3\)"),
+        (np.zeros(30), r"points must be \(N, 3\)"),
         (np.array([["a", "b", "c"]] * 20), "numeric"),
     ],
 )

@@ -17,7 +17,7 @@ from normalstitch.models import (
     feature_knn,
     feature_knn_naive,
 )
-from normalstitch.models.dgcnn import gather_neighbors
+from normalstitch.models.ops import gather_neighbors
 
 # small widths keep every test well under a second on 2 cores
 TINY = dict(
@@ -113,6 +113,26 @@ def test_qst_training_batch_of_one_is_a_clear_error() -> None:
     with pytest.raises(ValueError, match=r"B >= 2.*\(1, 9, 3\)"):
         qst(torch.randn(1, 9, 3, generator=_gen()))
     qst.eval()(torch.randn(1, 9, 3, generator=_gen()))  # fine at inference
+
+
+def test_qst_subsample_is_a_per_call_argument() -> None:
+    """``qst(points, num_points)`` equals a QST configured with that subsample, and leaves
+    the module's own setting alone (calls are re-entrant)."""
+    torch.manual_seed(0)
+    qst = QuaternionSpatialTransformer(k=3, edge_widths=[4], point_width=8, fc_widths=[4])
+    with torch.no_grad():
+        qst.head.weight.normal_(generator=_gen(3))
+    qst.eval()
+    pts = torch.randn(3, 20, 3, generator=_gen())
+    _, per_call = qst(pts, 6)
+    assert qst.num_points is None
+    qst.num_points = 6
+    _, configured = qst(pts)
+    torch.testing.assert_close(per_call, configured)
+    _, everything = qst(pts, None)
+    assert not torch.allclose(everything, configured)
+    with pytest.raises(ValueError, match="num_points must be >= 1 or None"):
+        qst(pts, 0)
 
 
 def test_qst_starts_at_identity_and_is_orthonormal() -> None:

@@ -13,3 +13,8 @@ mean+auto t0.05 h0.12: {strategy: mean, refine: {mode: auto, tau: 0.05, threshol
 mean+auto t0.05 h0.15: {strategy: mean, refine: {mode: auto, tau: 0.05, threshold: 0.15, order: 2}}
 mean+auto t0.05 h0.2: {strategy: mean, refine: {mode: auto, tau: 0.05, threshold: 0.2, order: 2}}
 mean+auto t0.1 h0.15: {strategy: mean, refine: {mode: auto, tau: 0.1, threshold: 0.15, order: 2}}
+# the jet gate (stitching/refine.py): a local noise level, the lower quartile of the
+# neighbours' jet residuals, instead of each point's own plane-fit ratio
+mean+auto jet h0.05: {strategy: mean, refine: {mode: auto, tau: 0.05, threshold: 0.05, order: 2, gate: jet}}
+mean+auto jet h0.08: {strategy: mean, refine: {mode: auto, tau: 0.05, threshold: 0.08, order: 2, gate: jet}}
+mean+auto jet h0.1: {strategy: mean, refine: {mode: auto, tau: 0.05, threshold: 0.1, order: 2, gate: jet}}

@@ -320,17 +320,9 @@ class NormalEstimator:
     def _predict_patches(self, local: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The network on (B, K, 3) normalised patches with this estimator's QST subsample
         and precision; returns float32 (B, K, 3) normals and (B, K) expert weights."""
-        qst = getattr(self.model.net, "qst", None)
-        saved = getattr(qst, "num_points", None)
-        if qst is not None:
-            qst.num_points = self.qst_points
-        try:
-            with torch.autocast(self.device.type, dtype=torch.bfloat16,
-                                enabled=self.precision == "bf16"):
-                normals, weights = self.model.predict_patches(local)
-        finally:
-            if qst is not None:
-                qst.num_points = saved
+        with torch.autocast(self.device.type, dtype=torch.bfloat16,
+                            enabled=self.precision == "bf16"):
+            normals, weights = self.model.predict_patches(local, qst_points=self.qst_points)
         # bf16 outputs are re-normalised in float32, so callers always get unit normals
         normals = torch.nn.functional.normalize(normals.float(), dim=-1)
         return normals, weights.float()

@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from normalstitch.models.dgcnn import at_least_float32
+from normalstitch.models.ops import at_least_float32
 
 __all__ = ["PlanarExperts"]
 

@@ -91,26 +91,27 @@ class NormalStitchModule(L.LightningModule):
     def forward(self, points: Tensor) -> dict[str, Tensor]:
         return self.net(points)
 
-    def predict_patches(self, points: Tensor) -> tuple[Tensor, Tensor]:
+    def predict_patches(self, points: Tensor, qst_points: int | None | str = "configured"
+                        ) -> tuple[Tensor, Tensor]:
         """Inference on a batch of normalised patches (eval mode, no autograd).
 
         Args:
             points: (B, K, 3) normalised patch coordinates on the module's device.
+            qst_points: the QST's point subsample (None: all K; ``"configured"``: the
+                network's own setting).
 
         Returns:
             ``(normals, weights)``: (B, K, 3) unit normals and (B, K) expert weights.
         """
-        was_training, validate = self.training, self.net.validate_input
+        was_training = self.training
         self.eval()
-        # the inference driver validates the whole cloud once; a per-batch finiteness check
-        # would only add a device sync per chunk
-        self.net.validate_input = False
         try:
             with torch.inference_mode():
-                out = self.net(points)
+                # the inference driver validates the whole cloud once; a per-batch
+                # finiteness check would only add a device sync per chunk
+                out = self.net(points, validate=False, qst_points=qst_points)
         finally:
             self.train(was_training)
-            self.net.validate_input = validate
         return out["normal"], out["weight"]
 
     def _check_batch(self, batch: Mapping[str, Tensor], keys: tuple[str, ...]) -> None:

@@ -7,8 +7,9 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from normalstitch.models.attention import PointSelfAttention
-from normalstitch.models.dgcnn import EdgeConv, ResidualDGCNN, at_least_float32
+from normalstitch.models.dgcnn import EdgeConv, ResidualDGCNN
 from normalstitch.models.experts import PlanarExperts
+from normalstitch.models.ops import at_least_float32
 from normalstitch.models.qst import QuaternionSpatialTransformer
 
 __all__ = ["VARIANTS", "PatchNet", "check_points", "use_naive_edges"]
@@ -40,7 +41,7 @@ def check_points(points: Tensor, name: str = "points") -> None:
 def use_naive_edges(net: nn.Module, naive: bool = True) -> nn.Module:
     """Switches every EdgeConv and QST edge stack of ``net`` to the literal edge tensor.
 
-    The reference computation (``dgcnn.edge_conv_naive``: the ``(B, 2C, K, k)`` edge tensor
+    The reference computation (``ops.edge_conv_naive``: the ``(B, 2C, K, k)`` edge tensor
     through Conv2d, BatchNorm2d, LeakyReLU and a max) that the factorised default must
     reproduce; for tests and benchmarks only. Weights are shared, nothing is copied.
 
@@ -155,21 +156,25 @@ class PatchNet(nn.Module):
             in_channels=feat_dim, num_experts=self.num_experts, widths=list(head_widths), dropout=dropout
         )
 
-    def forward(self, points: Tensor) -> dict[str, Tensor]:
+    def forward(self, points: Tensor, validate: bool | None = None,
+                qst_points: int | None | str = "configured") -> dict[str, Tensor]:
         """Predicts per-point normals of every patch.
 
         Args:
             points: (B, K, 3) normalised patch coordinates.
+            validate: check the input for this call (None: ``validate_input``).
+            qst_points: the QST's point subsample for this call (None: all K points;
+                ``"configured"``: the QST's own ``num_points``).
 
         Returns:
             Dict with ``normal (B, K, 3)``, ``weight (B, K)``, ``experts (B, E, K, 3)``,
             ``expert_weights (B, K, E)``, ``rotation (B, 3, 3)``; all float32.
         """
-        if self.validate_input:
+        if self.validate_input if validate is None else validate:
             check_points(points)
         batch = points.shape[0]
         if self.qst is not None:
-            canonical, rotation = self.qst(points)
+            canonical, rotation = self.qst(points, qst_points)
         else:
             canonical = at_least_float32(points)
             rotation = torch.eye(3, device=points.device, dtype=canonical.dtype).expand(batch, 3, 3)

@@ -7,7 +7,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from normalstitch.geometry.rotation import quaternion_to_matrix
-from normalstitch.models.dgcnn import (
+from normalstitch.models.ops import (
     _uses_batch_stats,
     at_least_float32,
     batch_norm_rows,
@@ -89,17 +89,17 @@ class QuaternionSpatialTransformer(nn.Module):
         nn.init.zeros_(self.head.bias)
         self.register_buffer("identity", torch.tensor([1.0, 0.0, 0.0, 0.0]), persistent=False)
 
-    def _subsample(self, points: Tensor) -> Tensor:
+    def _subsample(self, points: Tensor, num_points: int | None) -> Tensor:
         """The ``num_points`` the QST looks at: random in training, strided in eval."""
         total = points.shape[1]
-        if self.num_points is None or self.num_points >= total:
+        if num_points is None or num_points >= total:
             return points
         if self.training:
             keep = torch.rand(points.shape[:2], device=points.device).argsort(dim=1)
-            keep = keep[:, : self.num_points]
+            keep = keep[:, :num_points]
             return torch.gather(points, 1, keep.unsqueeze(-1).expand(-1, -1, 3))
         # deterministic and spread over the patch whatever its point order
-        keep = torch.linspace(0, total - 1, self.num_points, device=points.device).long()
+        keep = torch.linspace(0, total - 1, num_points, device=points.device).long()
         return points[:, keep]
 
     def _edge_features_naive(self, x: Tensor) -> Tensor:
@@ -157,11 +157,16 @@ class QuaternionSpatialTransformer(nn.Module):
             edge = F.leaky_relu(edge, slope)
         return max_values(edge.view(batch, num_points, kk, -1), dim=2)
 
-    def forward(self, points: Tensor) -> tuple[Tensor, Tensor]:
+    def forward(self, points: Tensor, num_points: int | None | str = "configured"
+                ) -> tuple[Tensor, Tensor]:
         """Predicts the rotation and applies it.
 
         Args:
             points: (B, K, 3) patch coordinates.
+            num_points: points of each patch to look at for this call (None: all);
+                ``"configured"`` uses the module's ``num_points``. An argument rather than
+                a mutated attribute, so concurrent callers with different subsamples do
+                not interfere.
 
         Returns:
             ``(canonical, rotation)``: (B, K, 3) rotated points ``points @ R`` and the
@@ -172,7 +177,13 @@ class QuaternionSpatialTransformer(nn.Module):
                 "QuaternionSpatialTransformer: training needs B >= 2 patches per batch (its "
                 f"fully connected BatchNorm sees one value per patch), got {tuple(points.shape)}"
             )
-        seen = self._subsample(points)
+        if num_points == "configured":
+            num_points = self.num_points
+        elif num_points is not None and (isinstance(num_points, bool)
+                                         or not isinstance(num_points, int) or num_points < 1):
+            raise ValueError(f"QuaternionSpatialTransformer: num_points must be >= 1 or None, "
+                             f"got {num_points!r}")
+        seen = self._subsample(points, num_points)
         if self.naive:
             feat = self.point_mlp(self._edge_features_naive(seen.transpose(1, 2))).amax(dim=-1)
         else:
