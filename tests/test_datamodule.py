@@ -278,3 +278,27 @@ def test_category_weights_compose_through_hydra():
     dm.setup("fit")
     assert [s.category for s in dm.train_shapes] == ["none", "med"]
     assert dm.patches_per_training_shape() == [4, 12]
+
+
+def test_unknown_data_keys_are_an_error_naming_them():
+    with pytest.raises(ValueError, match=r"unknown data keys \['patch_sise'\]; known: .*patch_size"):
+        _dm(patch_sise=64)
+    _dm(val_seed=3, list_file="x.txt")  # interpolation-only keys are accepted
+
+
+def test_every_composed_data_config_instantiates_without_unknown_keys():
+    """Each data config, scale and experiment preset passes only keys the datamodule knows
+    (keys only: resolving the sources needs a Hydra run)."""
+    import inspect
+    from pathlib import Path
+
+    from normalstitch.data.datamodule import INTERPOLATION_KEYS
+
+    accepted = (set(inspect.signature(PatchDataModule.__init__).parameters) - {"self", "kwargs"}
+                | INTERPOLATION_KEYS | {"_target_"})
+    presets = sorted(p.stem for p in (Path(CONF_DIR) / "experiment").glob("*.yaml"))
+    for overrides in ([["data=" + d] for d in ("synthetic", "meshes", "mixed", "pcpnet")]
+                      + [["scale=" + s] for s in ("cpu", "tiny", "paper")]
+                      + [["+experiment=" + e] for e in presets]):
+        cfg = _compose_data(*overrides)
+        assert set(cfg.data.keys()) - accepted == set(), overrides

@@ -17,7 +17,7 @@ from normalstitch.models import (
     feature_knn,
     feature_knn_naive,
 )
-from normalstitch.models.ops import gather_neighbors
+from normalstitch.models.ops import gather_neighbours
 
 # small widths keep every test well under a second on 2 cores
 TINY = dict(
@@ -70,10 +70,10 @@ def test_feature_knn_rejects_bad_input() -> None:
         feature_knn(torch.zeros(1, 3, 4), k=2, dilation=0)
 
 
-def test_gather_neighbors_picks_the_indexed_columns() -> None:
+def test_gather_neighbours_picks_the_indexed_columns() -> None:
     x = torch.randn(2, 4, 7, generator=_gen())
     idx = torch.randint(0, 7, (2, 7, 3), generator=_gen(1))
-    got = gather_neighbors(x, idx)
+    got = gather_neighbours(x, idx)
     for b in range(2):
         for i in range(7):
             for j in range(3):
@@ -87,7 +87,7 @@ def test_edgeconv_weight_factorises_as_a_xj_plus_b_minus_a_xi() -> None:
     idx = feature_knn(x, 4)
     weight = conv.conv.weight[:, :, 0, 0]
     a, b = weight[:, :5], weight[:, 5:]
-    xj = gather_neighbors(x, idx)  # (B, C, K, k)
+    xj = gather_neighbours(x, idx)  # (B, C, K, k)
     pre = torch.einsum("oc,bckn->bokn", a, xj) + torch.einsum("oc,bck->bok", b - a, x)[..., None]
     expected = conv.act(conv.bn(pre)).amax(-1)
     torch.testing.assert_close(conv(x), expected, rtol=1e-5, atol=1e-5)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Mapping, Sequence
 from typing import Any, Protocol
 
@@ -28,6 +29,15 @@ class ShapeSource(Protocol):
     def shapes(self) -> list[Shape]:
         """Return the source's shapes."""
         ...
+
+
+#: Keys of ``conf/data/`` that only sources interpolate (``${data.points_per_shape}``...),
+#: accepted and ignored by :class:`PatchDataModule`.
+INTERPOLATION_KEYS = frozenset({
+    "cache_dir", "eval_points", "list_file", "pcpnet_root", "points_per_shape", "skip_missing",
+    "train_categories", "train_shapes", "val_categories", "val_points_per_shape", "val_seed",
+    "val_shapes", "val_sources",
+})
 
 
 class PatchDataModule(L.LightningDataModule):
@@ -68,8 +78,10 @@ class PatchDataModule(L.LightningDataModule):
         augment_rotation: random rotation of training patches.
         num_workers: DataLoader workers (0 = main process).
         seed: base seed for training draws and evaluation FPS.
-        **kwargs: size keys that exist for config interpolation (``points_per_shape``,
-            ``eval_points``, ``cache_dir``, ``train_shapes``...); ignored.
+        **kwargs: the keys of :data:`INTERPOLATION_KEYS`, which exist in ``conf/data/`` only
+            for the sources to interpolate (``points_per_shape``, ``eval_points``...);
+            ignored here. Any other key is an error, so a misspelt ``data.`` setting does not
+            silently fall back to a default.
     """
 
     def __init__(
@@ -91,6 +103,11 @@ class PatchDataModule(L.LightningDataModule):
         **kwargs: Any,
     ) -> None:
         super().__init__()
+        unknown = sorted(set(kwargs) - INTERPOLATION_KEYS)
+        if unknown:
+            known = sorted(set(inspect.signature(PatchDataModule.__init__).parameters)
+                           - {"self", "kwargs"} | INTERPOLATION_KEYS)
+            raise ValueError(f"PatchDataModule: unknown data keys {unknown}; known: {known}")
         if num_patches is None and overlap is None:
             raise ValueError("PatchDataModule: set one of data.num_patches or data.overlap")
         self.train_source = train_source

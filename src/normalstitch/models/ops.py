@@ -34,7 +34,7 @@ __all__ = [
     "feature_knn_naive",
     "feature_knn_rows",
     "gather_max",
-    "gather_neighbors",
+    "gather_neighbours",
     "gather_rows",
     "max_values",
     "neighbour_sums_and_extreme",
@@ -185,7 +185,7 @@ def gather_max(rows: Tensor, idx: Tensor) -> Tensor:
     return out.view(batch, num_points, channels)
 
 
-def gather_neighbors(x: Tensor, idx: Tensor) -> Tensor:
+def gather_neighbours(x: Tensor, idx: Tensor) -> Tensor:
     """Neighbour features ``x_j`` for every (point, neighbour) pair, channel-first.
 
     Args:
@@ -267,9 +267,9 @@ def edge_conv_naive(
     Returns:
         (B, O, K) features.
     """
-    neighbors = gather_neighbors(x, idx)  # (B, C, K, k)
-    center = x.unsqueeze(-1).expand_as(neighbors)
-    edge = torch.cat([neighbors - center, center], dim=1)  # (B, 2C, K, k)
+    neighbours = gather_neighbours(x, idx)  # (B, C, K, k)
+    center = x.unsqueeze(-1).expand_as(neighbours)
+    edge = torch.cat([neighbours - center, center], dim=1)  # (B, 2C, K, k)
     return F.leaky_relu(bn(conv(edge)), slope).amax(dim=-1)
 
 

@@ -16,7 +16,7 @@ from normalstitch.models.ops import (
     factorised_products,
     feature_knn,
     feature_knn_rows,
-    gather_neighbors,
+    gather_neighbours,
     gather_rows,
     max_values,
 )
@@ -105,9 +105,9 @@ class QuaternionSpatialTransformer(nn.Module):
     def _edge_features_naive(self, x: Tensor) -> Tensor:
         """Reference: the literal (B, 6, K, k) edge tensor through the Conv2d stack."""
         idx = feature_knn(x, self.k)
-        neighbors = gather_neighbors(x, idx)
-        center = x.unsqueeze(-1).expand_as(neighbors)
-        edge = torch.cat([neighbors - center, center], dim=1)  # (B, 6, K, k)
+        neighbours = gather_neighbours(x, idx)
+        center = x.unsqueeze(-1).expand_as(neighbours)
+        edge = torch.cat([neighbours - center, center], dim=1)  # (B, 6, K, k)
         return self.edge_mlp(edge).amax(dim=-1)  # (B, C, K)
 
     def _edge_features(self, rows: Tensor) -> Tensor:
