@@ -38,6 +38,12 @@ def variant_grid() -> dict[str, dict]:
                 "strategy": "mean",
                 "refine": {"mode": "auto", "tau": tau, "threshold": threshold, "order": 2},
             }
+    for threshold in (0.05, 0.08, 0.1):
+        grid[f"mean+auto jet t0.05 h{threshold}"] = {
+            "strategy": "mean",
+            "refine": {"mode": "auto", "tau": 0.05, "threshold": threshold, "order": 2,
+                       "gate": "jet", "gate_quantile": 0.25},
+        }
     grid["mean+auto(plane) t0.05 h0.15"] = {
         "strategy": "mean", "refine": {"mode": "auto", "tau": 0.05, "threshold": 0.15, "order": 1},
     }

@@ -10,7 +10,8 @@
 # Status (2026-12-16): trained 5 of 9 epochs (79 min, cores shared) -> the candidate
 # experiments/results/default_model_v2/v2.ckpt: better than v1 on clean and density-varied
 # meshes/val clouds, worse on medium/high noise, average 12.65 vs 12.53 on 24 clouds, so
-# not shipped (experiments/results/README.md "Default model v2"). Continue with
+# not shipped (experiments/results/README.md "Default model v2"); continued as
+# +experiment=default_model_v3 (shipped). Continue with
 # `init_from=experiments/results/default_model_v2/v2.ckpt` or from v1, noisy categories
 # weighted up.
 #

@@ -8,6 +8,10 @@
 #
 #   python -m normalstitch.train +experiment=default_model_v3 hydra.run.dir=outputs/default_model_v3
 #
+# Status (2026-12-16): run once (6 epochs, 87 min, monitor 24.34) and shipped as
+# src/normalstitch/pretrained/default.ckpt: 12.35 against v1's 12.53 on 24 meshes/val clouds
+# with the same inference, 12.23 with the jet gate (experiments/results/README.md).
+#
 # Same data, monitor and float32 as v2 (conf/experiment/default_model_v2.yaml); a full
 # cosine schedule over the epochs that fit about 90 minutes of 2 CPU cores (38 clouds x 6
 # categories x 32 x 8.5 / 6 = 10,336 patches, 323 steps of 32 per epoch).

@@ -45,7 +45,7 @@ INFERENCE_KEYS = {
 
 #: Fields of the ``refine`` block (``--set refine.mode=auto``), with their parsers.
 REFINE_KEYS = {"mode": str, "neighbours": int, "tau": float, "threshold": float, "order": int,
-               "iterations": int, "chunk_size": int}
+               "gate": str, "gate_quantile": float, "iterations": int, "chunk_size": int}
 
 
 def _parse_sets(items: list[str]) -> dict[str, Any]:

@@ -284,7 +284,44 @@ inference_defaults: &id001
     chunk_size: 65536
   qst_points: null
   precision: '32'
-evaluation: {}
+evaluation:
+  meshes_val:
+    date: '2026-12-16'
+    command: python -m normalstitch.evaluate data=meshes variants=stitching renders=false baselines=null
+      ckpt=experiments/results/default_model_v3/v3.ckpt '+data.val_source.names=[beast,decimated-knight,decimated-max,halftunnel]'
+      shard=i/2 (i = 0, 1; two processes)
+    compared_with: 'v1''s and v2''s stored per_shape.csv (same code path; v1 re-run on beast/none reproduced
+      its rows bit for bit): python experiments/compare_models.py'
+    clouds: 24 (beast, decimated-knight, decimated-max, halftunnel x 6 categories; the monitor's meshes
+      left out)
+    rmse_avg:
+      v1_default_plane_gate: 12.53
+      v2_default_plane_gate: 12.65
+      v3_default_plane_gate: 12.35
+      v3_jet_gate_h0.08: 12.23
+      v1_select: 14.46
+      v3_select: 14.13
+      v3_mean: 13.31
+    rmse_v3_jet_gate_h0.08:
+      none: 6.51
+      low: 10.41
+      med: 17.55
+      high: 25.75
+      gradient: 6.63
+      stripes: 6.53
+    rmse_v1_default_plane_gate:
+      none: 7.1
+      low: 10.81
+      med: 17.49
+      high: 25.63
+      gradient: 7.14
+      stripes: 6.98
+    jet_small_same_clouds:
+      none: 6.87
+      gradient: 6.88
+      stripes: 6.84
+    verdict: shipped as the default model (average below v1's with the same inference settings, 12.35
+      vs 12.53; select 14.13 vs 14.46)
 chain:
 - name: normalstitch default model
   command: python -m normalstitch.train +experiment=default_model hydra.run.dir=outputs/default_model
