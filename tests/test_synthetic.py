@@ -284,9 +284,9 @@ def test_sample_mesh_bad_input():
     v, f = _cube_mesh()
     with pytest.raises(ValueError, match="face indices"):
         sample_mesh(v, f + 100, 10, np.random.default_rng(0))
-    with pytest.raises(ValueError, match=r"\(F, 3\)"):
+    with pytest.raises(ValueError, match=r"faces \(triangles\) must be \(N, 3\)"):
         sample_mesh(v, f[:, :2], 10, np.random.default_rng(0))
-    with pytest.raises(ValueError, match=r"\(V, 3\)"):
+    with pytest.raises(ValueError, match=r"vertices must be \(N, 3\)"):
         sample_mesh(v[:, :2], f, 10, np.random.default_rng(0))
 
 
