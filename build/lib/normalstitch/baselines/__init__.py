@@ -1,0 +1,44 @@
+"""Classical baselines (PCA, jets) with the network's predictor signature.
+
+Every predictor has ``.name`` and ``predict(points (N, 3), query_idx (Q,) | None) -> (Q, 3)``
+float32 unit normals, so one evaluation path scores baselines and networks alike.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from normalstitch.baselines._common import SCALES
+from normalstitch.baselines.jet import JetNormals, jet_normals_naive
+from normalstitch.baselines.pca import PCANormals, pca_normals_naive
+
+METHODS = {"pca": PCANormals, "jet": JetNormals}
+
+__all__ = [
+    "METHODS",
+    "SCALES",
+    "JetNormals",
+    "PCANormals",
+    "jet_normals_naive",
+    "make_baselines",
+    "pca_normals_naive",
+]
+
+
+def make_baselines(
+    methods: Sequence[str] = ("pca", "jet"),
+    scales: Sequence[str | int] = ("small", "medium", "large"),
+) -> list[PCANormals | JetNormals]:
+    """One predictor per method and scale, e.g. ``pca_small`` ... ``jet_large``.
+
+    Args:
+        methods: names in :data:`METHODS`.
+        scales: names in :data:`SCALES` or neighbour counts.
+
+    Returns:
+        The predictors, method-major.
+    """
+    unknown = [m for m in methods if m not in METHODS]
+    if unknown:
+        raise ValueError(f"unknown baseline methods {unknown}; choose from {list(METHODS)}")
+    return [METHODS[m](s) for m in methods for s in scales]

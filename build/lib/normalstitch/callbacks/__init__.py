@@ -1,0 +1,5 @@
+"""Thin Lightning adapters around stitching/ and metrics/."""
+
+from normalstitch.callbacks.stitch_eval import StitchEvalCallback
+
+__all__ = ["StitchEvalCallback"]

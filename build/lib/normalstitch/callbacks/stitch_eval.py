@@ -1,0 +1,457 @@
+"""Stitched per-shape evaluation during validation/test: a thin adapter over stitching/ + metrics/."""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import lightning as L
+import numpy as np
+import torch
+from lightning.pytorch.utilities import rank_zero_warn
+from typing_extensions import override
+
+from normalstitch.metrics import METRIC_KEYS, angle_errors_deg, category_table, shape_metrics
+from normalstitch.stitching import STRATEGIES, PatchStitcher
+from normalstitch.stitching.refine import RefineOptions
+
+log = logging.getLogger(__name__)
+
+REQUIRED_KEYS = ("patch_normals", "patch_weights", "patch_idx", "shape_id", "points")
+_SHAPE_ATTR = {"val": "val_shapes", "test": "test_shapes"}
+
+
+def _notify(msg: str, quiet: bool) -> None:
+    """Warns, or only logs during the sanity check (where partial coverage is the norm)."""
+    if quiet:
+        log.info(msg)
+    else:
+        rank_zero_warn(msg)
+
+
+class StitchEvalCallback(L.Callback):
+    """Stitches every evaluation patch into per-point normals and logs benchmark metrics.
+
+    Per shape, the module's ``validation_step``/``test_step`` outputs feed one
+    :class:`~normalstitch.stitching.PatchStitcher` (score = ``patch_weights * w_dist``,
+    stitching, refinement: the same path as ``NormalEstimator``). At epoch
+    end, RMSE / PGP5 / PGP10 are computed on the shape's ``eval_idx`` points and logged per
+    category (``val/rmse/<category>``, ...), as the mean over categories (``val/rmse_avg``,
+    ``val/pgp5_avg``, ``val/pgp10_avg``; the benchmark's "Average"), per shape
+    (``val/rmse/shape/<name>``) and as the number of uncovered points (``val/uncovered``);
+    ``test/`` for the test loop. Also logged: ``val/ms_per_point``, the wall time of the
+    network (between ``on_validation_batch_start`` and ``on_validation_batch_end``) plus
+    stitching, in ms per point of the clouds, and, where the datamodule exposes its patch
+    sets, ``val/overlap`` (mean ``r = M K / N`` over the shapes) and ``val/num_patches``
+    (mean ``M``).
+
+    Several patch counts: when the datamodule has ``val_patch_sets_by_count`` /
+    ``test_patch_sets_by_count`` (``data.val_num_patches``) and its batches carry ``set_id``
+    (B,), each count is stitched separately and every key above is also logged with the
+    suffix ``@M<count>`` (``val/rmse_avg@M1152``); the first count's values are logged
+    without the suffix too, so ``val/rmse_avg`` stays the checkpoint monitor. A batch mixing
+    sets charges each set its share of the batch's network time, by rows.
+
+    When only part of the patches was seen (``fast_dev_run``, ``limit_val_batches``, the
+    sanity check), the covered evaluation points are scored and a warning says so. Under
+    DDP the per-process accumulators are all-gathered and merged, so every process logs the
+    metrics of the whole patch set; times are those of the slowest process.
+
+    Attributes:
+        last_results: per shape name, of the last finished (non-sanity) epoch and the first
+            patch count: ``{"normals" (N, 3), "covered" (N,), "eval_idx" (E',) the evaluated
+            points, "angles" (E',), "category", "rmse", "pgp5", "pgp10"}`` (numpy arrays).
+        last_table: the :func:`~normalstitch.metrics.category_table` of that epoch.
+        last_results_by_count: ``{count: last_results of that count}`` with several patch
+            counts; empty otherwise.
+        last_table_by_count: likewise for ``last_table``.
+
+    Args:
+        sigma: distance-weight standard deviation, relative to the unit patch radius.
+        strategy: ``"select"`` (the paper) or ``"mean"``.
+        log_per_shape: also log ``<stage>/rmse/shape/<name>``.
+        refine: guided refinement after stitching (a mode name, a mapping of
+            :class:`~normalstitch.stitching.refine.RefineOptions` fields, or None for none),
+            applied to shapes whose every point was stitched (partial runs score the raw
+            stitch); ``conf/stitch/`` passes the same settings the checkpoint ships with.
+    """
+
+    def __init__(
+        self, sigma: float = 0.5, strategy: str = "select", log_per_shape: bool = True,
+        refine: str | Mapping[str, Any] | RefineOptions | None = None,
+    ) -> None:
+        super().__init__()
+        if not sigma > 0:
+            raise ValueError(f"sigma must be > 0, got {sigma}")
+        if strategy not in STRATEGIES:
+            raise ValueError(f"strategy must be one of {STRATEGIES}, got {strategy!r}")
+        self.sigma = float(sigma)
+        self.strategy = strategy
+        self.log_per_shape = log_per_shape
+        self.refine = RefineOptions.from_config(refine)
+        # keyed by (set id, shape id); set id 0 when batches carry no set_id
+        self._stitchers: dict[tuple[int, int], PatchStitcher] = {}
+        self._net_s: dict[int, float] = {}
+        self._stitch_s: dict[int, float] = {}
+        self._batch_t0: float | None = None
+        self.last_results: dict[str, dict[str, Any]] = {}
+        self.last_table: dict[str, dict[str, float]] = {}
+        self.last_results_by_count: dict[int, dict[str, dict[str, Any]]] = {}
+        self.last_table_by_count: dict[int, dict[str, dict[str, float]]] = {}
+
+    # ----------------------------------------------------------------------------- hooks
+
+    def _reset(self) -> None:
+        self._stitchers, self._net_s, self._stitch_s, self._batch_t0 = {}, {}, {}, None
+
+    @override
+    def on_validation_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        self._reset()
+
+    @override
+    def on_test_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        self._reset()
+
+    @override
+    def on_validation_batch_start(
+        self,
+        trainer: L.Trainer,
+        pl_module: L.LightningModule,
+        batch: Any,
+        batch_idx: int,
+        dataloader_idx: int = 0,
+    ) -> None:
+        self._batch_t0 = _clock(pl_module.device)
+
+    @override
+    def on_test_batch_start(
+        self,
+        trainer: L.Trainer,
+        pl_module: L.LightningModule,
+        batch: Any,
+        batch_idx: int,
+        dataloader_idx: int = 0,
+    ) -> None:
+        self._batch_t0 = _clock(pl_module.device)
+
+    @override
+    def on_validation_batch_end(
+        self,
+        trainer: L.Trainer,
+        pl_module: L.LightningModule,
+        outputs: Any,
+        batch: Any,
+        batch_idx: int,
+        dataloader_idx: int = 0,
+    ) -> None:
+        self._batch_end(trainer, pl_module, outputs, batch, "val")
+
+    @override
+    def on_test_batch_end(
+        self,
+        trainer: L.Trainer,
+        pl_module: L.LightningModule,
+        outputs: Any,
+        batch: Any,
+        batch_idx: int,
+        dataloader_idx: int = 0,
+    ) -> None:
+        self._batch_end(trainer, pl_module, outputs, batch, "test")
+
+    @override
+    def on_validation_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        self._finish(trainer, pl_module, "val")
+
+    @override
+    def on_test_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        self._finish(trainer, pl_module, "test")
+
+    # ------------------------------------------------------------------------- the work
+
+    def _batch_end(
+        self, trainer: L.Trainer, pl_module: L.LightningModule, outputs: Any, batch: Any,
+        stage: str,
+    ) -> None:
+        set_id = batch.get("set_id") if isinstance(batch, Mapping) else None
+        if self._batch_t0 is not None:
+            elapsed = _clock(pl_module.device) - self._batch_t0
+            self._batch_t0 = None
+            if set_id is None:
+                self._net_s[0] = self._net_s.get(0, 0.0) + elapsed
+            else:
+                # the network ran once over the mixed batch; its cost is linear in the rows
+                ids, rows = torch.unique(torch.as_tensor(set_id).cpu(), return_counts=True)
+                for s, r in zip(ids.tolist(), (rows / rows.sum()).tolist()):
+                    self._net_s[s] = self._net_s.get(s, 0.0) + elapsed * r
+        num_sets = len(self._labels(trainer, stage))
+        self.accumulate(outputs, self._shapes(trainer, stage), pl_module.device, set_id,
+                        num_sets)
+
+    def accumulate(
+        self,
+        outputs: Any,
+        shapes: Sequence[Any],
+        device: torch.device | str = "cpu",
+        set_id: torch.Tensor | None = None,
+        num_sets: int | None = None,
+    ) -> None:
+        """Feeds one batch of step outputs into the per-(set, shape) stitchers.
+
+        Args:
+            outputs: ``{"patch_normals" (B, K, 3), "patch_weights" (B, K), "patch_idx"
+                (B, K), "shape_id" (B,), "points" (B, K, 3)}``; a batch may mix shapes.
+            shapes: the stage's shapes, indexed by ``shape_id``.
+            device: where new stitchers keep their accumulators.
+            set_id: (B,) patch-set id of every row (several patch counts); None: all set 0.
+            num_sets: number of patch sets, to range-check ``set_id`` (None: unchecked).
+
+        Raises:
+            ValueError: if keys are missing, shapes disagree or a ``shape_id`` / ``set_id``
+                is out of range.
+        """
+        if not isinstance(outputs, Mapping):
+            raise ValueError(
+                "StitchEvalCallback needs validation_step/test_step to return a dict with "
+                f"{list(REQUIRED_KEYS)}, got {type(outputs).__name__}"
+            )
+        missing = [k for k in REQUIRED_KEYS if k not in outputs]
+        if missing:
+            raise ValueError(
+                f"validation_step/test_step output lacks {missing} (has {sorted(outputs)})"
+            )
+        normals = outputs["patch_normals"].detach()
+        idx = outputs["patch_idx"].detach()
+        shape_id = torch.as_tensor(outputs["shape_id"]).detach().to(idx.device).long()
+        if shape_id.dim() != 1 or shape_id.shape[0] != idx.shape[0]:
+            raise ValueError(
+                f"shape_id must be (B,) = ({idx.shape[0]},) to match patch_idx "
+                f"{tuple(idx.shape)}, got {tuple(shape_id.shape)}"
+            )
+        if set_id is None:
+            set_id = torch.zeros_like(shape_id)
+        set_id = torch.as_tensor(set_id).detach().to(idx.device).long()
+        if set_id.shape != shape_id.shape:
+            raise ValueError(
+                f"set_id must be (B,) = ({idx.shape[0]},) like shape_id, got "
+                f"{tuple(set_id.shape)}"
+            )
+        points, weights = outputs["points"].detach(), outputs["patch_weights"].detach()
+        for s in torch.unique(set_id).tolist():
+            if s < 0 or (num_sets is not None and s >= num_sets):
+                raise ValueError(
+                    f"set_id {s} out of range for {num_sets} patch sets; the datamodule's "
+                    "<stage>_patch_sets_by_count must list one entry per set"
+                )
+            t0 = _clock(device)
+            in_set = set_id == s
+            sids = shape_id[in_set]
+            # Batches are sorted by shape or mix a handful of them: one masked update per
+            # shape present, each vectorised over that shape's patches.
+            for sid in torch.unique(sids).tolist():
+                if not 0 <= sid < len(shapes):
+                    raise ValueError(f"shape_id {sid} out of range for {len(shapes)} shapes")
+                rows = sids == sid
+                stitcher = self._stitchers.get((s, sid))
+                if stitcher is None:
+                    stitcher = self._new_stitcher(len(shapes[sid].points), device)
+                    self._stitchers[(s, sid)] = stitcher
+                stitcher.add(idx[in_set][rows], normals[in_set][rows], weights[in_set][rows],
+                             points[in_set][rows])
+            self._stitch_s[s] = self._stitch_s.get(s, 0.0) + _clock(device) - t0
+
+    def evaluate(
+        self, shapes: Sequence[Any], set_id: int = 0
+    ) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+        """Stitches what was accumulated for one patch set and scores each seen shape.
+
+        Args:
+            shapes: the stage's shapes (``name, category, points, normals, eval_idx``).
+            set_id: which patch set (0 without several patch counts).
+
+        Returns:
+            ``rows`` (one dict per scored shape: name, category, rmse, pgp5, pgp10, plus
+            ``normals``, ``covered``, ``eval_idx``, ``angles`` numpy arrays) and coverage
+            counts ``{"uncovered", "eval_total", "eval_covered", "unseen", "stitch_s"}``
+            (``stitch_s``: seconds spent in the stitchers' ``result``).
+        """
+        rows: list[dict[str, Any]] = []
+        cov = {"uncovered": 0, "eval_total": 0, "eval_covered": 0, "unseen": [],
+               "stitch_s": 0.0}  # fmt: skip
+        for sid, shape in enumerate(shapes):
+            eval_idx = torch.as_tensor(np.asarray(shape.eval_idx), dtype=torch.int64)
+            cov["eval_total"] += eval_idx.numel()
+            stitcher = self._stitchers.get((set_id, sid))
+            if stitcher is None:
+                cov["unseen"].append(shape.name)
+                cov["uncovered"] += len(shape.points)
+                continue
+            t0 = _clock(stitcher.device)
+            normals_np, covered_np, _ = stitcher.normals(np.asarray(shape.points), self.refine)
+            normals, covered = torch.from_numpy(normals_np), torch.from_numpy(covered_np)
+            cov["stitch_s"] += _clock(stitcher.device) - t0
+            cov["uncovered"] += int((~covered).sum())
+            used = eval_idx[covered[eval_idx]]
+            cov["eval_covered"] += used.numel()
+            if used.numel() == 0:
+                cov["unseen"].append(shape.name)
+                continue
+            gt = torch.as_tensor(np.asarray(shape.normals))[used]
+            angles = angle_errors_deg(normals[used], gt)
+            rows.append(
+                {
+                    "name": shape.name,
+                    "category": shape.category,
+                    **shape_metrics(angles),
+                    "normals": normals.numpy(),
+                    "covered": covered.numpy(),
+                    "eval_idx": used.numpy(),
+                    "angles": angles.cpu().numpy(),
+                }
+            )
+        return rows, cov
+
+    def _new_stitcher(self, num_points: int, device: torch.device | str) -> PatchStitcher:
+        return PatchStitcher(num_points, [self.strategy], sigma=self.sigma, device=device)
+
+    def _shapes(self, trainer: L.Trainer, stage: str) -> Sequence[Any]:
+        dm = getattr(trainer, "datamodule", None)
+        shapes = getattr(dm, _SHAPE_ATTR[stage], None)
+        if shapes is None:
+            raise ValueError(
+                f"StitchEvalCallback needs trainer.datamodule.{_SHAPE_ATTR[stage]} (a list of "
+                "Shape); pass a datamodule that provides it"
+            )
+        return shapes
+
+    @staticmethod
+    def _labels(trainer: L.Trainer, stage: str) -> list[int | None]:
+        """Patch count of every set id, ``[None]`` for the single unlabelled set."""
+        by_count = getattr(getattr(trainer, "datamodule", None), f"{stage}_patch_sets_by_count",
+                           None)  # fmt: skip
+        return [int(m) for m in by_count] if by_count else [None]
+
+    @staticmethod
+    def _patch_sets(trainer: L.Trainer, stage: str, label: int | None) -> Sequence[Any] | None:
+        """The stage's patch sets of one count (``InferencePatches``), if the datamodule has them."""
+        dm = getattr(trainer, "datamodule", None)
+        if label is None:
+            return getattr(dm, f"{stage}_patch_sets", None) or None
+        return getattr(dm, f"{stage}_patch_sets_by_count")[label]
+
+    def _gather(
+        self, trainer: L.Trainer, pl_module: L.LightningModule, shapes: Sequence, num_sets: int
+    ) -> None:
+        """Merges every process's stitchers into each process's (DDP); a no-op on one."""
+        if trainer.world_size <= 1:
+            return
+        seen = torch.zeros(num_sets, len(shapes), dtype=torch.bool, device=pl_module.device)
+        for s, sid in self._stitchers:
+            seen[s, sid] = True
+        seen = trainer.strategy.all_gather(seen).reshape(-1, num_sets, len(shapes)).any(0)
+        rank = trainer.global_rank
+        # row-major order, identical on every process, so the collectives pair up
+        for s, sid in torch.nonzero(seen).tolist():
+            stitcher = self._stitchers.get((s, sid)) or self._new_stitcher(
+                len(shapes[sid].points), pl_module.device
+            )
+            self._stitchers[(s, sid)] = stitcher
+            gathered = {k: trainer.strategy.all_gather(v) for k, v in stitcher.state().items()}
+            own = {k: v.clone() for k, v in stitcher.state().items()}
+            stitcher.reset()
+            stitcher.merge_state(own)
+            for r in range(trainer.world_size):
+                if r != rank:
+                    stitcher.merge_state({k: v[r] for k, v in gathered.items()})
+
+    def _wall_times(
+        self, trainer: L.Trainer, pl_module: L.LightningModule, seconds: list[float]
+    ) -> list[float]:
+        """Per-set wall times; under DDP those of the slowest process, the same on every one."""
+        if trainer.world_size <= 1:
+            return seconds
+        t = torch.tensor(seconds, dtype=torch.float32, device=pl_module.device)
+        return trainer.strategy.all_gather(t).reshape(-1, len(seconds)).amax(0).tolist()
+
+    def _finish(self, trainer: L.Trainer, pl_module: L.LightningModule, stage: str) -> None:
+        shapes = self._shapes(trainer, stage)
+        labels = self._labels(trainer, stage)
+        self._gather(trainer, pl_module, shapes, len(labels))
+        results = [self.evaluate(shapes, s) for s in range(len(labels))]
+        seconds = [
+            self._net_s.get(s, 0.0) + self._stitch_s.get(s, 0.0) + cov["stitch_s"]
+            for s, (_, cov) in enumerate(results)
+        ]
+        seconds = self._wall_times(trainer, pl_module, seconds)
+        self._reset()
+        num_points = sum(len(shape.points) for shape in shapes)
+        sanity = trainer.sanity_checking
+        metrics: dict[str, float] = {}
+        tables: dict[int | None, dict] = {}
+        per_shape: dict[int | None, dict] = {}
+        for s, (label, (rows, cov)) in enumerate(zip(labels, results)):
+            where = stage if label is None else f"{stage} (M={label})"
+            set_metrics = self._set_metrics(rows, cov, where, stage, sanity)
+            if set_metrics is None:
+                continue
+            sets = self._patch_sets(trainer, stage, label)
+            if sets:
+                set_metrics[f"{stage}/overlap"] = float(np.mean([ps.overlap for ps in sets]))
+                set_metrics[f"{stage}/num_patches"] = float(
+                    np.mean([ps.num_patches for ps in sets])
+                )
+            set_metrics[f"{stage}/ms_per_point"] = 1e3 * seconds[s] / max(num_points, 1)
+            if s == 0:
+                metrics.update(set_metrics)
+            if label is not None:
+                metrics.update({f"{k}@M{label}": v for k, v in set_metrics.items()})
+            tables[label] = category_table(rows)
+            per_shape[label] = {
+                r["name"]: {k: v for k, v in r.items() if k != "name"} for r in rows
+            }
+        for name, value in metrics.items():
+            # Every process holds the merged result, so the mean over processes is exact.
+            pl_module.log(name, value, sync_dist=True)
+        if not sanity and tables:
+            first = labels[0]
+            self.last_table = tables.get(first, {})
+            self.last_results = per_shape.get(first, {})
+            self.last_table_by_count = {m: t for m, t in tables.items() if m is not None}
+            self.last_results_by_count = {m: r for m, r in per_shape.items() if m is not None}
+
+    def _set_metrics(
+        self, rows: list[dict[str, Any]], cov: dict[str, Any], where: str, stage: str,
+        sanity: bool,
+    ) -> dict[str, float] | None:
+        """Unsuffixed metrics of one patch set; None (after a notice) when nothing was scored."""
+        if not rows:
+            _notify(f"{where}: no evaluation point was covered by a patch; nothing to log",
+                    quiet=sanity)  # fmt: skip
+            return None
+        if cov["eval_covered"] < cov["eval_total"]:
+            msg = (
+                f"{where}: partial coverage, only the covered {cov['eval_covered']} of "
+                f"{cov['eval_total']} evaluation points were scored ({cov['uncovered']} points "
+                f"uncovered; unseen shapes: {cov['unseen'] or 'none'}). Expected under "
+                "fast_dev_run / limit_*_batches / the sanity check; otherwise the patch sets "
+                "do not cover the clouds."
+            )
+            _notify(msg, quiet=sanity)
+        elif cov["uncovered"]:
+            rank_zero_warn(f"{where}: {cov['uncovered']} points (none evaluated) were not covered")
+        metrics: dict[str, float] = {f"{stage}/uncovered": float(cov["uncovered"])}
+        for cat, values in category_table(rows).items():
+            for key in METRIC_KEYS:
+                name = f"{stage}/{key}_avg" if cat == "average" else f"{stage}/{key}/{cat}"
+                metrics[name] = values[key]
+        if self.log_per_shape:
+            metrics.update({f"{stage}/rmse/shape/{r['name']}": r["rmse"] for r in rows})
+        return metrics
+
+
+def _clock(device: torch.device | str) -> float:
+    """``time.perf_counter()`` after the device's queued work (CUDA runs asynchronously)."""
+    if torch.device(device).type == "cuda":
+        torch.cuda.synchronize(device)
+    return time.perf_counter()

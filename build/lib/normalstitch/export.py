@@ -1,0 +1,149 @@
+"""Export a training checkpoint as a small inference checkpoint (how the default model ships).
+
+    python -m normalstitch.export outputs/default_model/checkpoints/last.ckpt \\
+        src/normalstitch/pretrained/default.ckpt --set qst_points=64 --provenance run.yaml
+
+A Lightning checkpoint also carries optimizer moments, loop and callback state (about three
+times the weights). The export keeps what :func:`normalstitch.inference.load_model` needs:
+the weights, the hyper-parameters that rebuild the network, and the inference defaults
+(``--set key=value`` changes those, e.g. a QST subsample that was measured to be safe).
+It loads the result back through ``load_model`` and checks that the network's outputs are
+unchanged before replacing ``OUT`` atomically. ``--provenance`` copies a YAML file (the
+command, config and measured accuracy of the run) beside it as ``OUT`` with ``.yaml``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import shutil
+from pathlib import Path
+from typing import Any
+
+import torch
+from omegaconf import OmegaConf
+
+from normalstitch.inference import (
+    CheckpointError,
+    load_model,
+    model_from_checkpoint,
+    read_checkpoint,
+)
+from normalstitch.utils.atomic import atomic_path
+
+#: Inference defaults ``--set`` may change, with their parsers.
+INFERENCE_KEYS = {
+    "patch_size": int,
+    "overlap": float,
+    "sigma": float,
+    "strategy": str,
+    "qst_points": int,
+    "precision": str,
+    "batch_size": int,
+}
+
+
+#: Fields of the ``refine`` block (``--set refine.mode=auto``), with their parsers.
+REFINE_KEYS = {"mode": str, "neighbours": int, "tau": float, "threshold": float, "order": int,
+               "gate": str, "gate_quantile": float, "iterations": int, "chunk_size": int}
+
+
+def _parse_sets(items: list[str]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        field = key.removeprefix("refine.")
+        if key.startswith("refine.") and sep and field in REFINE_KEYS:
+            out.setdefault("refine", {})[field] = REFINE_KEYS[field](value)
+            continue
+        if not sep or key not in INFERENCE_KEYS:
+            raise SystemExit(
+                f"export: --set takes KEY=VALUE with KEY one of {sorted(INFERENCE_KEYS)} or "
+                f"refine.<{'|'.join(REFINE_KEYS)}>, got {item!r}"
+            )
+        out[key] = None if value.lower() in ("null", "none") else INFERENCE_KEYS[key](value)
+    return out
+
+
+def _merge_inference(saved: dict[str, Any], sets: dict[str, Any]) -> dict[str, Any]:
+    """The checkpoint's inference block with ``sets`` applied; a ``refine`` part changes only
+    the fields it names (over the saved block, or the defaults of a checkpoint without one)
+    and is validated here, so a bad value fails the export rather than the first user."""
+    from dataclasses import asdict
+
+    from normalstitch.inference import check_inference_settings
+    from normalstitch.stitching.refine import RefineOptions
+
+    merged = {**saved, **{k: v for k, v in sets.items() if k != "refine"}}
+    if "refine" in sets:
+        base = asdict(RefineOptions.from_config(saved.get("refine")))
+        merged["refine"] = asdict(RefineOptions(**{**base, **sets["refine"]}))
+    try:
+        return check_inference_settings(merged)
+    except ValueError as exc:  # the checkpoint would be unusable: refuse to write it
+        raise SystemExit(f"export: {exc}") from None
+
+
+def export_checkpoint(src: Path, dst: Path, inference: dict[str, Any] | None = None) -> dict:
+    """Writes the slim checkpoint of ``src`` to ``dst`` (atomically) and returns it.
+
+    Raises:
+        CheckpointError: ``src`` is not a loadable normalstitch checkpoint, or the exported
+            file does not reproduce the network's outputs.
+    """
+    # read once; the same checks users get from load_model
+    raw = read_checkpoint(Path(src))
+    model = model_from_checkpoint(raw, Path(src)).eval()
+    hparams = copy.deepcopy(dict(raw["hyper_parameters"]))
+    hparams["inference"] = _merge_inference(dict(hparams.get("inference") or {}), inference or {})
+    slim = {
+        "state_dict": {k: v.detach().clone() for k, v in raw["state_dict"].items()},
+        "hyper_parameters": hparams,
+        "epoch": raw.get("epoch"),
+        "global_step": raw.get("global_step"),
+        "pytorch-lightning_version": raw.get("pytorch-lightning_version"),
+        "normalstitch_export": {"source": str(src)},
+    }
+    with atomic_path(dst) as tmp:
+        torch.save(slim, tmp)
+        again = load_model(tmp)
+        probe = torch.randn(2, int(hparams["inference"].get("patch_size") or 64), 3,
+                            generator=torch.Generator().manual_seed(0))
+        a, b = model.predict_patches(probe), again.predict_patches(probe)
+        if not all(torch.equal(x, y) for x, y in zip(a, b)):
+            raise CheckpointError(f"export of {src}: the written file changes the outputs")
+    return slim
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Command-line entry point."""
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("src", type=Path, help="a checkpoint written by normalstitch.train")
+    ap.add_argument("dst", type=Path, help="where the slim checkpoint goes")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help=f"inference default to change ({', '.join(INFERENCE_KEYS)})")
+    ap.add_argument("--provenance", type=Path, default=None,
+                    help="YAML file copied beside the output as <dst>.yaml")
+    args = ap.parse_args(argv)
+    if args.provenance is not None:
+        # before writing anything: a missing or unparsable provenance must not leave a
+        # checkpoint shipped without it
+        if not args.provenance.is_file():
+            raise SystemExit(f"export: --provenance {args.provenance} does not exist")
+        try:
+            OmegaConf.load(args.provenance)
+        except Exception as exc:  # yaml raises several types
+            raise SystemExit(f"export: --provenance {args.provenance} is not valid YAML "
+                             f"({type(exc).__name__}: {exc})") from None
+    slim = export_checkpoint(args.src, args.dst, _parse_sets(args.set))
+    if args.provenance is not None:
+        with atomic_path(args.dst.with_suffix(".yaml")) as tmp:
+            shutil.copyfile(args.provenance, tmp)
+    size = args.dst.stat().st_size / 2**20
+    print(f"wrote {args.dst} ({size:.2f} MiB, step {slim['global_step']}, "
+          f"inference {slim['hyper_parameters']['inference']})")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,217 @@
+"""The ``PointCloud`` container and helpers for precision and non-finite rows."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from normalstitch.io.errors import PointCloudError
+from normalstitch.utils.checks import rows_of_three, rows_of_three_problem
+
+#: Above this absolute coordinate float32 keeps less than ~1 cm detail (its spacing at
+#: 1e5 is ~0.008), so readers recentre such clouds in float64 before the cast.
+LARGE_COORDINATE = 1e5
+
+
+@dataclass
+class PointCloud:
+    """A point cloud as read from a file.
+
+    ``points + offset`` (computed in float64) gives the coordinates stored in the file.
+    ``offset`` is zero except for clouds whose absolute coordinates exceed
+    :data:`LARGE_COORDINATE` and for LAS/LAZ files, which are always recentred on their
+    bounding-box centre so that float32 keeps their centimetre detail.
+
+    Rows are never dropped by readers: non-finite rows (e.g. the NaN pixels of an organised
+    PCD frame) stay in place so that outputs line up with the input; see
+    :func:`finite_mask` and :func:`drop_non_finite`.
+
+    Attributes:
+        points: (N, 3) float32 coordinates, relative to ``offset``.
+        normals: (N, 3) float32 normals as stored in the file (not renormalised), or None.
+        path: the file the cloud came from, if any.
+        curvatures: (N, 2) float32 principal curvatures (PCPNet ``.curv``), or None.
+        eval_idx: (E,) int64 evaluation indices (PCPNet ``.pidx``), or None.
+        offset: (3,) float64 translation removed from the stored coordinates.
+    """
+
+    points: np.ndarray
+    normals: np.ndarray | None
+    path: str | None = None
+    curvatures: np.ndarray | None = None
+    eval_idx: np.ndarray | None = None
+    offset: np.ndarray = field(default_factory=lambda: np.zeros(3, dtype=np.float64))
+
+    def __post_init__(self) -> None:
+        """Checks shapes and coerces dtypes to the project's conventions."""
+        name = self.path or "<PointCloud>"
+        raw = np.asarray(self.points)
+        if raw.dtype == np.float64 and raw.size:
+            # a plain cast would silently drop the detail that `offset` exists to keep
+            finite = raw[np.isfinite(raw)]
+            if finite.size and np.abs(finite).max() > LARGE_COORDINATE:
+                raise PointCloudError(
+                    f"{name}: float64 points reach {np.abs(finite).max():.6g}, beyond "
+                    f"{LARGE_COORDINATE:.0e}, where float32 loses centimetres. Build the cloud "
+                    "from `points, offset = to_float32_points(points)`"
+                )
+        self.points = np.ascontiguousarray(raw, dtype=np.float32)
+        problem = rows_of_three_problem(self.points, f"{name}: points")
+        if problem:
+            raise PointCloudError(problem)
+        n = self.points.shape[0]
+        if self.normals is not None:
+            self.normals = np.ascontiguousarray(self.normals, dtype=np.float32)
+            if self.normals.shape != (n, 3):
+                raise PointCloudError(
+                    f"{name}: normals must have shape ({n}, 3) like the points, "
+                    f"got {self.normals.shape}"
+                )
+        if self.curvatures is not None:
+            self.curvatures = np.ascontiguousarray(self.curvatures, dtype=np.float32)
+            if self.curvatures.ndim != 2 or self.curvatures.shape[0] != n:
+                raise PointCloudError(
+                    f"{name}: curvatures must have {n} rows like the points, "
+                    f"got shape {self.curvatures.shape}"
+                )
+        if self.eval_idx is not None:
+            self.eval_idx = np.ascontiguousarray(self.eval_idx, dtype=np.int64)
+            if self.eval_idx.ndim != 1:
+                raise PointCloudError(
+                    f"{name}: eval_idx must be 1-D, got shape {self.eval_idx.shape}"
+                )
+            if self.eval_idx.size and (self.eval_idx.min() < 0 or self.eval_idx.max() >= n):
+                raise PointCloudError(
+                    f"{name}: eval_idx must lie in [0, {n}), got range "
+                    f"[{self.eval_idx.min()}, {self.eval_idx.max()}]"
+                )
+        self.offset = np.asarray(self.offset, dtype=np.float64).reshape(-1)
+        if self.offset.shape != (3,):
+            raise PointCloudError(f"{name}: offset must have shape (3,), got {self.offset.shape}")
+
+    def __len__(self) -> int:
+        """Number of points ``N``."""
+        return int(self.points.shape[0])
+
+    def absolute_points(self) -> np.ndarray:
+        """(N, 3) float64 coordinates as stored in the file (``points + offset``)."""
+        return self.points.astype(np.float64) + self.offset
+
+
+def finite_mask(points: np.ndarray) -> np.ndarray:
+    """Which rows have all three coordinates finite.
+
+    Args:
+        points: (N, 3) coordinates (any float dtype).
+
+    Returns:
+        (N,) bool, True where the row has no NaN or inf.
+    """
+    points = rows_of_three("finite_mask: points", points)
+    return np.isfinite(points).all(axis=1)
+
+
+def finite_mask_naive(points: np.ndarray) -> np.ndarray:
+    """Row-by-row reference for :func:`finite_mask` (tests only)."""
+    return np.array(
+        [all(np.isfinite(float(c)) for c in row) for row in np.asarray(points)], dtype=bool
+    )
+
+
+def drop_non_finite(cloud: PointCloud) -> tuple[PointCloud, np.ndarray]:
+    """Removes the points with a NaN/inf coordinate (or a NaN/inf normal).
+
+    ``eval_idx`` is remapped to the kept rows; evaluation indices that pointed at a dropped
+    row are removed too.
+
+    Args:
+        cloud: the cloud to clean.
+
+    Returns:
+        ``(cleaned, kept)`` with ``kept`` the (N,) bool mask of the rows kept, so results
+        computed on ``cleaned`` can be scattered back to the original rows.
+    """
+    kept = finite_mask(cloud.points)
+    if cloud.normals is not None:
+        kept &= np.isfinite(cloud.normals).all(axis=1)
+    eval_idx = None
+    if cloud.eval_idx is not None:
+        # new index of every kept old row; dropped rows map to -1
+        remap = np.full(len(cloud), -1, dtype=np.int64)
+        remap[kept] = np.arange(int(kept.sum()), dtype=np.int64)
+        eval_idx = remap[cloud.eval_idx]
+        eval_idx = eval_idx[eval_idx >= 0]
+    cleaned = PointCloud(
+        points=cloud.points[kept],
+        normals=None if cloud.normals is None else cloud.normals[kept],
+        path=cloud.path,
+        curvatures=None if cloud.curvatures is None else cloud.curvatures[kept],
+        eval_idx=eval_idx,
+        offset=cloud.offset.copy(),
+    )
+    return cleaned, kept
+
+
+def needs_float64(points: np.ndarray) -> bool:
+    """True when float32 cannot hold these coordinates to the cloud's own precision.
+
+    A writer casting geo-referenced coordinates (UTM northings of 5e6: float32 spacing 0.5)
+    to float32 silently moves points by up to 0.25 m and merges distinct ones. The test:
+    the float32 round-trip error of the finite rows against float32 resolution *relative to
+    the cloud's extent* (what :func:`to_float32_points` keeps by recentring). Ordinary
+    clouds, float64 arrays of them included, stay float32; far-from-origin ones need float64.
+
+    Args:
+        points: (N, 3) absolute coordinates.
+
+    Returns:
+        Whether a writer should store the coordinates as float64.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    good = pts[np.isfinite(pts).all(axis=1)]
+    if good.size == 0:
+        return False
+    extent = float((good.max(axis=0) - good.min(axis=0)).max())
+    scale = extent if extent > 0 else float(np.abs(good).max())
+    error = float(np.abs(good.astype(np.float32).astype(np.float64) - good).max())
+    # 4x float32's relative spacing: a cloud whose every coordinate is float32 already, or
+    # is centred on its extent, never trips it
+    return error > scale * 2.0**-22
+
+
+def to_float32_points(
+    points: np.ndarray, recenter: bool | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Casts coordinates to float32, recentring first when float32 would lose detail.
+
+    The centre is the bounding-box centre of the finite rows, computed in float64, so that
+    ``result + offset`` reproduces the input to float32 precision *relative to the cloud's
+    extent* rather than to its absolute position.
+
+    Args:
+        points: (N, 3) coordinates in any float dtype (float64 keeps the most detail).
+        recenter: True to always recentre (LAS/LAZ), False never, None when any finite
+            absolute coordinate exceeds :data:`LARGE_COORDINATE`.
+
+    Returns:
+        ``(points32, offset)``: (N, 3) float32 and (3,) float64.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    offset = np.zeros(3, dtype=np.float64)
+    finite = np.isfinite(pts).all(axis=1)
+    if finite.any():
+        good = pts[finite]
+        if recenter is None:
+            recenter = bool(np.abs(good).max() > LARGE_COORDINATE)
+        if recenter:
+            offset = 0.5 * (good.min(axis=0) + good.max(axis=0))
+        reach = float(np.abs(good - offset).max())
+        if reach > np.finfo(np.float32).max:
+            # a plain cast turns these into inf, which every later step calls "NaN/inf"
+            raise PointCloudError(
+                f"coordinates reach {reach:.3g} from the cloud's centre, beyond float32's "
+                f"range ({np.finfo(np.float32).max:.3g}); rescale the cloud (normals do not "
+                "depend on scale), or pass the float64 array to estimate_normals directly"
+            )
+    return (pts - offset).astype(np.float32), offset

@@ -1,0 +1,223 @@
+"""Suffix dispatch: ``read_point_cloud`` and ``write_point_cloud``."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from normalstitch.io.arrays import read_npy, read_npz, write_npy, write_npz
+from normalstitch.io.cloud import PointCloud, finite_mask, needs_float64, to_float32_points
+from normalstitch.io.errors import io_error
+from normalstitch.io.las import read_las, write_las
+from normalstitch.io.mesh import read_mesh_vertices
+from normalstitch.io.pcd import read_pcd, write_pcd
+from normalstitch.io.ply import read_ply_cloud, write_ply
+from normalstitch.io.text import read_text_matrix, write_text_matrix
+from normalstitch.utils.checks import rows_of_three_problem
+
+TEXT_SUFFIXES = (".xyz", ".txt", ".pwn", ".xyzn")
+SUPPORTED_READ_SUFFIXES: tuple[str, ...] = (
+    *TEXT_SUFFIXES,
+    ".ply",
+    ".off",
+    ".obj",
+    ".las",
+    ".laz",
+    ".pcd",
+    ".npy",
+    ".npz",
+)
+SUPPORTED_WRITE_SUFFIXES: tuple[str, ...] = (
+    ".ply",
+    ".xyz",
+    ".txt",
+    ".npy",
+    ".npz",
+    ".pcd",
+    ".las",
+    ".laz",
+)
+
+
+def read_point_cloud(path: str | os.PathLike) -> PointCloud:
+    """Reads a point cloud, choosing the reader by suffix (case-insensitive).
+
+    - ``.xyz .txt .pwn .xyzn``: whitespace columns, 3 (points) or 6 (points + normals).
+    - ``.ply``: vertex x, y, z and optional nx, ny, nz (a mesh PLY gives its vertices).
+    - ``.off .obj``: mesh vertices in file order.
+    - ``.las .laz``: scaled x, y, z, always recentred (see :class:`PointCloud`).
+    - ``.pcd``: ascii/binary/binary_compressed; organised clouds flattened, NaNs kept.
+    - ``.npy``: (N, 3) or (N, 6); ``.npz``: ``points`` and optional ``normals``.
+
+    PCPNet side files (``.normals .pidx .curv``) are *not* picked up here; use
+    ``read_pcpnet_shape``. No row is dropped: NaN/inf rows stay (see ``drop_non_finite``).
+    Clouds with absolute coordinates above 1e5 are recentred in float64 and the centre is
+    stored in ``offset``, so ``points + offset`` is the file's content.
+
+    Args:
+        path: the file.
+
+    Returns:
+        The cloud, ``points`` (N, 3) float32, N >= 1.
+
+    Raises:
+        PointCloudError: unknown suffix (the message lists the supported ones), a missing,
+            empty, truncated or malformed file.
+    """
+    path = Path(path)
+    reader = _READERS.get(path.suffix.lower())
+    if reader is None:
+        raise io_error(
+            path,
+            f"unsupported point-cloud suffix {path.suffix!r}",
+            f"Supported: {' '.join(SUPPORTED_READ_SUFFIXES)}.",
+        )
+    if not path.is_file():
+        raise io_error(path, "file not found", "Check the path.")
+    if path.stat().st_size == 0:
+        # say so plainly instead of surfacing each library's own idea of an empty file
+        raise io_error(path, "the file is empty (0 bytes)", "Give a file with points.")
+    return reader(path)
+
+
+def check_output_path(path: str | os.PathLike, points: np.ndarray | None = None) -> Path:
+    """Checks, before any work, that :func:`write_point_cloud` can write ``path``.
+
+    ``predict`` calls it before reading the input, so a typo in the output costs nothing
+    instead of a whole inference (45 minutes on 10M points).
+
+    Args:
+        path: the intended output file.
+        points: optionally the (N, 3) absolute coordinates to be written: ``.las``/``.laz``
+            cannot store NaN/inf rows, which is then reported now, not after the work.
+
+    Returns:
+        ``path`` as a :class:`~pathlib.Path`.
+
+    Raises:
+        PointCloudError: unknown suffix, ``path`` is a directory, an existing parent is a
+            file, the folder cannot be created or written, or NaN rows bound for LAS.
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise io_error(path, "is a directory, not an output file", "Name a file in it, e.g. out.ply.")
+    suffix = path.suffix.lower()
+    if suffix not in SUPPORTED_WRITE_SUFFIXES:
+        raise io_error(
+            path,
+            f"unsupported output suffix {path.suffix!r}",
+            f"Supported: {' '.join(SUPPORTED_WRITE_SUFFIXES)}.",
+        )
+    # the nearest existing ancestor decides: a file there, or a folder we may not write
+    ancestor = path.parent
+    while not ancestor.exists() and ancestor != ancestor.parent:
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise io_error(path, f"its folder {str(ancestor)!r} is a file", "Choose another output folder.")
+    if not os.access(ancestor, os.W_OK | os.X_OK):
+        raise io_error(path, f"the folder {str(ancestor)!r} is not writable",
+                       "Choose a folder you can write, or fix its permissions.")
+    if points is not None and suffix in (".las", ".laz"):
+        bad = ~finite_mask(np.asarray(points))
+        if bad.any():
+            raise io_error(
+                path,
+                f"{int(bad.sum())} points have NaN/inf coordinates (first: row "
+                f"{int(np.argmax(bad))}), which LAS cannot store",
+                "Drop them first with drop_non_finite, or write .ply/.npy/.pcd.",
+            )
+    return path
+
+
+def write_point_cloud(
+    path: str | os.PathLike,
+    points: np.ndarray,
+    normals: np.ndarray | None = None,
+    *,
+    offset: np.ndarray | None = None,
+) -> None:
+    """Writes a point cloud atomically (a crash never leaves a partial file), by suffix.
+
+    ``.ply`` (binary little-endian), ``.xyz``/``.txt`` (3 or 6 ``%.6f`` columns),
+    ``.npy`` ((N, 3|6)), ``.npz`` (``points``, ``normals``, ``offset``), ``.pcd``
+    (binary, PCL ``normal_x`` fields), ``.las``/``.laz`` (``nx ny nz`` extra dims).
+    Coordinates are float32 unless float32 would move points (:func:`needs_float64`, e.g.
+    UTM coordinates); then ``.ply``/``.pcd``/``.npy`` store them as float64 (PLY
+    ``double``, PCD ``F 8``, ``<f8``). Normals are float32.
+
+    Args:
+        path: destination; its folder is created.
+        points: (N, 3) finite-or-not coordinates, N >= 1.
+        normals: (N, 3) or None.
+        offset: (3,) added back before writing (e.g. ``cloud.offset``) so that absolute
+            coordinates are restored; ``.npz`` stores it separately instead, keeping
+            float32 points.
+
+    Raises:
+        PointCloudError: unknown suffix or arrays of the wrong shape.
+    """
+    path = check_output_path(path)
+    suffix = path.suffix.lower()
+    points = np.asarray(points)
+    problem = rows_of_three_problem(points, "points", min_rows=1)
+    if problem:
+        raise io_error(
+            path,
+            problem,
+            "Pass an (N, 3) array.",
+        )
+    if normals is not None:
+        normals = np.asarray(normals, dtype=np.float32)
+        if normals.shape != points.shape:
+            raise io_error(
+                path,
+                f"normals have shape {normals.shape} but points have {points.shape}",
+                "Pass one (3,) normal per point.",
+            )
+    off = np.zeros(3) if offset is None else np.asarray(offset, dtype=np.float64).reshape(3)
+    if suffix == ".npz":
+        write_npz(path, points, normals, off)
+        return
+    absolute = points.astype(np.float64) + off
+    if suffix in (".las", ".laz"):
+        # LAS stores coordinates as scaled integers: NaN/inf have no representation
+        check_output_path(path, absolute)
+        write_las(path, absolute, normals)
+    elif suffix in (".ply", ".pcd", ".npy"):
+        # float32 unless that would move points (geo-referenced coordinates: float64)
+        writer = {".ply": write_ply, ".pcd": write_pcd, ".npy": write_npy}[suffix]
+        writer(path, absolute, normals, double=needs_float64(absolute))
+    else:
+        table = absolute if normals is None else np.concatenate([absolute, normals], axis=1)
+        write_text_matrix(path, table, fmt="%.6f")
+
+
+def _read_text(path: Path) -> PointCloud:
+    table = read_text_matrix(path, (3, 6), what="points")
+    points, offset = to_float32_points(table[:, :3])
+    normals = table[:, 3:6] if table.shape[1] == 6 else None
+    return PointCloud(points=points, normals=normals, path=str(path), offset=offset)
+
+
+def _read_mesh_as_cloud(path: Path) -> PointCloud:
+    vertices = read_mesh_vertices(path)
+    if vertices.shape[0] == 0:
+        raise io_error(path, "the file contains no vertices", "Give a non-empty file.")
+    points, offset = to_float32_points(vertices)
+    return PointCloud(points=points, normals=None, path=str(path), offset=offset)
+
+
+_READERS: dict[str, Callable[[Path], PointCloud]] = {
+    **{s: _read_text for s in TEXT_SUFFIXES},
+    ".ply": read_ply_cloud,
+    ".off": _read_mesh_as_cloud,
+    ".obj": _read_mesh_as_cloud,
+    ".las": read_las,
+    ".laz": read_las,
+    ".pcd": read_pcd,
+    ".npy": read_npy,
+    ".npz": read_npz,
+}

@@ -1,0 +1,182 @@
+"""The LightningModule: builds the network, loss and optimiser from plain config dicts.
+
+The module's Hydra config sets ``_recursive_: false``, so ``net``, ``loss``, ``optimizer``
+and ``scheduler`` arrive as configs and are instantiated here. They are stored as plain
+containers by ``save_hyperparameters``, which makes every checkpoint self-describing:
+``NormalStitchModule.load_from_checkpoint(path)`` rebuilds the model without Hydra.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import hydra
+import lightning as L
+import torch
+from omegaconf import DictConfig, ListConfig, OmegaConf
+from torch import Tensor, nn
+from torchmetrics import MetricCollection
+from typing_extensions import override
+
+from normalstitch.metrics import PGP, UnorientedRMSE
+from normalstitch.models.loss import PatchNormalLoss
+from normalstitch.models.patch_net import PatchNet
+
+__all__ = ["NormalStitchModule"]
+
+SCHEDULER_INTERVALS = ("epoch", "step")
+
+
+def _plain(cfg: Any) -> Any:
+    """DictConfig -> dict (resolved), so hyper-parameters pickle without OmegaConf."""
+    if isinstance(cfg, (DictConfig, ListConfig)):
+        return OmegaConf.to_container(cfg, resolve=True)
+    if isinstance(cfg, Mapping):
+        return {key: _plain(value) for key, value in cfg.items()}
+    if isinstance(cfg, (list, tuple)):
+        return [_plain(value) for value in cfg]
+    return cfg
+
+
+def _build(cfg: dict[str, Any], default: type[nn.Module]) -> nn.Module:
+    """Instantiates a ``_target_`` config, or ``default(**cfg)`` when it names none."""
+    if "_target_" in cfg:
+        return hydra.utils.instantiate(cfg)
+    return default(**cfg)
+
+
+class NormalStitchModule(L.LightningModule):
+    """Trains a :class:`PatchNet` on patches and exposes it for stitched inference.
+
+    Args:
+        net: ``PatchNet`` config (``_target_`` plus its arguments).
+        loss: ``PatchNormalLoss`` config (``_target_`` optional).
+        optimizer: ``_partial_: true`` optimiser config, called with ``params=``.
+        scheduler: ``_partial_: true`` LR-scheduler config called with ``optimizer=``; None
+            (or a null ``_target_``, ``conf/model/scheduler/none.yaml``) for a constant rate.
+        inference: patch/stitching defaults saved with the checkpoint (``patch_size``,
+            ``overlap``, ``sigma``, ``strategy``); read by ``normalstitch.inference``.
+        scheduler_interval: step the scheduler every ``"epoch"`` or every ``"step"``.
+    """
+
+    def __init__(
+        self,
+        net: dict,
+        loss: dict,
+        optimizer: dict,
+        scheduler: dict | None = None,
+        inference: dict | None = None,
+        scheduler_interval: str = "epoch",
+    ) -> None:
+        super().__init__()
+        if scheduler_interval not in SCHEDULER_INTERVALS:
+            raise ValueError(
+                f"NormalStitchModule: scheduler_interval must be one of {SCHEDULER_INTERVALS}, "
+                f"got {scheduler_interval!r}"
+            )
+        # rebinding the arguments matters: save_hyperparameters reads them from this frame
+        net, loss, optimizer = _plain(net), _plain(loss or {}), _plain(optimizer)
+        scheduler, inference = _plain(scheduler), _plain(inference or {})
+        self.save_hyperparameters()
+        self.net: PatchNet = _build(net, PatchNet)  # type: ignore[assignment]
+        self.criterion: PatchNormalLoss = _build(loss, PatchNormalLoss)  # type: ignore[assignment]
+        self.train_metrics = MetricCollection(
+            {"rmse": UnorientedRMSE(), "pgp5": PGP(5.0), "pgp10": PGP(10.0)}, prefix="train/"
+        )
+        self.val_rmse = UnorientedRMSE()
+        self.test_rmse = UnorientedRMSE()
+
+    @override
+    def forward(self, points: Tensor) -> dict[str, Tensor]:
+        return self.net(points)
+
+    def predict_patches(self, points: Tensor, qst_points: int | None | str = "configured"
+                        ) -> tuple[Tensor, Tensor]:
+        """Inference on a batch of normalised patches (eval mode, no autograd).
+
+        Args:
+            points: (B, K, 3) normalised patch coordinates on the module's device.
+            qst_points: the QST's point subsample (None: all K; ``"configured"``: the
+                network's own setting).
+
+        Returns:
+            ``(normals, weights)``: (B, K, 3) unit normals and (B, K) expert weights.
+        """
+        was_training = self.training
+        self.eval()
+        try:
+            with torch.inference_mode():
+                # the inference driver validates the whole cloud once; a per-batch
+                # finiteness check would only add a device sync per chunk
+                out = self.net(points, validate=False, qst_points=qst_points)
+        finally:
+            self.train(was_training)
+        return out["normal"], out["weight"]
+
+    def _check_batch(self, batch: Mapping[str, Tensor], keys: tuple[str, ...]) -> None:
+        missing = [key for key in keys if key not in batch]
+        if missing:
+            raise ValueError(f"NormalStitchModule: batch lacks {missing}; it has {sorted(batch)}")
+        if batch["normals"].shape != batch["points"].shape:
+            raise ValueError(
+                f"NormalStitchModule: normals {tuple(batch['normals'].shape)} must match points "
+                f"{tuple(batch['points'].shape)}"
+            )
+
+    @override
+    def training_step(self, batch: Mapping[str, Tensor], batch_idx: int) -> Tensor:
+        self._check_batch(batch, ("points", "normals"))
+        out = self.net(batch["points"])
+        loss = self.criterion(out, batch["normals"], batch["points"])
+        size = batch["points"].shape[0]
+        self.log("train/loss", loss, prog_bar=True, batch_size=size)
+        self.train_metrics.update(
+            out["normal"].detach().reshape(-1, 3), batch["normals"].reshape(-1, 3)
+        )
+        self.log_dict(self.train_metrics, on_step=False, on_epoch=True, batch_size=size)
+        return loss
+
+    def _eval_step(self, batch: Mapping[str, Tensor], stage: str) -> dict[str, Tensor]:
+        self._check_batch(batch, ("points", "normals", "patch_idx", "shape_id"))
+        out = self.net(batch["points"])
+        metric = self.val_rmse if stage == "val" else self.test_rmse
+        metric.update(out["normal"].reshape(-1, 3), batch["normals"].reshape(-1, 3))
+        self.log(f"{stage}/patch_rmse", metric, on_step=False, on_epoch=True,
+                 batch_size=batch["points"].shape[0])
+        return {
+            "patch_normals": out["normal"],
+            "patch_weights": out["weight"],
+            "patch_idx": batch["patch_idx"],
+            "shape_id": batch["shape_id"],
+            "points": batch["points"],
+        }
+
+    @override
+    def validation_step(self, batch: Mapping[str, Tensor], batch_idx: int) -> dict[str, Tensor]:
+        return self._eval_step(batch, "val")
+
+    @override
+    def test_step(self, batch: Mapping[str, Tensor], batch_idx: int) -> dict[str, Tensor]:
+        return self._eval_step(batch, "test")
+
+    @override
+    def configure_optimizers(self) -> Any:
+        try:
+            optimizer = hydra.utils.instantiate(self.hparams.optimizer)(params=self.parameters())
+        except (TypeError, ValueError) as exc:  # e.g. lr=fast: torch's message names no key
+            raise ValueError(f"model.optimizer {dict(self.hparams.optimizer)}: {exc}") from exc
+        if not self.hparams.scheduler or self.hparams.scheduler.get("_target_") is None:
+            return optimizer
+        try:
+            scheduler = hydra.utils.instantiate(self.hparams.scheduler)(optimizer=optimizer)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"model.scheduler {dict(self.hparams.scheduler)}: {exc}") from exc
+        return {
+            "optimizer": optimizer,
+            "lr_scheduler": {"scheduler": scheduler, "interval": self.hparams.scheduler_interval},
+        }
+
+    def num_parameters(self) -> int:
+        """Trainable parameters of the network."""
+        return sum(p.numel() for p in self.net.parameters() if p.requires_grad)

@@ -1,0 +1,97 @@
+"""``python -m normalstitch.predict input=FILE output=FILE [ckpt=...]``: normals for any cloud."""
+
+from __future__ import annotations
+
+import logging
+import signal
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig
+from tqdm import tqdm
+
+from normalstitch.utils.config import register_resolvers, to_plain
+
+register_resolvers()
+log = logging.getLogger(__name__)
+
+
+def predict_file(cfg: DictConfig) -> dict:
+    """Reads ``cfg.input``, estimates normals, writes ``cfg.output`` atomically.
+
+    Non-finite input points keep their row and get NaN normals (the count is reported).
+
+    Returns:
+        A summary dict (points, dropped, patches, overlap, ms per point, output path).
+    """
+    import numpy as np
+
+    from normalstitch.geometry.orient import OrientOptions, orient_normals
+    from normalstitch.inference import NormalEstimator, load_model
+    from normalstitch.io import check_output_path, read_point_cloud, write_point_cloud
+
+    src, dst = Path(cfg.input), Path(cfg.output)
+    check_output_path(dst)  # a bad output fails now, not after the inference
+    orient = OrientOptions.from_config(to_plain(cfg.get("orient")))
+    cloud = read_point_cloud(src)
+    check_output_path(dst, cloud.points)  # NaN rows bound for LAS, before the work
+    model = load_model(cfg.ckpt, device=cfg.device or "cpu")
+    estimator = NormalEstimator(
+        model, patch_size=cfg.patch_size, overlap=cfg.overlap, num_patches=cfg.num_patches,
+        batch_size=cfg.batch_size, sigma=cfg.sigma, strategy=cfg.strategy, device=cfg.device,
+        seed=cfg.seed, qst_points=cfg.get("qst_points"), precision=cfg.get("precision"),
+        refine=to_plain(cfg.get("refine")),
+    )
+    bar = tqdm(desc=f"patches of {src.name}", unit="patch", disable=not cfg.progress)
+
+    def _progress(done: int) -> None:
+        bar.update(done - bar.n)
+
+    normals, report = estimator.predict(cloud.points, progress=_progress)
+    bar.close()
+    if orient.mode != "none":
+        # absolute coordinates: a viewpoint is given in the file's frame
+        normals = orient_normals(cloud.points.astype(np.float64) + cloud.offset, normals, orient)
+    # the offset goes to the writer, which restores absolute coordinates itself (or, for
+    # .npz, stores it beside float32 points) so that geo-referenced clouds keep their detail
+    write_point_cloud(dst, cloud.points, normals, offset=cloud.offset)
+    summary = {
+        "input": str(src), "output": str(dst), "points": report.num_points,
+        "dropped_non_finite": report.num_dropped, "patch_size": report.patch_size,
+        "patches": report.num_patches, "overlap": round(report.overlap, 2),
+        "ms_per_point": round(report.ms_per_point, 4),
+        "refine": estimator.refine.mode, "refined_fraction": round(report.refined_fraction, 4),
+        "orient": orient.mode,
+    }
+    log.info("wrote %s", summary)
+    if report.num_dropped:
+        log.warning(
+            "%d points had NaN/inf coordinates; their rows carry NaN normals in %s",
+            report.num_dropped, dst,
+        )
+    return summary
+
+
+def _terminate(signum: int, frame) -> None:
+    """SIGTERM/SIGHUP as an exception, so the atomic writer removes its temporary file."""
+    raise SystemExit(128 + signum)
+
+
+@hydra.main(version_base="1.3", config_path="../../conf", config_name="predict")
+def main(cfg: DictConfig) -> None:
+    """Hydra app. ``kill`` (SIGTERM) and a closed terminal (SIGHUP) unwind like Ctrl-C: no
+    temporary ``.<name>.*`` file stays beside the output. Only SIGKILL, which no process
+    can catch, can leave one (it never replaces the output itself)."""
+    for sig in (signal.SIGTERM, getattr(signal, "SIGHUP", None)):
+        if sig is not None:
+            signal.signal(sig, _terminate)
+    summary = predict_file(cfg)
+    print(
+        f"{summary['points']} normals -> {summary['output']} "
+        f"({summary['patches']} patches, r={summary['overlap']}, "
+        f"{summary['ms_per_point']} ms/point)"
+    )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,188 @@
+"""The whole path from one cloud's patch predictions to its per-point normals.
+
+Both the estimator (``NormalEstimator.predict_variants``) and the validation callback
+(``StitchEvalCallback``) feed network outputs chunk by chunk into a :class:`PatchStitcher`,
+which owns the three steps between a patch batch and a normal:
+
+1. the candidate score, ``expert weight x distance weight`` (paper Sec. 5), with the
+   distance weight :func:`~normalstitch.stitching.weights.distance_weights` of the patch
+   point's normalised position;
+2. the streaming :class:`~normalstitch.stitching.stitcher.Stitcher` of each requested
+   strategy (several strategies share one pass of the network and one score);
+3. the guided refinement of :mod:`normalstitch.stitching.refine`, applied to fully
+   covered clouds only (a partial pass, e.g. ``fast_dev_run``, scores the raw stitch).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import torch
+from scipy.spatial import cKDTree
+
+from normalstitch.stitching.refine import RefineOptions, refine_normals
+from normalstitch.stitching.result import StitchResult
+from normalstitch.stitching.stitcher import STRATEGIES, Stitcher
+from normalstitch.stitching.weights import distance_weights
+
+__all__ = ["PatchStitcher"]
+
+
+class PatchStitcher:
+    """Scores, stitches and refines the patch predictions of one cloud.
+
+    Args:
+        num_points: size ``N`` of the cloud.
+        strategies: the stitching strategies to accumulate (each of :data:`STRATEGIES`),
+            all from the same candidates; the first is the default of the methods below.
+        sigma: distance-weight standard deviation, relative to the unit patch radius.
+        device: where the accumulators live.
+
+    Attributes:
+        seconds: per strategy, wall seconds spent scoring (shared, charged to each) and
+            stitching so far, refinement excluded.
+    """
+
+    def __init__(
+        self,
+        num_points: int,
+        strategies: Sequence[str] = ("mean",),
+        sigma: float = 0.5,
+        device: torch.device | str = "cpu",
+    ) -> None:
+        strategies = [strategies] if isinstance(strategies, str) else list(strategies)
+        if not strategies or any(s not in STRATEGIES for s in strategies):
+            raise ValueError(f"strategies must be a non-empty list of {STRATEGIES}, "
+                             f"got {strategies!r}")
+        if isinstance(sigma, bool) or not isinstance(sigma, (int, float)) or not sigma > 0:
+            raise ValueError(f"sigma must be a number > 0, got {sigma!r}")
+        self.sigma = float(sigma)
+        self.device = torch.device(device)
+        self.stitchers = {s: Stitcher(num_points, s, device=self.device)
+                          for s in dict.fromkeys(strategies)}
+        self.seconds = dict.fromkeys(self.stitchers, 0.0)
+        self._results: dict[str, StitchResult] = {}
+
+    @property
+    def num_points(self) -> int:
+        """Size ``N`` of the cloud."""
+        return next(iter(self.stitchers.values())).num_points
+
+    @property
+    def strategy(self) -> str:
+        """The default (first) strategy."""
+        return next(iter(self.stitchers))
+
+    def add(
+        self,
+        patch_idx: Any,
+        normals: torch.Tensor,
+        weights: torch.Tensor,
+        local_points: torch.Tensor,
+        slot_offset: int | None = None,
+    ) -> None:
+        """Adds one chunk of patch predictions.
+
+        Args:
+            patch_idx: (C, K) int64 indices of the patch points into the cloud.
+            normals: (C, K, 3) predicted unit normals.
+            weights: (C, K) expert weights of those predictions.
+            local_points: (C, K, 3) the patch points in normalised patch coordinates (the
+                network's input), for the distance weight.
+            slot_offset: flat slot index of the chunk's first candidate (``K`` times the
+                index of its first patch in the patch set); None continues after the last
+                chunk (right when chunks arrive in order). It decides ``select``'s ties.
+
+        Raises:
+            ValueError: bad shapes or indices (from the stitchers and the distance weight).
+        """
+        t0 = time.perf_counter()
+        scores = weights.float() * distance_weights(local_points, self.sigma)
+        score_s = time.perf_counter() - t0
+        for strategy, stitcher in self.stitchers.items():
+            t1 = time.perf_counter()
+            stitcher.update(patch_idx, normals, scores, slot_offset=slot_offset)
+            self.seconds[strategy] += score_s + time.perf_counter() - t1
+        self._results.clear()
+
+    def result(self, strategy: str | None = None) -> StitchResult:
+        """The stitch of everything added so far (cached until the next :meth:`add`).
+
+        Args:
+            strategy: one of the accumulated strategies (default: the first).
+        """
+        strategy = self._strategy(strategy)
+        if strategy not in self._results:
+            t0 = time.perf_counter()
+            self._results[strategy] = self.stitchers[strategy].result()
+            self.seconds[strategy] += time.perf_counter() - t0
+        return self._results[strategy]
+
+    def normals(
+        self,
+        points: np.ndarray,
+        refine: RefineOptions | None = None,
+        strategy: str | None = None,
+        tree: cKDTree | None = None,
+    ) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
+        """Per-point normals: the stitch, refined where the whole cloud is covered.
+
+        Args:
+            points: (N, 3) the cloud the patch indices point into (the refinement's
+                neighbourhoods).
+            refine: guided refinement settings (None: none).
+            strategy: as in :meth:`result`.
+            tree: a cKDTree of ``points`` to reuse.
+
+        Returns:
+            normals: (N, 3) float32 numpy normals (NaN rows where uncovered).
+            covered: (N,) bool numpy mask.
+            info: ``{"refined_fraction", "refine_s"}`` (0 when not refined).
+        """
+        result = self.result(strategy)
+        normals = result.normals.cpu().numpy()
+        covered = result.covered.cpu().numpy()
+        info = {"refined_fraction": 0.0, "refine_s": 0.0}
+        if refine is not None and refine.active and bool(covered.all()):
+            t0 = time.perf_counter()
+            normals, fit = refine_normals(points, normals, refine, tree=tree)
+            info = {**fit, "refine_s": time.perf_counter() - t0}
+        return normals, covered, info
+
+    def reset(self) -> None:
+        """Forgets every candidate (and the timings)."""
+        for stitcher in self.stitchers.values():
+            stitcher.reset()
+        self.seconds = dict.fromkeys(self.stitchers, 0.0)
+        self._results.clear()
+
+    def state(self) -> dict[str, torch.Tensor]:
+        """Every stitcher's accumulators, keyed ``"<strategy>/<name>"`` (for all-gathers)."""
+        return {f"{s}/{k}": v for s, st in self.stitchers.items() for k, v in st.state().items()}
+
+    def merge_state(self, other: dict[str, torch.Tensor]) -> None:
+        """Folds in another :class:`PatchStitcher`'s :meth:`state` (same cloud, strategies).
+
+        Raises:
+            ValueError: if the strategies, keys or shapes differ.
+        """
+        theirs = {s for s in (k.split("/", 1)[0] for k in other)}
+        if theirs != set(self.stitchers):
+            raise ValueError(f"cannot merge the state of strategies {sorted(theirs)} into "
+                             f"one of {sorted(self.stitchers)}")
+        for strategy, stitcher in self.stitchers.items():
+            prefix = f"{strategy}/"
+            stitcher.merge_state({k[len(prefix):]: v for k, v in other.items()
+                                  if k.startswith(prefix)})
+        self._results.clear()
+
+    def _strategy(self, strategy: str | None) -> str:
+        if strategy is None:
+            return self.strategy
+        if strategy not in self.stitchers:
+            raise ValueError(f"strategy {strategy!r} was not accumulated (have "
+                             f"{sorted(self.stitchers)})")
+        return strategy

@@ -1,0 +1,210 @@
+"""Training entry point: ``python -m normalstitch.train [+experiment=NAME] [-m ...]``."""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from pathlib import Path
+
+import hydra
+import lightning as L
+from omegaconf import DictConfig, OmegaConf
+
+from normalstitch.utils.atomic import atomic_write
+from normalstitch.utils.config import instantiate_dict, register_resolvers
+
+register_resolvers()
+log = logging.getLogger(__name__)
+
+
+def train(cfg: DictConfig) -> dict[str, float]:
+    """Fits (and optionally tests) the model described by ``cfg``; returns the final metrics.
+
+    Never reads ``sys.argv``, so tests call it with a composed config.
+    """
+    L.seed_everything(cfg.seed, workers=True)
+    datamodule = _instantiate(cfg.data)
+    model = _instantiate(cfg.model)
+    loggers = instantiate_dict(cfg.get("logger"))
+    trainer: L.Trainer = hydra.utils.instantiate(
+        cfg.trainer, callbacks=instantiate_dict(cfg.get("callbacks")), logger=loggers or False
+    )
+    for lg in trainer.loggers:
+        lg.log_hyperparams(OmegaConf.to_container(cfg, resolve=True))
+    resume = _resume_path(cfg, trainer)
+    if resume is not None:
+        _continue_csv_history(trainer, resume)
+    if cfg.get("init_from") and resume is None:
+        # A resumed run already holds its own (later) weights; init_from only seeds a new run.
+        init_weights(model, cfg.init_from)
+    trainer.fit(model, datamodule=datamodule, ckpt_path=resume)
+    metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if v.numel() == 1}
+    if cfg.get("test"):
+        best = trainer.checkpoint_callback.best_model_path if trainer.checkpoint_callback else ""
+        trainer.test(model, datamodule=datamodule, ckpt_path=best or None)
+        metrics.update({k: float(v) for k, v in trainer.callback_metrics.items() if v.numel() == 1})
+    return metrics
+
+
+def _instantiate(node: DictConfig):
+    """``hydra.utils.instantiate`` that lets a bad-value ``ValueError`` (which names the key,
+    e.g. ``data.patch_size must be an integer``) through instead of Hydra's wrapper."""
+    from hydra.errors import InstantiationException
+
+    try:
+        return hydra.utils.instantiate(node)
+    except InstantiationException as exc:
+        if isinstance(exc.__cause__, ValueError):
+            raise exc.__cause__ from None
+        raise
+
+
+def init_weights(model, path: str | Path) -> None:
+    """Loads the network weights of a full or slim checkpoint into ``model`` (weights only:
+    optimiser, scheduler, epoch and step start afresh).
+
+    Raises:
+        CheckpointError: missing/corrupt file, or weights of another architecture (the
+            message names the mismatching keys).
+    """
+    from normalstitch.inference import CheckpointError, read_checkpoint
+
+    path = Path(path)
+    raw = read_checkpoint(path)
+    try:
+        model.load_state_dict(raw["state_dict"], strict=True)
+    except RuntimeError as exc:
+        net_cfg = (raw.get("hyper_parameters") or {}).get("net")
+        raise CheckpointError(
+            f"init_from={path}: its weights do not fit this run's model (model.net must "
+            f"match the checkpoint's net config {net_cfg}): {str(exc).splitlines()[0]}"
+        ) from exc
+    log.info("Initialised the network from %s", path)
+
+
+def _continue_csv_history(trainer: L.Trainer, resume: str) -> None:
+    """Drops the CSV rows the interrupted run logged after the checkpoint it resumes from."""
+    import torch
+
+    from normalstitch.utils.loggers import ResumableCSVLogger
+
+    csv_loggers = [lg for lg in trainer.loggers if isinstance(lg, ResumableCSVLogger)]
+    if not csv_loggers:
+        return
+    step = int(torch.load(resume, map_location="cpu", weights_only=False)["global_step"])
+    for lg in csv_loggers:
+        dropped = lg.truncate_from(step)
+        if dropped:
+            log.info("metrics.csv: dropped %d rows logged from step %d on (logged again now)",
+                     dropped, step)
+
+
+def _resume_path(cfg: DictConfig, trainer: L.Trainer) -> str | None:
+    """``ckpt_path: last`` resumes only where a last checkpoint exists (else starts fresh).
+
+    A damaged ``last.ckpt`` (a kill during a save on an older version, a full disk) does not
+    block the rerun: the newest readable checkpoint of the folder is used instead, with a
+    warning naming the damaged file; when none is readable the error says which file to
+    delete. An explicit ``ckpt_path`` is used as given.
+    """
+    ckpt = cfg.get("ckpt_path")
+    if ckpt != "last":
+        return ckpt
+    cb = trainer.checkpoint_callback
+    if cb is None or cb.dirpath is None:
+        return None
+    last = Path(cb.dirpath) / f"{cb.CHECKPOINT_NAME_LAST}{cb.FILE_EXTENSION}"
+    if not last.is_file():
+        return None
+    from normalstitch.inference import CheckpointError, read_checkpoint
+
+    others = sorted((p for p in last.parent.glob(f"*{cb.FILE_EXTENSION}") if p != last),
+                    key=lambda p: p.stat().st_mtime, reverse=True)
+    damage = None
+    for candidate in [last, *others]:
+        try:
+            read_checkpoint(candidate)
+        except CheckpointError as exc:
+            damage = damage or exc
+            log.warning("Cannot resume from %s: %s", candidate, exc)
+            continue
+        if candidate != last:
+            log.warning("Resuming from %s instead of the damaged %s (%s)", candidate, last, damage)
+        log.info("Resuming from %s", candidate)
+        return str(candidate)
+    raise CheckpointError(
+        f"{last} is damaged ({damage}) and no other checkpoint in {last.parent} is readable: "
+        f"delete {last} to start this run afresh, or pass ckpt_path=null / another run directory."
+    )
+
+
+def print_summary(metrics: dict[str, float], monitor: str) -> None:
+    """Prints the stitched validation metrics, one category a line."""
+    # per-category and average rows; per-shape and per-patch-count (@M) rows stay in the logs
+    rows = sorted(
+        k for k in metrics
+        if k.startswith(("val/rmse", "test/rmse")) and "/shape/" not in k and "@M" not in k
+    )
+    if not rows:
+        return
+    print("\nStitched validation (unoriented angle RMSE, degrees):")
+    for key in rows:
+        print(f"  {key:<28s} {metrics[key]:8.3f}")
+    if monitor in metrics:
+        print(f"{monitor} = {metrics[monitor]:.3f}")
+
+
+def write_run_summary(cfg: DictConfig, status: str, metrics: dict[str, float]) -> Path:
+    """Writes ``<output_dir>/metrics.json`` atomically (read by ``normalstitch.report``).
+
+    The config is stored resolved: the saved ``.hydra/config.yaml`` still holds
+    ``${hydra:...}`` interpolations that only resolve inside the original run.
+    """
+    from hydra.core.hydra_config import HydraConfig
+
+    hydra_cfg = HydraConfig.get()
+    payload = {
+        "format": 1,
+        "status": status,
+        "task_name": cfg.get("task_name"),
+        "overrides": list(hydra_cfg.overrides.task),
+        "choices": OmegaConf.to_container(hydra_cfg.runtime.choices),
+        "config": OmegaConf.to_container(cfg, resolve=True),
+        "metrics": metrics,
+    }
+    path = Path(cfg.paths.output_dir) / "metrics.json"
+    with atomic_write(path, "w") as fh:
+        json.dump(payload, fh, indent=2, default=str)
+    return path
+
+
+def run(cfg: DictConfig) -> float | None:
+    """One job of the Hydra app: trains, then writes ``metrics.json`` whatever happened
+    (``status: failed`` and the exception re-raised when training fails, so a multirun's
+    report lists the failed job) and prints the summary.
+
+    Needs a set ``HydraConfig`` (the app's, or a composed one in tests).
+
+    Returns:
+        The monitored metric (None when missing or NaN), for sweepers to optimise.
+    """
+    try:
+        metrics = train(cfg)
+    except BaseException:
+        write_run_summary(cfg, "failed", {})
+        raise
+    write_run_summary(cfg, "completed", metrics)
+    print_summary(metrics, cfg.monitor)
+    value = metrics.get(cfg.monitor)
+    return None if value is None or math.isnan(value) else value
+
+
+@hydra.main(version_base="1.3", config_path="../../conf", config_name="train")
+def main(cfg: DictConfig) -> float | None:
+    """Hydra app; returns the monitored metric so sweepers can optimise it."""
+    return run(cfg)
+
+
+if __name__ == "__main__":
+    main()
