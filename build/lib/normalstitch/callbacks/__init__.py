@@ -1,5 +1,0 @@
-"""Thin Lightning adapters around stitching/ and metrics/."""
-
-from normalstitch.callbacks.stitch_eval import StitchEvalCallback
-
-__all__ = ["StitchEvalCallback"]
