@@ -99,8 +99,9 @@ class TrainPatchDataset(Dataset):
     """Fresh random training patches every epoch.
 
     An epoch holds ``patches_per_shape`` patches of every shape (or, given a sequence, that
-    many of each shape in turn), shuffled across shapes and cut into batches of ``batch_size`` (a final partial batch is dropped when at least one
-    full batch exists, so BatchNorm never sees a batch of one). Batch ``b`` of epoch ``e``
+    many of each shape in turn), shuffled across shapes and cut into batches of
+    ``batch_size`` (a final partial batch is dropped when at least one full batch exists,
+    so BatchNorm never sees a batch of one). Batch ``b`` of epoch ``e``
     is drawn with ``numpy.random.default_rng([seed, e, b])``, so runs are reproducible and
     independent of the number of workers.
 

@@ -365,7 +365,8 @@ def refine_normals(
             _, nbr = tree.query(points[start:stop], k=k, workers=-1)
             fits[start:stop], statistic[start:stop] = guided_fit(
                 points[start:stop], points[nbr], guide[start:stop], guide[nbr], options.tau,
-                order, options.gate)
+                # without auto no statistic is used: skip the jet the jet gate would need
+                order, options.gate if auto else "plane")
         if two_pass:
             statistic = _neighbour_quantile(points, tree, statistic, k,
                                             float(options.gate_quantile), chunks)
