@@ -21,7 +21,11 @@ device: null          # null: cuda if available, else cpu
 seed: 0
 qst_points: null      # QST subsample per patch (0 = all K; null: the checkpoint's)
 precision: null       # "32" | bf16 | auto (null: the checkpoint's)
-progress: true
+progress: true         # a bar with the planned patch count and an ETA
+keep_attributes: true  # the output keeps the input's fields (LAS records and VLRs, PCD rgb
+                       # and organisation, PLY properties and faces); false: a plain file
+confidence: false      # true: add a per-point `confidence` field in [0, 1] (candidate
+                       # agreement; not in .xyz/.txt/.npy, which hold six columns)
 
 hydra:
   run:

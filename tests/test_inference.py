@@ -582,3 +582,70 @@ def test_the_nan_rows_warning_names_the_callers_line(tiny_model, ball):
     with pytest.warns(UserWarning, match="1 of 400 points have NaN/inf") as record:
         estimator.predict(pts)
     assert [Path(w.filename).name for w in record] == [Path(__file__).name]
+
+
+# ------------------------------------------------- inputs and outputs users have (issue 18)
+
+def test_tensor_in_tensor_out_batches_lists_and_the_top_level_estimator(tiny_model, ball):
+    import normalstitch
+
+    assert normalstitch.NormalEstimator is NormalEstimator
+    estimator = normalstitch.NormalEstimator(tiny_model, device="cpu")
+    expected = estimator.estimate(ball)
+    assert isinstance(expected, np.ndarray) and expected.shape == ball.shape
+    from_tensor = estimator.estimate(torch.from_numpy(ball))
+    assert isinstance(from_tensor, torch.Tensor) and from_tensor.dtype == torch.float32
+    assert from_tensor.device == torch.device("cpu")
+    np.testing.assert_array_equal(from_tensor.numpy(), expected)
+    other = ball[::-1].copy()
+    batch = estimator.estimate(np.stack([ball, other]))
+    assert batch.shape == (2, *ball.shape)
+    np.testing.assert_array_equal(batch[0], expected)
+    np.testing.assert_array_equal(batch[1], estimator.estimate(other))
+    listed = estimator.estimate([ball, torch.from_numpy(other)])
+    assert isinstance(listed, list) and isinstance(listed[1], torch.Tensor)
+    np.testing.assert_array_equal(listed[1].numpy(), batch[1])
+    normals, confidence = estimator.estimate(torch.from_numpy(np.stack([ball, other])),
+                                             return_confidence=True)
+    assert normals.shape == (2, *ball.shape) and confidence.shape == (2, ball.shape[0])
+
+
+def test_confidence_is_candidate_agreement_in_unit_range(tiny_model, ball):
+    estimator = NormalEstimator(tiny_model, device="cpu")
+    normals, confidence, report = estimator.predict(ball, return_confidence=True)
+    plain, _ = estimator.predict(ball)
+    np.testing.assert_array_equal(normals, plain)  # asking for it changes nothing else
+    assert confidence.shape == (ball.shape[0],) and confidence.dtype == np.float32
+    assert np.isfinite(confidence).all() and (confidence >= 0).all() and (confidence <= 1).all()
+    assert report.confidence is confidence
+    # the same array, whatever the strategy: it describes the candidates
+    _, select_conf, _ = NormalEstimator(tiny_model, device="cpu", strategy="select").predict(
+        ball, return_confidence=True)
+    np.testing.assert_allclose(select_conf, confidence, atol=1e-6)
+    # NaN rows get NaN confidence, like their normals
+    holed = ball.copy()
+    holed[3] = np.nan
+    with pytest.warns(UserWarning):
+        _, conf_holed, _ = estimator.predict(holed, return_confidence=True)
+    assert np.isnan(conf_holed[3]) and np.isfinite(np.delete(conf_holed, 3)).all()
+
+
+def test_progress_reports_done_and_the_planned_total(tiny_model, ball):
+    calls = []
+    NormalEstimator(tiny_model, device="cpu", batch_size=8).predict(
+        ball, progress=lambda done, total: calls.append((done, total)))
+    planned = int(np.ceil(3.0 * ball.shape[0] / 16))  # the tiny checkpoint's r=3, K=16
+    assert calls[0] == (8, planned)
+    assert all(total >= planned and done <= total for done, total in calls)
+    assert [d for d, _ in calls] == sorted(d for d, _ in calls)
+    assert calls[-1][0] == calls[-1][1]  # ends at 100 %
+
+
+def test_estimate_normals_progress_bar_shows_the_total(tiny_ckpt, ball, capsys):
+    estimate_normals(ball, checkpoint=tiny_ckpt, device="cpu", progress=True)
+    import re
+
+    err = capsys.readouterr().err
+    assert "normalstitch" in err
+    done, total = map(int, re.findall(r"(\d+)/(\d+) *\[", err)[-1])
+    assert done == total >= int(np.ceil(3.0 * ball.shape[0] / 16))  # a total, reached

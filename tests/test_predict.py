@@ -35,7 +35,7 @@ def _predict(**overrides) -> dict:
 
     cfg = OmegaConf.merge(OmegaConf.load(ROOT / "conf" / "predict.yaml"),
                           {"device": "cpu", "progress": False},
-                          {k: str(v) for k, v in overrides.items()})
+                          {k: str(v) if isinstance(v, Path) else v for k, v in overrides.items()})
     return predict_file(cfg)
 
 
@@ -314,3 +314,35 @@ def test_predict_orients_on_request(tmp_path, tiny_ckpt, orient):  # noqa: F811
         # wherever the normal is within 60 degrees of the true one
         cos = np.einsum("nd,nd->n", normals, p)
         assert (cos[np.abs(cos) > 0.5] > 0).mean() > 0.95
+
+
+def test_predict_keeps_the_inputs_fields_and_adds_a_confidence(tmp_path, tiny_ckpt, ball):  # noqa: F811
+    import laspy
+
+    points, _ = ball
+    header = laspy.LasHeader(point_format=3, version="1.2")
+    header.scales = np.full(3, 1e-4)
+    header.offsets = np.array([500000.0, 4000000.0, 0.0])
+    las = laspy.LasData(header)
+    las.x, las.y, las.z = (points.astype(np.float64) + header.offsets).T
+    las.intensity = np.arange(points.shape[0], dtype=np.uint16)
+    las.classification = np.full(points.shape[0], 2, dtype=np.uint8)
+    las.gps_time = np.linspace(0.0, 1.0, points.shape[0])
+    src = tmp_path / "in.las"
+    las.write(str(src))
+    summary = _predict(input=src, output=tmp_path / "out.laz", ckpt=tiny_ckpt, confidence=True)
+    assert summary["kept_attributes"] is True
+    out = laspy.read(str(tmp_path / "out.laz"))
+    assert out.header.point_format.id == 3
+    for name in las.point_format.dimension_names:
+        np.testing.assert_array_equal(np.asarray(out[name]), np.asarray(las[name]), err_msg=name)
+    normals = np.stack([out.nx, out.ny, out.nz], 1)
+    np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0, atol=1e-5)
+    conf = np.asarray(out["confidence"])
+    assert conf.shape == (points.shape[0],) and (conf >= 0).all() and (conf <= 1).all()
+    plain = _predict(input=src, output=tmp_path / "plain.las", ckpt=tiny_ckpt,
+                     keep_attributes=False)
+    assert plain["kept_attributes"] is False
+    again = laspy.read(str(tmp_path / "plain.las"))
+    assert again.header.point_format.id == 0
+    assert "confidence" not in again.point_format.extra_dimension_names

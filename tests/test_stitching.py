@@ -506,3 +506,37 @@ def test_patch_stitcher_validates():
         PatchStitcher(10, ["mean"], sigma=0)
     with pytest.raises(ValueError, match="was not accumulated"):
         PatchStitcher(10, ["mean"]).result("select")
+
+
+# ------------------------------------------------------------------------------ confidence
+
+
+def test_confidence_known_values():
+    x, y, z = [1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]
+    idx = torch.tensor([[0, 0, 1, 1, 2, 2, 2]])
+    normals = torch.tensor([[x, [-1.0, 0, 0], x, y, x, y, z]])
+    res = stitch_mean(idx, normals, torch.ones(1, 7), 3)
+    # parallel (either sign): 1; two orthogonal: a = 1/2 -> 0.25; three orthogonal: 0
+    torch.testing.assert_close(res.confidence, torch.tensor([1.0, 0.25, 0.0]), atol=1e-6,
+                               rtol=0)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_confidence_matches_naive_and_streaming(seed):
+    from normalstitch.stitching import PatchStitcher
+
+    idx, normals, weights, local = _patch_chunks(seed, 12, 8, 50)
+    scores = weights * distance_weights_naive(local, 0.5)
+    naive = stitch_mean_naive(idx, normals, scores, 50)
+    fast = stitch_mean(idx, normals, scores, 50)
+    torch.testing.assert_close(fast.confidence, naive.confidence, equal_nan=True, atol=1e-5,
+                               rtol=0)
+    # a select-only PatchStitcher asked for confidence accumulates the mean scatter itself
+    ps = PatchStitcher(50, ["select"], sigma=0.5, confidence=True)
+    for start in range(0, 12, 5):
+        sl = slice(start, start + 5)
+        ps.add(idx[sl], normals[sl], weights[sl], local[sl])
+    assert ps.strategy == "select"
+    np.testing.assert_allclose(ps.confidence(), naive.confidence.numpy(), atol=1e-5)
+    with pytest.raises(ValueError, match="confidence=True"):
+        PatchStitcher(50, ["select"]).confidence()

@@ -15,4 +15,13 @@ def estimate_normals(*args, **kwargs):  # noqa: D103 - documented in normalstitc
 
 estimate_normals.__doc__ = "See :func:`normalstitch.inference.estimate_normals`."
 
-__all__ = ["estimate_normals", "__version__"]
+def __getattr__(name: str):
+    """``normalstitch.NormalEstimator`` / ``load_model`` without importing torch up front."""
+    if name in ("NormalEstimator", "load_model"):
+        from normalstitch import inference
+
+        return getattr(inference, name)
+    raise AttributeError(f"module 'normalstitch' has no attribute {name!r}")
+
+
+__all__ = ["NormalEstimator", "estimate_normals", "load_model", "__version__"]

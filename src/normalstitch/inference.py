@@ -21,7 +21,11 @@ import torch
 from normalstitch.geometry.duplicates import unique_rows
 from normalstitch.geometry.knn import build_tree
 from normalstitch.geometry.orient import OrientOptions, orient_normals
-from normalstitch.geometry.patches import iter_inference_patches, normalize_patches
+from normalstitch.geometry.patches import (
+    inference_patch_count,
+    iter_inference_patches,
+    normalize_patches,
+)
 from normalstitch.stitching import PatchStitcher
 from normalstitch.stitching.refine import RefineOptions
 from normalstitch.utils.checks import integer_at_least, positive_number, rows_of_three
@@ -235,6 +239,9 @@ class InferenceReport:
     seconds: dict[str, float] = field(default_factory=dict)
     #: share of points whose normal the guided refinement replaced (0 without refinement)
     refined_fraction: float = 0.0
+    #: (N,) float32 per-point confidence in [0, 1] (NaN rows where the input was not
+    #: finite) when it was asked for, else None; see ``PatchStitcher.confidence``
+    confidence: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def ms_per_point(self) -> float:
@@ -328,33 +335,117 @@ class NormalEstimator:
         return normals, weights.float()
 
     def predict(
-        self, points: np.ndarray, progress: Callable[[int], None] | None = None
-    ) -> tuple[np.ndarray, InferenceReport]:
+        self, points: np.ndarray, progress: Callable[[int, int], None] | None = None,
+        return_confidence: bool = False,
+    ) -> tuple[np.ndarray, InferenceReport] | tuple[np.ndarray, np.ndarray, InferenceReport]:
         """Estimates unoriented unit normals for every point of a cloud.
 
         Args:
             points: (N, 3) coordinates, any float dtype and any scale. Rows with NaN/inf are
                 dropped before estimation and get NaN normals, so the output stays aligned
                 with the input.
-            progress: called with the number of patches finished after each chunk.
+            progress: called after each chunk as ``progress(done, total)``: patches finished
+                and the patches planned (the FPS count ``M``, known ahead; the few
+                coverage patches after it raise ``total`` to ``done``).
+            return_confidence: also return the per-point confidence: how much the
+                candidate normals of the patches covering a point agree, in [0, 1]
+                (low values mark likely errors; docs/stitching.md "Confidence").
 
         Returns:
             normals: (N, 3) float32 unit normals (NaN rows where the input row was not finite).
+            confidence: (N,) float32, only with ``return_confidence``.
             report: sizes and per-stage timings.
 
         Raises:
             ValueError: wrong shape, fewer finite points than the patch size, or a cloud whose
                 points are all (nearly) on one line or one point, where normals are undefined.
         """
-        out = self.predict_variants(points, {"": (self.strategy, self.refine)}, progress)
-        return out[""]
+        out = self.predict_variants(points, {"": (self.strategy, self.refine)}, progress,
+                                    confidence=return_confidence)
+        normals, report = out[""]
+        if return_confidence:
+            return normals, report.confidence, report
+        return normals, report
+
+    def estimate(
+        self,
+        points: Any,
+        orient: str | dict | None = "none",
+        return_confidence: bool = False,
+        progress: bool = False,
+    ) -> Any:
+        """Normals for a cloud, a batch or a list of clouds, in the kind of the input.
+
+        What :func:`estimate_normals` does with an already loaded model: see there for
+        the accepted inputs and what comes back. Each cloud of a batch or list is
+        estimated on its own (its own patch set), one after the other.
+        """
+        options = OrientOptions.from_config(orient)  # a bad mode fails before the work
+        if isinstance(points, (list, tuple)):
+            return [self.estimate(p, orient, return_confidence, progress) for p in points]
+        if _is_open3d_cloud(points):
+            return self._estimate_open3d(points, options, return_confidence, progress)
+        if getattr(points, "ndim", None) == 3:
+            results = [self.estimate(p, orient, return_confidence, progress) for p in points]
+            stack = torch.stack if isinstance(points, torch.Tensor) else np.stack
+            if return_confidence:
+                return stack([r[0] for r in results]), stack([r[1] for r in results])
+            return stack(results)
+        normals, confidence = self._estimate_array(points, options, progress)
+        if isinstance(points, torch.Tensor):
+            normals = torch.from_numpy(normals).to(points.device)
+            confidence = torch.from_numpy(confidence).to(points.device)
+        return (normals, confidence) if return_confidence else normals
+
+    def _estimate_array(
+        self, points: Any, options: OrientOptions, progress: bool
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(N, 3) array-like -> float32 numpy normals (N, 3) and confidence (N,)."""
+        bar = None
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(desc="normalstitch", unit="patch", total=None)
+
+        def _update(done: int, total: int) -> None:
+            bar.total = total
+            bar.update(done - bar.n)
+
+        try:
+            normals, confidence, report = self.predict(
+                points, progress=_update if bar is not None else None, return_confidence=True)
+        finally:
+            if bar is not None:
+                bar.close()
+        log.info(
+            "estimated %d normals with %d patches (r=%.1f) in %.2f ms/point",
+            report.num_points, report.num_patches, report.overlap, report.ms_per_point,
+        )
+        if options.mode != "none":
+            if isinstance(points, torch.Tensor):
+                points = points.detach().cpu().double().numpy()
+            normals = orient_normals(np.asarray(points, dtype=np.float64), normals, options)
+        return normals, confidence
+
+    def _estimate_open3d(self, cloud: Any, options: OrientOptions, return_confidence: bool,
+                         progress: bool) -> Any:
+        """An Open3D ``PointCloud`` -> a copy with its normals set (and the confidence)."""
+        import copy
+
+        import open3d as o3d
+
+        normals, confidence = self._estimate_array(np.asarray(cloud.points), options, progress)
+        out = copy.deepcopy(cloud)
+        out.normals = o3d.utility.Vector3dVector(normals.astype(np.float64))
+        return (out, confidence) if return_confidence else out
 
     @torch.inference_mode()
     def predict_variants(
         self,
         points: np.ndarray,
         variants: dict[str, tuple[str, RefineOptions]],
-        progress: Callable[[int], None] | None = None,
+        progress: Callable[[int, int], None] | None = None,
+        confidence: bool = False,
     ) -> dict[str, tuple[np.ndarray, InferenceReport]]:
         """Several stitching/refinement variants of one cloud from a single network pass.
 
@@ -366,6 +457,7 @@ class NormalEstimator:
             points: as in :meth:`predict`.
             variants: ``{name: (strategy, RefineOptions)}``.
             progress: as in :meth:`predict`.
+            confidence: fill every report's ``confidence`` (the same array for all).
 
         Returns:
             ``{name: (normals, report)}``; each report's times are the shared stages
@@ -397,9 +489,11 @@ class NormalEstimator:
             chunk_size=self.batch_size,
         )
         patch_s = time.perf_counter() - t0
+        planned = inference_patch_count(n, self.patch_size, self.num_patches,
+                                        None if self.num_patches else self.overlap)
 
         stitcher = PatchStitcher(n, [strategy for strategy, _ in variants.values()],
-                                 sigma=self.sigma, device="cpu")
+                                 sigma=self.sigma, device="cpu", confidence=confidence)
         net_s = 0.0
         done = 0
         while True:
@@ -420,7 +514,7 @@ class NormalEstimator:
                          local.cpu(), slot_offset=done * self.patch_size)
             done += idx_chunk.shape[0]
             if progress is not None:
-                progress(done)
+                progress(done, max(planned, done))
 
         for strategy in stitcher.stitchers:
             missing = stitcher.result(strategy).num_uncovered
@@ -429,11 +523,17 @@ class NormalEstimator:
                 # reason to hand out a made-up normal.
                 raise RuntimeError(f"{missing} points were covered by no patch (internal error).")
 
+        def _to_input_rows(values: np.ndarray) -> np.ndarray:
+            """Per distinct finite point -> per input row (copies share, NaN rows NaN)."""
+            full = np.full((finite.shape[0], *values.shape[1:]), np.nan, dtype=np.float32)
+            full[finite] = values if copies is None else values[copies]
+            return full
+
+        per_point_confidence = _to_input_rows(stitcher.confidence()) if confidence else None
         out: dict[str, tuple[np.ndarray, InferenceReport]] = {}
         for name, (strategy, options) in variants.items():
             normals_np, _, info = stitcher.normals(pts, options, strategy, tree=tree)
-            full = np.full((finite.shape[0], 3), np.nan, dtype=np.float32)
-            full[finite] = normals_np if copies is None else normals_np[copies]
+            full = _to_input_rows(normals_np)
             seconds = {"patches": patch_s, "network": net_s,
                        "stitching": stitcher.seconds[strategy]}
             if options.active:
@@ -442,7 +542,7 @@ class NormalEstimator:
                 num_points=int(finite.shape[0]), num_dropped=int((~finite).sum()),
                 patch_size=self.patch_size, num_patches=done,
                 overlap=done * self.patch_size / n, seconds=seconds,
-                refined_fraction=info["refined_fraction"],
+                refined_fraction=info["refined_fraction"], confidence=per_point_confidence,
             ))
         return out
 
@@ -561,12 +661,18 @@ def validate_cloud(points: np.ndarray, patch_size: int) -> tuple[np.ndarray, np.
     return pts.astype(np.float32), finite
 
 
+def _is_open3d_cloud(points: Any) -> bool:
+    """Whether ``points`` is an ``open3d.geometry.PointCloud`` (without importing open3d)."""
+    kind = type(points)
+    return kind.__name__ == "PointCloud" and kind.__module__.startswith("open3d")
+
+
 def _default_device() -> torch.device:
     return torch.device("cuda" if torch.cuda.is_available() else "cpu")
 
 
 def estimate_normals(
-    points: np.ndarray,
+    points: Any,
     checkpoint: str | Path | None = None,
     patch_size: int | None = None,
     overlap: float | None = None,
@@ -575,19 +681,27 @@ def estimate_normals(
     strategy: str | None = None,
     refine: str | dict | RefineOptions | None = None,
     orient: str | dict | None = "none",
-) -> np.ndarray:
+    return_confidence: bool = False,
+    progress: bool = False,
+) -> Any:
     """Estimates unit normals of a point cloud with a trained patch-stitching model.
 
+    For repeated calls, build a :class:`NormalEstimator` once (``load_model`` reads the
+    checkpoint) and call its :meth:`NormalEstimator.estimate`, which takes the same inputs.
+
     Args:
-        points: (N, 3) array of coordinates in any unit. Rows containing NaN/inf are skipped
-            and get NaN normals, so the result stays aligned with the input.
+        points: the cloud(s): an (N, 3) numpy array or torch tensor (any float dtype, any
+            device, any unit), a (B, N, 3) batch, a list of clouds, or an Open3D
+            ``PointCloud``. Rows containing NaN/inf are skipped and get NaN normals, so
+            the result stays aligned with the input.
         checkpoint: a ``.ckpt`` from ``normalstitch.train``; ``None`` uses the model shipped
             with the package (a clear error says how to get one if none ships).
         patch_size: K points per patch (default: the checkpoint's training patch size).
         overlap: target mean number of patches covering a point, r = M K / N (default: the
             checkpoint's, 12 unless changed).
         batch_size: patches per network call; lower it to bound memory.
-        device: ``"cpu"``, ``"cuda"``, ...; default CUDA when available.
+        device: where the network runs, ``"cpu"``, ``"cuda"``, ...; default: a tensor
+            input's device when it is a GPU, else CUDA when available.
         strategy: ``"mean"`` or ``"select"`` (the paper's); default: the checkpoint's.
         refine: guided refinement, ``"none"`` | ``"plane"`` | ``"jet"`` | ``"auto"`` or a
             mapping of its settings (:class:`RefineOptions`); default: the checkpoint's.
@@ -596,23 +710,27 @@ def estimate_normals(
             parts outward), ``{"mode": "direction", "direction": (x, y, z)}`` or
             ``{"mode": "viewpoint", "viewpoint": (x, y, z)}`` (a sensor position; the
             origin by default).
+        return_confidence: also return the per-point confidence in [0, 1] (how much the
+            candidate normals of a point agree; low values mark likely errors).
+        progress: show a progress bar (patches done of the planned total, with an ETA).
 
     Returns:
-        (N, 3) float32 unit normals.
+        Normals in the input's kind: (N, 3) float32 numpy for numpy, a float32 tensor on
+        the input's device for a tensor, (B, N, 3) for a batch, a list for a list, a copy
+        of an Open3D cloud with its normals set. With ``return_confidence``: ``(normals,
+        confidence)``, confidence (N,) / (B, N) / a list (for Open3D: a numpy array).
     """
-    model = load_model(checkpoint, device=device or _default_device())
+    model = load_model(checkpoint, device=device or _input_device(points) or _default_device())
     estimator = NormalEstimator(
-        model, patch_size=patch_size, overlap=overlap, batch_size=batch_size, device=device,
-        strategy=strategy, refine=refine,
+        model, patch_size=patch_size, overlap=overlap, batch_size=batch_size,
+        device=device or _input_device(points), strategy=strategy, refine=refine,
     )
-    options = OrientOptions.from_config(orient)  # a bad mode fails before the work
-    normals, report = estimator.predict(points)
-    log.info(
-        "estimated %d normals with %d patches (r=%.1f) in %.2f ms/point",
-        report.num_points, report.num_patches, report.overlap, report.ms_per_point,
-    )
-    if options.mode == "none":
-        return normals
-    if isinstance(points, torch.Tensor):
-        points = points.detach().cpu().double().numpy()
-    return orient_normals(np.asarray(points, dtype=np.float64), normals, options)
+    return estimator.estimate(points, orient=orient, return_confidence=return_confidence,
+                              progress=progress)
+
+
+def _input_device(points: Any) -> torch.device | None:
+    """A GPU tensor's device (the network then runs there), else None."""
+    if isinstance(points, torch.Tensor) and points.device.type != "cpu":
+        return points.device
+    return None

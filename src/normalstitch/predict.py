@@ -20,6 +20,9 @@ def predict_file(cfg: DictConfig) -> dict:
     """Reads ``cfg.input``, estimates normals, writes ``cfg.output`` atomically.
 
     Non-finite input points keep their row and get NaN normals (the count is reported).
+    With ``keep_attributes`` the output keeps what the input had (every field, header and
+    encoding when the format family is the same; the per-point fields otherwise, see
+    ``write_point_cloud``); with ``confidence`` a per-point ``confidence`` field is added.
 
     Returns:
         A summary dict (points, dropped, patches, overlap, ms per point, output path).
@@ -42,19 +45,28 @@ def predict_file(cfg: DictConfig) -> dict:
         seed=cfg.seed, qst_points=cfg.get("qst_points"), precision=cfg.get("precision"),
         refine=to_plain(cfg.get("refine")),
     )
+    # the total is the planned patch count, so the bar shows an ETA from the first chunk
     bar = tqdm(desc=f"patches of {src.name}", unit="patch", disable=not cfg.progress)
 
-    def _progress(done: int) -> None:
+    def _progress(done: int, total: int) -> None:
+        bar.total = total
         bar.update(done - bar.n)
 
-    normals, report = estimator.predict(cloud.points, progress=_progress)
-    bar.close()
+    try:
+        normals, confidence, report = estimator.predict(
+            cloud.points, progress=_progress, return_confidence=True)
+    finally:
+        bar.close()
     if orient.mode != "none":
         # absolute coordinates: a viewpoint is given in the file's frame
         normals = orient_normals(cloud.points.astype(np.float64) + cloud.offset, normals, orient)
     # the offset goes to the writer, which restores absolute coordinates itself (or, for
     # .npz, stores it beside float32 points) so that geo-referenced clouds keep their detail
-    write_point_cloud(dst, cloud.points, normals, offset=cloud.offset)
+    write_point_cloud(
+        dst, cloud.points, normals, offset=cloud.offset,
+        like=cloud if cfg.get("keep_attributes", True) else None,
+        fields={"confidence": confidence} if cfg.get("confidence", False) else None,
+    )
     summary = {
         "input": str(src), "output": str(dst), "points": report.num_points,
         "dropped_non_finite": report.num_dropped, "patch_size": report.patch_size,
@@ -62,6 +74,7 @@ def predict_file(cfg: DictConfig) -> dict:
         "ms_per_point": round(report.ms_per_point, 4),
         "refine": estimator.refine.mode, "refined_fraction": round(report.refined_fraction, 4),
         "orient": orient.mode,
+        "kept_attributes": bool(cfg.get("keep_attributes", True) and cloud.record is not None),
     }
     log.info("wrote %s", summary)
     if report.num_dropped:

@@ -277,10 +277,15 @@ def _cover_round(
     return cand[keep], idx[keep]
 
 
-def _inference_patch_count(
-    n: int, k: int, num_patches: int | None, overlap: float | None, who: str
+def inference_patch_count(
+    n: int, k: int, num_patches: int | None = None, overlap: float | None = None,
+    who: str = "inference_patch_count",
 ) -> int:
-    """Checks the sizes of an inference patch set and returns ``M``, its FPS centre count."""
+    """Checks the sizes of an inference patch set and returns ``M``, its FPS centre count.
+
+    ``M = ceil(r N / K)`` for an overlap ``r``, else ``num_patches``; the coverage rounds
+    of :func:`build_inference_patches` add a few patches after these (known only then).
+    """
     if k < 1:
         raise ValueError(f"{who}: patch_size must be >= 1, got {k}")
     if n < k:
@@ -341,7 +346,7 @@ def iter_inference_patches(
     """
     points = _check_cloud("build_inference_patches points", points)
     n, k = points.shape[0], int(patch_size)
-    m = _inference_patch_count(n, k, num_patches, overlap, "build_inference_patches")
+    m = inference_patch_count(n, k, num_patches, overlap, "build_inference_patches")
     if chunk_size < 1:
         raise ValueError(f"iter_inference_patches: chunk_size must be >= 1, got {chunk_size}")
     if tree is None:

@@ -80,18 +80,29 @@ def write_npy(path: str | os.PathLike, points: np.ndarray, normals: np.ndarray |
         np.save(handle, table.astype(dtype))
 
 
+NPZ_RESERVED_KEYS = ("points", "normals", "offset")
+
+
 def write_npz(
     path: str | os.PathLike,
     points: np.ndarray,
     normals: np.ndarray | None,
     offset: np.ndarray | None = None,
+    fields: dict[str, np.ndarray] | None = None,
 ) -> None:
-    """Writes ``points`` (float32), ``normals`` and a non-zero ``offset`` (float64), atomically."""
+    """Writes ``points`` (float32), ``normals`` and a non-zero ``offset`` (float64), atomically.
+
+    ``fields`` (name -> (N,) or (N, C), e.g. another format's attributes or a confidence)
+    are stored under their own names, in their own dtypes; a name that is one of
+    :data:`NPZ_RESERVED_KEYS` is stored as ``<name>_field``.
+    """
     arrays: dict[str, np.ndarray] = {"points": np.asarray(points, dtype=np.float32)}
     if normals is not None:
         arrays["normals"] = np.asarray(normals, dtype=np.float32)
     if offset is not None and np.any(offset != 0):
         arrays["offset"] = np.asarray(offset, dtype=np.float64)
+    for name, values in (fields or {}).items():
+        arrays[f"{name}_field" if name in NPZ_RESERVED_KEYS else name] = np.asarray(values)
     with atomic_write(path, "wb") as handle:
         np.savez(handle, **arrays)
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -12,6 +13,69 @@ from normalstitch.utils.checks import rows_of_three, rows_of_three_problem
 #: Above this absolute coordinate float32 keeps less than ~1 cm detail (its spacing at
 #: 1e5 is ~0.008), so readers recentre such clouds in float64 before the cast.
 LARGE_COORDINATE = 1e5
+
+
+#: The per-point fields every writer stores itself; attributes never carry them.
+COORDINATE_AND_NORMAL_FIELDS = frozenset(
+    {"x", "y", "z", "X", "Y", "Z", "nx", "ny", "nz", "normal_x", "normal_y", "normal_z"}
+)
+
+
+@dataclass
+class FileRecord:
+    """What a reader parsed, kept whole so that a writer can add fields to it.
+
+    ``write_point_cloud(..., like=cloud)`` to the same format family writes this record
+    back with normal fields added (every other field, header, VLR, element and encoding
+    as read); to another format it carries the per-point :meth:`attributes` over.
+
+    Attributes:
+        format: ``"las"`` (``.las``/``.laz``), ``"pcd"`` or ``"ply"``.
+        data: the library's object: ``laspy.LasData``, ``pypcd4.PointCloud`` or
+            ``plyfile.PlyData``. Its rows are the cloud's rows, in order.
+    """
+
+    format: str
+    data: Any
+
+    def attributes(self) -> dict[str, np.ndarray]:
+        """The per-point fields other than coordinates and normals (e.g. intensity, rgb).
+
+        Returns:
+            name -> (N,) or (N, C) numeric array, in the file's order and dtypes.
+        """
+        from normalstitch.io.formats import record_attributes  # the format modules own it
+
+        return record_attributes(self)
+
+
+def field_columns(
+    normals: np.ndarray | None,
+    fields: dict[str, np.ndarray] | None,
+    normal_names: tuple[str, str, str],
+) -> dict[str, np.ndarray]:
+    """The per-point columns a writer adds: normals under the format's names, then fields.
+
+    Args:
+        normals: (N, 3) or None, stored as float32 under ``normal_names``.
+        fields: name -> (N,) values, or (N, C) split into ``name_0 .. name_{C-1}``.
+        normal_names: the format's names, e.g. ``("nx", "ny", "nz")`` or PCL's
+            ``("normal_x", "normal_y", "normal_z")``.
+
+    Returns:
+        name -> (N,) contiguous array, in that order.
+    """
+    columns: dict[str, np.ndarray] = {}
+    if normals is not None:
+        columns.update({name: np.ascontiguousarray(normals[:, i], dtype=np.float32)
+                        for i, name in enumerate(normal_names)})
+    for name, values in (fields or {}).items():
+        values = np.asarray(values)
+        if values.ndim == 1:
+            columns[name] = values
+        else:
+            columns.update({f"{name}_{c}": values[:, c] for c in range(values.shape[1])})
+    return columns
 
 
 @dataclass
@@ -34,6 +98,8 @@ class PointCloud:
         curvatures: (N, 2) float32 principal curvatures (PCPNet ``.curv``), or None.
         eval_idx: (E,) int64 evaluation indices (PCPNet ``.pidx``), or None.
         offset: (3,) float64 translation removed from the stored coordinates.
+        record: the parsed file (:class:`FileRecord`) for LAS/LAZ, PCD and PLY inputs,
+            so that writers keep what the input had; None for the other formats.
     """
 
     points: np.ndarray
@@ -42,6 +108,7 @@ class PointCloud:
     curvatures: np.ndarray | None = None
     eval_idx: np.ndarray | None = None
     offset: np.ndarray = field(default_factory=lambda: np.zeros(3, dtype=np.float64))
+    record: FileRecord | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         """Checks shapes and coerces dtypes to the project's conventions."""
@@ -123,7 +190,8 @@ def drop_non_finite(cloud: PointCloud) -> tuple[PointCloud, np.ndarray]:
     """Removes the points with a NaN/inf coordinate (or a NaN/inf normal).
 
     ``eval_idx`` is remapped to the kept rows; evaluation indices that pointed at a dropped
-    row are removed too.
+    row are removed too. The file ``record`` is not carried over (its rows are the file's);
+    write results back through the original cloud, scattering them with ``kept``.
 
     Args:
         cloud: the cloud to clean.

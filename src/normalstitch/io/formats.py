@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import os
 from collections.abc import Callable
 from pathlib import Path
@@ -9,14 +10,22 @@ from pathlib import Path
 import numpy as np
 
 from normalstitch.io.arrays import read_npy, read_npz, write_npy, write_npz
-from normalstitch.io.cloud import PointCloud, finite_mask, needs_float64, to_float32_points
+from normalstitch.io.cloud import (
+    FileRecord,
+    PointCloud,
+    finite_mask,
+    needs_float64,
+    to_float32_points,
+)
 from normalstitch.io.errors import io_error
-from normalstitch.io.las import read_las, write_las
+from normalstitch.io.las import las_attributes, read_las, write_las, write_las_like
 from normalstitch.io.mesh import read_mesh_vertices
-from normalstitch.io.pcd import read_pcd, write_pcd
-from normalstitch.io.ply import read_ply_cloud, write_ply
+from normalstitch.io.pcd import pcd_attributes, read_pcd, write_pcd, write_pcd_like
+from normalstitch.io.ply import ply_attributes, read_ply_cloud, write_ply, write_ply_like
 from normalstitch.io.text import read_text_matrix, write_text_matrix
 from normalstitch.utils.checks import rows_of_three_problem
+
+log = logging.getLogger(__name__)
 
 TEXT_SUFFIXES = (".xyz", ".txt", ".pwn", ".xyzn")
 SUPPORTED_READ_SUFFIXES: tuple[str, ...] = (
@@ -138,6 +147,8 @@ def write_point_cloud(
     normals: np.ndarray | None = None,
     *,
     offset: np.ndarray | None = None,
+    like: PointCloud | None = None,
+    fields: dict[str, np.ndarray] | None = None,
 ) -> None:
     """Writes a point cloud atomically (a crash never leaves a partial file), by suffix.
 
@@ -148,6 +159,19 @@ def write_point_cloud(
     UTM coordinates); then ``.ply``/``.pcd``/``.npy`` store them as float64 (PLY
     ``double``, PCD ``F 8``, ``<f8``). Normals are float32.
 
+    **Keeping what the input had** (``like=cloud``, the cloud as read):
+
+    - same format family (LAS/LAZ -> ``.las``/``.laz``, PCD -> ``.pcd``, PLY -> ``.ply``):
+      the file that was read is written back with the normal fields (and ``fields``)
+      added: every point record field, header, VLR, element, comment, coordinate type and
+      encoding as read (:func:`~normalstitch.io.las.write_las_like`,
+      :func:`~normalstitch.io.pcd.write_pcd_like`,
+      :func:`~normalstitch.io.ply.write_ply_like`); ``points`` must be its rows;
+    - another format: the input's per-point attributes (:meth:`FileRecord.attributes`)
+      go with ``fields`` into the new file: PLY properties, PCD fields, LAS standard
+      fields or extra dimensions, ``.npz`` keys. ``.xyz``/``.txt``/``.npy`` hold only
+      coordinates and normals: the attributes are left out, with a logged warning.
+
     Args:
         path: destination; its folder is created.
         points: (N, 3) finite-or-not coordinates, N >= 1.
@@ -155,9 +179,14 @@ def write_point_cloud(
         offset: (3,) added back before writing (e.g. ``cloud.offset``) so that absolute
             coordinates are restored; ``.npz`` stores it separately instead, keeping
             float32 points.
+        like: the :class:`PointCloud` these points were read as (``points`` is then its
+            ``points``), whose ``record`` is kept; None for a new file.
+        fields: name -> (N,) or (N, C) per-point values to store beside the normals (e.g.
+            ``{"confidence": c}``), or None.
 
     Raises:
-        PointCloudError: unknown suffix or arrays of the wrong shape.
+        PointCloudError: unknown suffix, arrays of the wrong shape, or ``like`` with
+            another number of rows.
     """
     path = check_output_path(path)
     suffix = path.suffix.lower()
@@ -177,22 +206,88 @@ def write_point_cloud(
                 f"normals have shape {normals.shape} but points have {points.shape}",
                 "Pass one (3,) normal per point.",
             )
+    fields = _checked_fields(path, fields, points.shape[0])
+    record = like.record if like is not None else None
+    if record is not None:
+        if _record_rows(record) != points.shape[0]:
+            raise io_error(
+                path,
+                f"like= holds {_record_rows(record)} points but {points.shape[0]} are written",
+                "Pass the cloud as read (no rows dropped), or like=None.",
+            )
+        if suffix in _RECORD_SUFFIXES[record.format]:
+            writer = {"las": write_las_like, "pcd": write_pcd_like, "ply": write_ply_like}
+            writer[record.format](path, record.data, normals, fields)
+            return
+        fields = {**record.attributes(), **fields}
     off = np.zeros(3) if offset is None else np.asarray(offset, dtype=np.float64).reshape(3)
     if suffix == ".npz":
-        write_npz(path, points, normals, off)
+        write_npz(path, points, normals, off, fields)
         return
     absolute = points.astype(np.float64) + off
     if suffix in (".las", ".laz"):
         # LAS stores coordinates as scaled integers: NaN/inf have no representation
         check_output_path(path, absolute)
-        write_las(path, absolute, normals)
-    elif suffix in (".ply", ".pcd", ".npy"):
+        write_las(path, absolute, normals, fields)
+        return
+    if suffix in (".ply", ".pcd"):
         # float32 unless that would move points (geo-referenced coordinates: float64)
-        writer = {".ply": write_ply, ".pcd": write_pcd, ".npy": write_npy}[suffix]
-        writer(path, absolute, normals, double=needs_float64(absolute))
+        writer = {".ply": write_ply, ".pcd": write_pcd}[suffix]
+        writer(path, absolute, normals, double=needs_float64(absolute), fields=fields)
+        return
+    if fields:
+        log.warning("%s: %s holds only coordinates and normals; left out: %s",
+                    path, suffix, ", ".join(fields))
+    if suffix == ".npy":
+        write_npy(path, absolute, normals, double=needs_float64(absolute))
     else:
         table = absolute if normals is None else np.concatenate([absolute, normals], axis=1)
         write_text_matrix(path, table, fmt="%.6f")
+
+
+def _checked_fields(path: Path, fields: dict[str, np.ndarray] | None,
+                    num_points: int) -> dict[str, np.ndarray]:
+    """``fields`` as arrays, each with ``num_points`` rows and a numeric dtype."""
+    checked: dict[str, np.ndarray] = {}
+    for name, values in (fields or {}).items():
+        values = np.asarray(values)
+        if values.ndim not in (1, 2) or values.shape[0] != num_points:
+            raise io_error(path, f"field {name!r} has shape {values.shape}",
+                           f"Pass ({num_points},) or ({num_points}, C) values.")
+        if values.dtype != np.bool_ and values.dtype.kind not in "iuf":
+            raise io_error(path, f"field {name!r} has dtype {values.dtype}",
+                           "Pass numbers (int, uint, float) or booleans.")
+        checked[str(name)] = values
+    return checked
+
+
+#: Output suffixes of each record format: writing to one of them keeps the whole record.
+_RECORD_SUFFIXES = {"las": (".las", ".laz"), "pcd": (".pcd",), "ply": (".ply",)}
+
+
+def record_attributes(record: FileRecord) -> dict[str, np.ndarray]:
+    """The per-point fields of a parsed file other than coordinates and normals.
+
+    Args:
+        record: a :class:`FileRecord` of :func:`read_point_cloud` (``cloud.record``).
+
+    Returns:
+        name -> (N,) or (N, C) array in the file's dtypes (LAS: every point record field;
+        PCD: every field, PCL's packed ``rgb`` as stored; PLY: scalar vertex properties).
+    """
+    extract = {"las": las_attributes, "pcd": pcd_attributes, "ply": ply_attributes}
+    if record.format not in extract:
+        raise ValueError(f"unknown record format {record.format!r}")
+    return extract[record.format](record.data)
+
+
+def _record_rows(record: FileRecord) -> int:
+    """Number of points of a parsed file."""
+    if record.format == "las":
+        return len(record.data.points)
+    if record.format == "pcd":
+        return int(record.data.pc_data.shape[0])
+    return int(record.data["vertex"].count)
 
 
 def _read_text(path: Path) -> PointCloud:

@@ -7,7 +7,13 @@ from pathlib import Path
 
 import numpy as np
 
-from normalstitch.io.cloud import PointCloud, to_float32_points
+from normalstitch.io.cloud import (
+    COORDINATE_AND_NORMAL_FIELDS,
+    FileRecord,
+    PointCloud,
+    field_columns,
+    to_float32_points,
+)
 from normalstitch.io.errors import io_error, library_error
 from normalstitch.utils.atomic import atomic_path
 
@@ -18,7 +24,9 @@ def read_las(path: str | os.PathLike) -> PointCloud:
     """Reads x, y, z (scaled, float64) and optional ``nx ny nz`` extra dimensions.
 
     Airborne coordinates (e.g. 637000.00 m with cm resolution) do not fit float32, so the
-    bounding-box centre is always subtracted in float64 and stored in ``offset``.
+    bounding-box centre is always subtracted in float64 and stored in ``offset``. The whole
+    ``laspy.LasData`` (header, VLRs, EVLRs, every point record field) is kept in
+    ``record`` for :func:`write_las_like`.
 
     Raises:
         PointCloudError: missing/corrupt file, missing LAZ backend, or no points.
@@ -41,11 +49,61 @@ def read_las(path: str | os.PathLike) -> PointCloud:
     if points64.shape[0] == 0:
         raise io_error(path, "the file contains no points", "Give a non-empty file.")
     points, offset = to_float32_points(points64, recenter=True)
-    return PointCloud(points=points, normals=normals, path=str(path), offset=offset)
+    return PointCloud(points=points, normals=normals, path=str(path), offset=offset,
+                      record=FileRecord("las", las))
 
 
-def write_las(path: str | os.PathLike, points64: np.ndarray, normals: np.ndarray | None) -> None:
-    """Writes LAS/LAZ (point format 0) with float32 ``nx ny nz`` extra dims, atomically.
+def las_attributes(las) -> dict[str, np.ndarray]:
+    """Every point record field of a ``laspy.LasData`` except coordinates and normals.
+
+    Bit fields come out as their own (N,) arrays (``return_number``, ``classification``,
+    ...), extra dimensions under their names, both in laspy's dtypes.
+    """
+    return {
+        name: np.asarray(las[name])
+        for name in las.point_format.dimension_names
+        if name not in COORDINATE_AND_NORMAL_FIELDS
+    }
+
+
+def write_las_like(path: str | os.PathLike, las, normals: np.ndarray | None,
+                   fields: dict[str, np.ndarray] | None = None) -> None:
+    """Writes the LAS/LAZ file that was read, with normals (and fields) as extra dims.
+
+    The point records are copied as read (raw integer coordinates, every standard field,
+    existing extra bytes), as are the header's point format, version, scales, offsets,
+    VLRs (CRS included) and EVLRs; the suffix of ``path`` alone decides LAZ compression.
+    ``nx ny nz`` and each name of ``fields`` are added as extra dimensions, or overwritten
+    where the file has them already. ``las`` itself is not modified.
+
+    Args:
+        path: destination ``.las`` or ``.laz``.
+        las: the ``laspy.LasData`` of :func:`read_las` (``cloud.record.data``).
+        normals: (N, 3) normals for its N points, or None.
+        fields: name -> (N,) per-point values to add (e.g. ``confidence``), or None.
+    """
+    import copy
+
+    import laspy
+
+    columns = field_columns(normals, fields, _NORMAL_DIMS)
+    out = laspy.LasData(header=copy.deepcopy(las.header), points=las.points.copy())
+    out.evlrs = copy.deepcopy(getattr(las, "evlrs", None))
+    have = set(out.point_format.dimension_names)
+    new = [laspy.ExtraBytesParams(name=name, type=_las_extra_type(values.dtype))
+           for name, values in columns.items() if name not in have]
+    if new:
+        out.add_extra_dims(new)
+    for name, values in columns.items():
+        out[name] = values
+    with atomic_path(path) as tmp:
+        out.write(str(tmp))
+
+
+
+def write_las(path: str | os.PathLike, points64: np.ndarray, normals: np.ndarray | None,
+              fields: dict[str, np.ndarray] | None = None) -> None:
+    """Writes a new LAS/LAZ (point format 0) with float32 ``nx ny nz`` extra dims, atomically.
 
     The integer grid is anchored at the bounding-box minimum with the finest power-of-ten
     scale (at most 1e-6) that keeps the extent inside int32.
@@ -54,6 +112,10 @@ def write_las(path: str | os.PathLike, points64: np.ndarray, normals: np.ndarray
         path: destination ``.las`` or ``.laz``.
         points64: (N, 3) absolute float64 coordinates.
         normals: (N, 3) or None.
+        fields: name -> (N,) or (N, C) per-point values (attributes of another format,
+            a confidence): standard fields of point format 0 where the name is one
+            (``intensity``, ``classification``, ...) and the values fit its type without
+            loss, extra dimensions otherwise (``<name>_value`` where the name is taken).
     """
     import laspy
 
@@ -63,14 +125,34 @@ def write_las(path: str | os.PathLike, points64: np.ndarray, normals: np.ndarray
     header = laspy.LasHeader(point_format=0, version="1.4")
     header.offsets = lo
     header.scales = np.full(3, scale)
-    if normals is not None:
-        header.add_extra_dims(
-            [laspy.ExtraBytesParams(name=d, type=np.float32) for d in _NORMAL_DIMS]
-        )
+    standard = {d.name: d for d in header.point_format.dimensions}
+    columns = {}
+    for name, values in field_columns(normals, fields, _NORMAL_DIMS).items():
+        if name in standard and not _fits(values, standard[name]):
+            # e.g. a float 'intensity' in [0, 1] would truncate to 0 in LAS's uint16
+            name = f"{name}_value"
+        columns[name] = values
+    extra = [laspy.ExtraBytesParams(name=name, type=_las_extra_type(values.dtype))
+             for name, values in columns.items() if name not in standard]
+    if extra:
+        header.add_extra_dims(extra)
     las = laspy.LasData(header)
     las.x, las.y, las.z = points64[:, 0], points64[:, 1], points64[:, 2]
-    if normals is not None:
-        for i, d in enumerate(_NORMAL_DIMS):
-            las[d] = normals[:, i].astype(np.float32)
+    for name, values in columns.items():
+        las[name] = values
     with atomic_path(path) as tmp:
         las.write(str(tmp))
+
+
+def _fits(values: np.ndarray, dimension) -> bool:
+    """Whether ``values`` go into a standard LAS dimension without loss (bit fields: range)."""
+    if dimension.dtype is not None:
+        return bool(np.can_cast(values.dtype, dimension.dtype, "safe"))
+    if not np.issubdtype(values.dtype, np.integer):
+        return False
+    return bool(values.size == 0 or (values.min() >= 0 and values.max() < 2**dimension.num_bits))
+
+
+def _las_extra_type(dtype: np.dtype) -> np.dtype:
+    """LAS extra bytes hold (u)int8-64 and float32/64; bools become uint8."""
+    return np.dtype(np.uint8) if dtype == np.bool_ else np.dtype(dtype)

@@ -7,7 +7,13 @@ from pathlib import Path
 
 import numpy as np
 
-from normalstitch.io.cloud import PointCloud, to_float32_points
+from normalstitch.io.cloud import (
+    COORDINATE_AND_NORMAL_FIELDS,
+    FileRecord,
+    PointCloud,
+    field_columns,
+    to_float32_points,
+)
 from normalstitch.io.errors import io_error, library_error
 from normalstitch.utils.atomic import atomic_path
 
@@ -19,7 +25,9 @@ def read_pcd(path: str | os.PathLike) -> PointCloud:
     """Reads x, y, z and optional ``normal_x normal_y normal_z`` of a PCD file.
 
     Organised clouds (``HEIGHT > 1``) are returned flattened row-major, NaN pixels
-    included, so that row ``i`` is pixel ``(i // WIDTH, i % WIDTH)``.
+    included, so that row ``i`` is pixel ``(i // WIDTH, i % WIDTH)``. The parsed
+    ``pypcd4.PointCloud`` (every field, ``WIDTH``/``HEIGHT``, ``VIEWPOINT``, encoding) is
+    kept in ``record`` for :func:`write_pcd_like`.
 
     Raises:
         PointCloudError: missing/corrupt file, no x/y/z fields, or no points.
@@ -55,31 +63,108 @@ def read_pcd(path: str | os.PathLike) -> PointCloud:
             "Re-export or re-copy the file.",
         )
     points, offset = to_float32_points(points64)
-    return PointCloud(points=points, normals=normals, path=str(path), offset=offset)
+    return PointCloud(points=points, normals=normals, path=str(path), offset=offset,
+                      record=FileRecord("pcd", pcd))
+
+
+def pcd_attributes(pcd) -> dict[str, np.ndarray]:
+    """Every field of a ``pypcd4.PointCloud`` except coordinates and normals.
+
+    Returns:
+        name -> (N,) array, or (N, COUNT) for fields with ``COUNT > 1``, in the file's
+        dtypes (PCL's packed ``rgb`` stays the float32 it is stored as).
+    """
+    meta = pcd.metadata
+    data = pcd.pc_data
+    out: dict[str, np.ndarray] = {}
+    for name, count in zip(meta.fields, meta.count):
+        if name in COORDINATE_AND_NORMAL_FIELDS or name.startswith("#$%&~~"):
+            continue  # "#$%&~~..." is pypcd4's name for PCL's "_" padding fields
+        if count == 1:
+            out[name] = np.asarray(data[name])
+        else:
+            out[name] = np.stack([np.asarray(data[f"{name}__{i:04d}"]) for i in range(count)], 1)
+    return out
+
+
+def write_pcd_like(path: str | os.PathLike, pcd, normals: np.ndarray | None,
+                   fields: dict[str, np.ndarray] | None = None) -> None:
+    """Writes the PCD that was read, with ``normal_x normal_y normal_z`` (and fields) added.
+
+    Every field keeps its bytes (packed ``rgb``, NaN pixels), ``WIDTH``/``HEIGHT`` of an
+    organised cloud, ``VIEWPOINT``, ``VERSION`` and the data encoding (``binary_compressed``
+    stays compressed). Fields the file already has are overwritten in their own type;
+    new ones are appended as ``F 4`` (float) or their integer type. ``pcd`` is not modified.
+
+    Args:
+        path: destination ``.pcd``.
+        pcd: the ``pypcd4.PointCloud`` of :func:`read_pcd` (``cloud.record.data``).
+        normals: (N, 3) for its N points, or None.
+        fields: name -> (N,) per-point values to add (e.g. ``confidence``), or None.
+    """
+    import pypcd4
+
+    meta = pcd.metadata
+    columns = field_columns(normals, fields, _NORMAL_FIELDS)
+    names, sizes = list(meta.fields), list(meta.size)
+    types, counts = list(meta.type), list(meta.count)
+    for name, values in columns.items():
+        if name not in names:
+            code, size = _pcd_type(values.dtype)
+            names.append(name)
+            sizes.append(size)
+            types.append(code)
+            counts.append(1)
+    out_meta = meta.derive(fields=tuple(names), size=tuple(sizes), type=tuple(types),
+                           count=tuple(counts))
+    data = np.empty(pcd.pc_data.shape[0], dtype=out_meta.build_dtype())
+    for name in pcd.pc_data.dtype.names:
+        data[name] = pcd.pc_data[name]
+    for name, values in columns.items():
+        data[name] = values
+    with atomic_path(path) as tmp:
+        pypcd4.PointCloud(out_meta, data).save(tmp, encoding=meta.data)
+
+
+
+def _pcd_type(dtype: np.dtype) -> tuple[str, int]:
+    """PCD ``TYPE``/``SIZE`` of a numpy dtype (bool as ``U 1``, float16 widened to ``F 4``)."""
+    dtype = np.dtype(dtype)
+    if dtype == np.bool_:
+        return "U", 1
+    if dtype.kind == "f":
+        return "F", max(4, dtype.itemsize)
+    if dtype.kind in "iu":
+        return ("I" if dtype.kind == "i" else "U"), dtype.itemsize
+    raise ValueError(f"PCD cannot store a field of dtype {dtype}")
 
 
 def write_pcd(path: str | os.PathLike, points: np.ndarray, normals: np.ndarray | None,
-              double: bool = False) -> None:
-    """Writes a binary PCD with x, y, z[, normal_x, normal_y, normal_z], atomically.
+              double: bool = False, fields: dict[str, np.ndarray] | None = None) -> None:
+    """Writes a binary PCD with x, y, z[, normal_x, normal_y, normal_z, fields], atomically.
 
     Args:
         path: destination ``.pcd``.
         points: (N, 3) coordinates.
         normals: (N, 3) or None (always ``F 4``).
         double: coordinates as ``F 8`` (float64) instead of ``F 4``.
+        fields: name -> (N,) or (N, C) per-point values (e.g. another format's
+            attributes, a confidence), each in its own type; None for none.
     """
     import pypcd4
 
-    coord = np.float64 if double else np.float32
-    fields: tuple[str, ...] = ("x", "y", "z")
-    types = [coord] * 3
-    # one table per dtype would be needed for mixed fields; float64 holds float32 exactly
-    columns = [np.asarray(points, dtype=np.float64)]
-    if normals is not None:
-        fields += _NORMAL_FIELDS
-        types += [np.float32] * 3
-        columns.append(np.asarray(normals, dtype=np.float32).astype(np.float64))
-    table = np.concatenate(columns, axis=1)
-    pcd = pypcd4.PointCloud.from_points(table, fields, tuple(types))
+    coord = np.dtype(np.float64 if double else np.float32)
+    columns = {c: np.asarray(points[:, i], dtype=coord) for i, c in enumerate("xyz")}
+    columns.update(field_columns(normals, fields, _NORMAL_FIELDS))
+    typed = [(name, *_pcd_type(values.dtype)) for name, values in columns.items()]
+    meta = pypcd4.MetaData(
+        fields=tuple(t[0] for t in typed), type=tuple(t[1] for t in typed),
+        size=tuple(t[2] for t in typed), count=(1,) * len(typed),
+        points=int(points.shape[0]), width=int(points.shape[0]), height=1,
+        data=pypcd4.Encoding.BINARY,
+    )
+    data = np.empty(points.shape[0], dtype=meta.build_dtype())
+    for name, values in columns.items():
+        data[name] = values
     with atomic_path(path) as tmp:
-        pcd.save(tmp, encoding=pypcd4.Encoding.BINARY)
+        pypcd4.PointCloud(meta, data).save(tmp, encoding=pypcd4.Encoding.BINARY)

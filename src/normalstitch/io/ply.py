@@ -6,9 +6,15 @@ import os
 from pathlib import Path
 
 import numpy as np
-from plyfile import PlyData, PlyElement
+from plyfile import PlyData, PlyElement, PlyListProperty
 
-from normalstitch.io.cloud import PointCloud, to_float32_points
+from normalstitch.io.cloud import (
+    COORDINATE_AND_NORMAL_FIELDS,
+    FileRecord,
+    PointCloud,
+    field_columns,
+    to_float32_points,
+)
 from normalstitch.io.errors import io_error, library_error
 from normalstitch.utils.atomic import atomic_write
 
@@ -34,6 +40,9 @@ def load_ply(path: str | os.PathLike) -> PlyData:
 def read_ply_cloud(path: str | os.PathLike) -> PointCloud:
     """Reads the ``vertex`` element of a PLY: x, y, z and optional nx, ny, nz.
 
+    The parsed ``PlyData`` (every vertex property, other elements such as faces, comments,
+    text/binary and byte order) is kept in ``record`` for :func:`write_ply_like`.
+
     Args:
         path: ``.ply`` file (point cloud or mesh; faces are ignored here, see ``read_mesh``).
 
@@ -53,7 +62,58 @@ def read_ply_cloud(path: str | os.PathLike) -> PointCloud:
             [np.asarray(vertex[c], dtype=np.float32) for c in ("nx", "ny", "nz")], 1
         )
     points, offset = to_float32_points(points64)
-    return PointCloud(points=points, normals=normals, path=str(path), offset=offset)
+    return PointCloud(points=points, normals=normals, path=str(path), offset=offset,
+                      record=FileRecord("ply", ply))
+
+
+def ply_attributes(ply: PlyData) -> dict[str, np.ndarray]:
+    """The scalar vertex properties of a PLY except coordinates and normals (e.g. red,
+    green, blue, quality), in the file's dtypes; list properties are skipped."""
+    vertex = ply["vertex"]
+    return {
+        p.name: np.asarray(vertex[p.name])
+        for p in vertex.properties
+        if p.name not in COORDINATE_AND_NORMAL_FIELDS and not isinstance(p, PlyListProperty)
+    }
+
+
+def write_ply_like(path: str | os.PathLike, ply: PlyData, normals: np.ndarray | None,
+                   fields: dict[str, np.ndarray] | None = None) -> None:
+    """Writes the PLY that was read, with ``nx ny nz`` (and fields) as vertex properties.
+
+    Every vertex property keeps its values and type (float64 coordinates stay double),
+    every other element (faces, edges, ...) is written as read, and so are the comments,
+    ``obj_info``, text/binary format and byte order. Properties the file has already are
+    overwritten in their own type; new ones are appended. ``ply`` is not modified.
+
+    Args:
+        path: destination ``.ply``.
+        ply: the ``PlyData`` of :func:`read_ply_cloud` (``cloud.record.data``).
+        normals: (N, 3) for its N vertices, or None.
+        fields: name -> (N,) per-vertex values to add (e.g. ``confidence``), or None.
+    """
+    vertex = ply["vertex"]
+    columns = field_columns(normals, fields, ("nx", "ny", "nz"))
+    dtype = vertex.data.dtype.descr + [
+        (name, _ply_dtype(values.dtype)) for name, values in columns.items()
+        if name not in vertex.data.dtype.names
+    ]
+    data = np.empty(vertex.count, dtype=dtype)
+    for name in vertex.data.dtype.names:
+        data[name] = vertex.data[name]
+    for name, values in columns.items():
+        data[name] = values
+    lists = [p for p in vertex.properties if isinstance(p, PlyListProperty)]
+    new_vertex = PlyElement.describe(
+        data, "vertex", comments=list(vertex.comments),
+        len_types={p.name: p.len_dtype for p in lists},
+        val_types={p.name: p.val_dtype for p in lists},
+    )
+    elements = [new_vertex if e.name == "vertex" else e for e in ply.elements]
+    out = PlyData(elements, text=ply.text, byte_order=ply.byte_order,
+                  comments=list(ply.comments), obj_info=list(ply.obj_info))
+    with atomic_write(path, "wb") as handle:
+        out.write(handle)
 
 
 def ply_vertices(path: str | os.PathLike) -> tuple[PlyData, np.ndarray]:
@@ -64,28 +124,46 @@ def ply_vertices(path: str | os.PathLike) -> tuple[PlyData, np.ndarray]:
 
 
 def write_ply(path: str | os.PathLike, points: np.ndarray, normals: np.ndarray | None,
-              double: bool = False) -> None:
-    """Writes binary little-endian PLY with x, y, z[, nx, ny, nz], atomically.
+              double: bool = False, fields: dict[str, np.ndarray] | None = None) -> None:
+    """Writes binary little-endian PLY with x, y, z[, nx, ny, nz, fields], atomically.
 
     Args:
         path: destination ``.ply``.
         points: (N, 3) coordinates.
         normals: (N, 3) or None (always float32).
         double: coordinates as PLY ``double`` (float64) instead of ``float``.
+        fields: name -> (N,) or (N, C) per-vertex values (another format's attributes, a
+            confidence), each in its own type (64-bit integers, which PLY lacks, as
+            double); None for none.
     """
     coord = "<f8" if double else "<f4"
-    fields = [("x", coord), ("y", coord), ("z", coord)]
-    if normals is not None:
-        fields += [("nx", "<f4"), ("ny", "<f4"), ("nz", "<f4")]
-    data = np.empty(points.shape[0], dtype=fields)
-    for i, c in enumerate("xyz"):
-        data[c] = points[:, i]
-    if normals is not None:
-        for i, c in enumerate(("nx", "ny", "nz")):
-            data[c] = normals[:, i]
+    columns = {c: points[:, i] for i, c in enumerate("xyz")}
+    columns.update(field_columns(normals, fields, ("nx", "ny", "nz")))
+    dtype = [(c, coord) for c in "xyz"] + [
+        (name, _ply_dtype(values.dtype)) for name, values in columns.items() if name not in ("x", "y", "z")
+    ]
+    data = np.empty(points.shape[0], dtype=dtype)
+    for name, values in columns.items():
+        data[name] = values
     ply = PlyData([PlyElement.describe(data, "vertex")], text=False, byte_order="<")
     with atomic_write(path, "wb") as handle:
         ply.write(handle)
+
+
+
+def _ply_dtype(dtype: np.dtype) -> str:
+    """The little-endian PLY scalar type of a numpy dtype (PLY has no 64-bit integers and
+    no float16: those become double and float; bool becomes uchar)."""
+    dtype = np.dtype(dtype)
+    if dtype == np.bool_:
+        return "u1"
+    if dtype.kind in "iu" and dtype.itemsize == 8:
+        return "<f8"
+    if dtype.kind == "f" and dtype.itemsize < 4:
+        return "<f4"
+    if dtype.kind not in "iuf":
+        raise ValueError(f"PLY cannot store a property of dtype {dtype}")
+    return dtype.newbyteorder("<").str
 
 
 def _vertex_element(ply: PlyData, path: str | os.PathLike) -> PlyElement:

@@ -47,8 +47,8 @@ def outer_terms(normals: Tensor, weights: Tensor) -> tuple[Tensor, Tensor]:
     return w * n[:, rows] * n[:, cols], w * n
 
 
-def principal_axes(sums6: Tensor, oriented: Tensor) -> Tensor:
-    """Unit principal eigenvectors of packed symmetric 3x3 matrices.
+def principal_axes(sums6: Tensor, oriented: Tensor) -> tuple[Tensor, Tensor]:
+    """Unit principal eigenvectors of packed symmetric 3x3 matrices, and their eigenvalues.
 
     Args:
         sums6: (P, 6) packed ``sum w n n^T`` per point.
@@ -56,21 +56,41 @@ def principal_axes(sums6: Tensor, oriented: Tensor) -> Tensor:
             that share one orientation keep it (the axis itself is sign-free).
 
     Returns:
-        (P, 3) float32 unit vectors.
+        (P, 3) float32 unit vectors and (P,) float32 largest eigenvalues.
     """
     out = torch.empty(sums6.shape[0], 3, dtype=torch.float32, device=sums6.device)
+    top = torch.empty(sums6.shape[0], dtype=torch.float32, device=sums6.device)
     for start in range(0, sums6.shape[0], _EIGH_CHUNK):
         part = sums6[start : start + _EIGH_CHUNK].double()
         mat = torch.zeros(part.shape[0], 3, 3, dtype=torch.float64, device=part.device)
         mat[:, _ROWS, _COLS] = part
         mat[:, _COLS, _ROWS] = part
-        _, vecs = torch.linalg.eigh(mat)
+        vals, vecs = torch.linalg.eigh(mat)
         axis = vecs[:, :, -1]  # eigh sorts eigenvalues ascending
         hint = oriented[start : start + _EIGH_CHUNK].double()
         flip = (axis * hint).sum(-1) < 0
         axis[flip] = -axis[flip]
         out[start : start + _EIGH_CHUNK] = axis.float()
-    return out
+        top[start : start + _EIGH_CHUNK] = vals[:, -1].float()
+    return out, top
+
+
+def agreement_confidence(top_eigenvalue: Tensor, weight: Tensor) -> Tensor:
+    """How much the candidate normals of each point agree, in [0, 1].
+
+    ``a = lambda_max / sum w`` of the weighted scatter ``sum w n n^T`` of unit candidates is
+    1 when every candidate lies on one axis (either sign) and 1/3 when they spread evenly
+    over all directions; the confidence rescales it, ``(3 a - 1) / 2``.
+
+    Args:
+        top_eigenvalue: (P,) largest eigenvalue of each point's scatter.
+        weight: (P,) positive ``sum w``.
+
+    Returns:
+        (P,) float32 in [0, 1].
+    """
+    share = top_eigenvalue.double() / weight.double()
+    return ((3.0 * share - 1.0) / 2.0).clamp(0.0, 1.0).float()
 
 
 def stitch_mean(patch_idx: Any, normals: Any, scores: Any, num_points: int) -> StitchResult:
@@ -115,8 +135,10 @@ def mean_result(sums6: Tensor, oriented: Tensor, weight: Tensor) -> StitchResult
     """
     covered = weight > 0
     out = torch.full((weight.shape[0], 3), torch.nan, device=weight.device)
-    out[covered] = principal_axes(sums6[covered], oriented[covered])
-    return StitchResult(normals=out, covered=covered, best_slot=None)
+    confidence = torch.full((weight.shape[0],), torch.nan, device=weight.device)
+    out[covered], top = principal_axes(sums6[covered], oriented[covered])
+    confidence[covered] = agreement_confidence(top, weight[covered])
+    return StitchResult(normals=out, covered=covered, best_slot=None, confidence=confidence)
 
 
 def stitch_mean_naive(patch_idx: Any, normals: Any, scores: Any, num_points: int) -> StitchResult:
@@ -125,6 +147,7 @@ def stitch_mean_naive(patch_idx: Any, normals: Any, scores: Any, num_points: int
     check_mean_scores(sc)
     idx_np, n_np, w_np = idx.cpu().numpy(), nrm.cpu().double().numpy(), sc.cpu().double().numpy()
     out = torch.full((num_points, 3), torch.nan)
+    confidence = torch.full((num_points,), torch.nan)
     covered = torch.zeros(num_points, dtype=torch.bool)
     for p in range(num_points):
         mat = np.zeros((3, 3))
@@ -138,10 +161,11 @@ def stitch_mean_naive(patch_idx: Any, normals: Any, scores: Any, num_points: int
             total += w_np[slot]
         if total <= 0:
             continue
-        _, vecs = np.linalg.eigh(mat)
+        vals, vecs = np.linalg.eigh(mat)
         axis = vecs[:, -1]
         if axis @ hint < 0:
             axis = -axis
         out[p] = torch.from_numpy(axis).float()
+        confidence[p] = min(max((3.0 * vals[-1] / total - 1.0) / 2.0, 0.0), 1.0)
         covered[p] = True
-    return StitchResult(normals=out, covered=covered, best_slot=None)
+    return StitchResult(normals=out, covered=covered, best_slot=None, confidence=confidence)

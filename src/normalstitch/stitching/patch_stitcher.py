@@ -40,6 +40,8 @@ class PatchStitcher:
             all from the same candidates; the first is the default of the methods below.
         sigma: distance-weight standard deviation, relative to the unit patch radius.
         device: where the accumulators live.
+        confidence: also accumulate what :meth:`confidence` needs (the ``mean``
+            strategy's scatter, added when ``strategies`` lacks it).
 
     Attributes:
         seconds: per strategy, wall seconds spent scoring (shared, charged to each) and
@@ -52,6 +54,7 @@ class PatchStitcher:
         strategies: Sequence[str] = ("mean",),
         sigma: float = 0.5,
         device: torch.device | str = "cpu",
+        confidence: bool = False,
     ) -> None:
         strategies = [strategies] if isinstance(strategies, str) else list(strategies)
         if not strategies or any(s not in STRATEGIES for s in strategies):
@@ -61,6 +64,8 @@ class PatchStitcher:
             raise ValueError(f"sigma must be a number > 0, got {sigma!r}")
         self.sigma = float(sigma)
         self.device = torch.device(device)
+        if confidence and "mean" not in strategies:
+            strategies.append("mean")  # after the others: the default strategy is unchanged
         self.stitchers = {s: Stitcher(num_points, s, device=self.device)
                           for s in dict.fromkeys(strategies)}
         self.seconds = dict.fromkeys(self.stitchers, 0.0)
@@ -120,6 +125,23 @@ class PatchStitcher:
             self._results[strategy] = self.stitchers[strategy].result()
             self.seconds[strategy] += time.perf_counter() - t0
         return self._results[strategy]
+
+    def confidence(self) -> np.ndarray:
+        """Per-point agreement of the candidate normals, in [0, 1] (1: all on one axis).
+
+        The same for every strategy: it describes the candidates, not how they were
+        combined (:func:`~normalstitch.stitching.mean.agreement_confidence`).
+
+        Returns:
+            (N,) float32 numpy, NaN where uncovered.
+
+        Raises:
+            ValueError: if neither ``mean`` nor ``confidence=True`` was accumulated.
+        """
+        if "mean" not in self.stitchers:
+            raise ValueError("confidence needs the mean scatter: build the PatchStitcher "
+                             "with confidence=True")
+        return self.result("mean").confidence.cpu().numpy()
 
     def normals(
         self,

@@ -19,11 +19,15 @@ class StitchResult:
         best_slot: (N,) int64 flat slot index (``patch * K + position``, plus the chunk's
             slot offset when streaming) of the selected candidate, -1 where uncovered;
             ``None`` for the ``mean`` strategy, which selects no single candidate.
+        confidence: (N,) float32 agreement of the candidates a point received, in [0, 1]
+            (:func:`~normalstitch.stitching.mean.agreement_confidence`; NaN where
+            uncovered), from the ``mean`` strategy's scatter; ``None`` for ``select``.
     """
 
     normals: Tensor
     covered: Tensor
     best_slot: Tensor | None = None
+    confidence: Tensor | None = None
 
     @property
     def num_points(self) -> int:
