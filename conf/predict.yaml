@@ -1,6 +1,9 @@
 # python -m normalstitch.predict input=cloud.ply output=cloud_normals.ply [ckpt=PATH]
 defaults:
   - paths: default
+  # the log goes to the terminal only, so that predict writes nothing but its output
+  # (`hydra/job_logging=default hydra.run.dir=DIR` keeps a predict.log in DIR)
+  - override hydra/job_logging: stdout
   - _self_
 
 input: ???            # any format normalstitch.io reads (.xyz .txt .ply .off .obj .las .laz .pcd .npy .npz .pwn)
@@ -29,7 +32,7 @@ confidence: false      # true: add a per-point `confidence` field in [0, 1] (can
 
 hydra:
   run:
-    dir: ${paths.log_dir}/predict/${now:%Y-%m-%d_%H-%M-%S}
+    dir: .              # no outputs/ folder: with no .hydra/ and no log file nothing lands here
   output_subdir: null
   job:
     chdir: false

@@ -1,10 +1,12 @@
-"""pyproject.toml: every CLI module has a console script, and the metadata builds cleanly."""
+"""pyproject.toml: console scripts, metadata, and a wheel that carries its configs and runs."""
 
 from __future__ import annotations
 
 import importlib
 from pathlib import Path
 
+import numpy as np
+import pytest
 import tomllib
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -29,3 +31,63 @@ def test_license_is_an_spdx_string():
     project = _project()
     assert project["project"]["license"] == "MIT"
     assert any(r.startswith("setuptools>=77") for r in project["build-system"]["requires"])
+
+
+def test_the_configs_ship_inside_the_package_from_one_source():
+    """src/normalstitch/conf is a link to conf/ (the one source), and the package data
+    globs cover every config file, so a wheel carries them."""
+    link = ROOT / "src" / "normalstitch" / "conf"
+    assert link.is_symlink() and link.resolve() == (ROOT / "conf").resolve()
+    globs = _project()["tool"]["setuptools"]["package-data"]["normalstitch"]
+    assert {"conf/*.yaml", "conf/**/*.yaml"} <= set(globs)
+    for module in ("train", "predict", "evaluate"):
+        source = (ROOT / "src" / "normalstitch" / f"{module}.py").read_text()
+        assert 'config_path="conf"' in source, module
+
+
+@pytest.mark.slow
+def test_the_installed_wheel_runs_outside_a_clone(tmp_path):
+    """Build the wheel, install it (no editable link) into a fresh venv that borrows only
+    the dependencies, and run predict from an empty folder: it finds its configs and the
+    shipped model, and leaves nothing but its output."""
+    import subprocess
+    import sys
+    import sysconfig
+    import zipfile
+
+    wheels = tmp_path / "wheels"
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation",
+                    "-q", str(ROOT), "-w", str(wheels)], check=True, timeout=600)
+    wheel = next(wheels.glob("normalstitch-*.whl"))
+    names = set(zipfile.ZipFile(wheel).namelist())
+    configs = {f"normalstitch/conf/{p.relative_to(ROOT / 'conf')}"
+               for p in (ROOT / "conf").rglob("*.yaml")}
+    assert configs <= names, sorted(configs - names)
+    venv = tmp_path / "venv"
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True)
+    python = venv / "bin" / "python"
+    site = Path(subprocess.run(
+        [str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+        check=True, capture_output=True, text=True).stdout.strip())
+    subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target",
+                    str(site), str(wheel)], check=True, timeout=600)
+    # the dependencies of this environment, appended after the venv's own site-packages (a
+    # path line: the editable install's .pth files there are not processed)
+    (site / "deps.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
+    work = tmp_path / "work"
+    work.mkdir()
+    rng = np.random.default_rng(0)
+    points = rng.normal(size=(400, 3))
+    np.savetxt(work / "in.xyz", points / np.linalg.norm(points, axis=1, keepdims=True))
+    env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path), "NORMALSTITCH_CACHE": str(tmp_path / "c")}
+    where = subprocess.run([str(python), "-c", "import normalstitch; print(normalstitch.__file__)"],
+                           cwd=work, env=env, check=True, capture_output=True, text=True)
+    assert where.stdout.strip().startswith(str(site)), where.stdout
+    proc = subprocess.run([str(python), "-m", "normalstitch.predict", "input=in.xyz",
+                           "output=out.ply", "progress=false", "device=cpu"],
+                          cwd=work, env=env, capture_output=True, text=True, timeout=1200)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert sorted(p.name for p in work.iterdir()) == ["in.xyz", "out.ply"]
+    cfg = subprocess.run([str(python), "-m", "normalstitch.train", "--cfg", "job"], cwd=work,
+                         env=env, capture_output=True, text=True, timeout=600)
+    assert cfg.returncode == 0 and "patch_size" in cfg.stdout, cfg.stderr[-3000:]

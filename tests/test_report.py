@@ -176,3 +176,24 @@ def test_a_malformed_metrics_json_is_named_and_the_rest_reported(tmp_path, capsy
     # both jobs still make the table, the damaged one from its CSV history
     assert jobs[1].metrics["val/rmse_avg"] == 13.5
     assert "| Average | 12.50 | 13.50 |" in build_report(jobs)
+
+
+def test_report_writes_a_chart_of_rmse_per_category_beside_the_markdown(tmp_path):
+    from normalstitch.report import category_chart_data, load_jobs
+
+    for i in range(2):
+        job = tmp_path / "runs" / str(i)
+        job.mkdir(parents=True)
+        metrics = {k: v for k, v in _val_row(7.0 + i, 0).items() if "/" in k}
+        (job / "metrics.json").write_text(json.dumps({
+            "format": 1, "status": "completed", "task_name": "t",
+            "overrides": [f"model.net.variant={('basic', 'full')[i]}"],
+            "config": {"model": {"net": {"variant": ("basic", "full")[i]}}},
+            "metrics": metrics}))
+    data = category_chart_data(load_jobs(tmp_path / "runs"))
+    assert list(data) == ["model.net.variant=basic", "model.net.variant=full"]
+    assert data["model.net.variant=full"]["None"] == pytest.approx(8.0)
+    out = tmp_path / "report.md"
+    assert main([str(tmp_path / "runs"), "--out", str(out)]) == 0
+    png = out.with_suffix(".png")
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 5000

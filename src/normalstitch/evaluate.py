@@ -356,7 +356,7 @@ def _render_expert_weights(estimator, shapes, render_dir: Path) -> None:
                               title=f"{shape.name}: expert weights of one patch")
 
 
-@hydra.main(version_base="1.3", config_path="../../conf", config_name="evaluate")
+@hydra.main(version_base="1.3", config_path="conf", config_name="evaluate")
 def main(cfg: DictConfig) -> None:
     """Hydra app: evaluates, or with ``merge=[DIR, ...]`` merges finished (sharded) runs."""
     if cfg.get("merge"):

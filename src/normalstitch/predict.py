@@ -90,7 +90,7 @@ def _terminate(signum: int, frame) -> None:
     raise SystemExit(128 + signum)
 
 
-@hydra.main(version_base="1.3", config_path="../../conf", config_name="predict")
+@hydra.main(version_base="1.3", config_path="conf", config_name="predict")
 def main(cfg: DictConfig) -> None:
     """Hydra app. ``kill`` (SIGTERM) and a closed terminal (SIGHUP) unwind like Ctrl-C: no
     temporary ``.<name>.*`` file stays beside the output. Only SIGKILL, which no process

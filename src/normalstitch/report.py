@@ -18,6 +18,8 @@ when one model was stitched with several patch counts (``data.val_num_patches``)
 Tables written (Markdown, atomically): the ablation table (one column per
 ``model.net.variant``) when the jobs differ in variant, the patch size x count table
 (columns K/M) when they differ in patch size or count, and always a one-line-per-job list.
+With ``--out FILE.md`` a bar chart of the RMSE per category for each job is written beside
+it as ``FILE.png``.
 """
 
 from __future__ import annotations
@@ -383,6 +385,29 @@ def build_report(jobs: Sequence[Job], title: str = "Results") -> str:
     return "\n".join(parts)
 
 
+def category_chart_data(jobs: Sequence[Job]) -> dict[str, dict[str, float]]:
+    """Per job with metrics: {category label: RMSE} (what :func:`write_chart` draws)."""
+    data: dict[str, dict[str, float]] = {}
+    for job in jobs:
+        if not job.metrics:
+            continue
+        values = _category_values(job.metrics, job.stage())
+        label = job.name if job.name not in data else f"{job.name} ({job.path.name})"
+        data[label] = {CATEGORY_LABELS.get(k, "Average"): v for k, v in values.items()
+                       if v is not None}
+    return data
+
+
+def write_chart(jobs: Sequence[Job], path: Path, title: str) -> Path | None:
+    """A PNG of RMSE per category for each job beside the Markdown; None with no metrics."""
+    data = category_chart_data(jobs)
+    if not data:
+        return None
+    from normalstitch.viz import render_category_bars
+
+    return render_category_bars(data, path, title=title)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """CLI: ``python -m normalstitch.report DIR [--out FILE.md] [--select last|best]``."""
     parser = argparse.ArgumentParser(
@@ -412,7 +437,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     else:
         with atomic_write(args.out, "w") as handle:
             handle.write(text)
-        print(f"wrote {args.out} ({len(jobs)} job(s))")
+        # the same figures as a picture: RMSE per category, one bar per job
+        chart = write_chart(jobs, args.out.with_suffix(".png"),
+                            title=args.title or f"Results: {args.dir.name}")
+        print(f"wrote {args.out} ({len(jobs)} job(s))" + (f" and {chart}" if chart else ""))
     return 0
 
 

@@ -200,7 +200,7 @@ def run(cfg: DictConfig) -> float | None:
     return None if value is None or math.isnan(value) else value
 
 
-@hydra.main(version_base="1.3", config_path="../../conf", config_name="train")
+@hydra.main(version_base="1.3", config_path="conf", config_name="train")
 def main(cfg: DictConfig) -> float | None:
     """Hydra app; returns the monitored metric so sweepers can optimise it."""
     return run(cfg)

@@ -235,3 +235,42 @@ def render_error_histogram(
         ax.set_title(title)
     fig.tight_layout()
     return _save(fig, path, dpi)
+
+
+def render_category_bars(
+    rmse_by_column: Mapping[str, Mapping[str, float]],
+    path: str | os.PathLike,
+    title: str | None = None,
+    size: tuple[int, int] = (900, 450),
+    dpi: int = 100,
+) -> Path:
+    """Grouped bars: RMSE per category (x) for each column (job, method), one colour each.
+
+    Args:
+        rmse_by_column: column label -> {category label: RMSE in degrees}; missing or
+            non-finite values leave a gap.
+        path: PNG to write.
+        title: figure title.
+        size: image size in pixels.
+        dpi: resolution.
+
+    Returns:
+        ``path``.
+    """
+    if not rmse_by_column:
+        raise ValueError("rmse_by_column is empty: pass at least one column")
+    categories = list(dict.fromkeys(c for v in rmse_by_column.values() for c in v))
+    fig, ax = plt.subplots(figsize=(size[0] / dpi, size[1] / dpi), dpi=dpi)
+    width = 0.8 / len(rmse_by_column)
+    x = np.arange(len(categories), dtype=np.float64)
+    for i, (label, values) in enumerate(rmse_by_column.items()):
+        heights = np.array([values.get(c, np.nan) for c in categories], dtype=np.float64)
+        ax.bar(x + (i - (len(rmse_by_column) - 1) / 2) * width,
+               np.where(np.isfinite(heights), heights, 0.0), width, label=label)
+    ax.set_xticks(x, categories)
+    ax.set_ylabel("RMSE (deg)")
+    ax.legend(fontsize="small")
+    if title:
+        ax.set_title(title)
+    fig.tight_layout()
+    return _save(fig, path, dpi)
