@@ -1,8 +1,8 @@
 """Figures like the paper's: angle-error heat maps, expert weights, error histograms."""
 
 from normalstitch.viz.renders import (
-    render_category_bars,
     render_angle_error,
+    render_category_bars,
     render_error_histogram,
     render_expert_weights,
     subsample,
