@@ -649,3 +649,24 @@ def test_estimate_normals_progress_bar_shows_the_total(tiny_ckpt, ball, capsys):
     assert "normalstitch" in err
     done, total = map(int, re.findall(r"(\d+)/(\d+) *\[", err)[-1])
     assert done == total >= int(np.ceil(3.0 * ball.shape[0] / 16))  # a total, reached
+
+
+def test_a_patch_covering_much_of_a_small_cloud_warns_and_timings_exclude_nan_rows(tiny_model):
+    from normalstitch.inference import SMALL_CLOUD_PATCH_SHARE
+
+    points, _ = sphere(300, np.random.default_rng(1))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # K=16 is 5.3 % of 300 points
+        with pytest.raises(UserWarning, match=r"16-point patch covers 5 % of this 300-point"):
+            NormalEstimator(tiny_model, device="cpu").predict(points)
+    big, _ = sphere(int(16 / SMALL_CLOUD_PATCH_SHARE) + 1, np.random.default_rng(1))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        NormalEstimator(tiny_model, device="cpu").predict(big)  # no warning
+    holed = big.astype(np.float64).copy()
+    holed[: len(big) // 2] = np.nan
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        _, report = NormalEstimator(tiny_model, device="cpu", patch_size=8).predict(holed)
+    assert report.ms_per_usable_point == pytest.approx(
+        report.ms_per_point * len(big) / (len(big) - len(big) // 2))

@@ -45,6 +45,12 @@ UNIT_SCALE_RANGE = (1e-4, 1e4)
 #: extent) at or below which :func:`validate_cloud` calls a cloud collinear.
 COLLINEAR_TOLERANCE = 1e-4
 
+#: A patch covering more than this share of the (distinct, finite) cloud is far from what
+#: the network was trained on (K=256 of 100k points: 0.26 %); :meth:`NormalEstimator.predict`
+#: then warns. Shrinking the patch does not fix it: on the 1,435-point cgal_oni scan the
+#: shipped model gave 27.3 degrees at K=256, 26.3 at K=32, an 18-neighbour jet 21.6.
+SMALL_CLOUD_PATCH_SHARE = 0.05
+
 #: Patches per network call when neither the caller nor the checkpoint says (memory bound:
 #: about 64 x K x 1024 floats in the spatial transformer).
 DEFAULT_BATCH_SIZE = 64
@@ -247,6 +253,12 @@ class InferenceReport:
     def ms_per_point(self) -> float:
         """End-to-end milliseconds per input point."""
         return 1000.0 * sum(self.seconds.values()) / max(self.num_points, 1)
+
+    @property
+    def ms_per_usable_point(self) -> float:
+        """End-to-end milliseconds per finite input point (NaN/inf rows excluded): the
+        figure to compare across clouds, e.g. organised frames with many NaN pixels."""
+        return 1000.0 * sum(self.seconds.values()) / max(self.num_points - self.num_dropped, 1)
 
 
 class NormalEstimator:
@@ -477,6 +489,14 @@ class NormalEstimator:
                     f"patch size {self.patch_size}; pass a smaller patch_size (at most "
                     f"{pts.shape[0]}).")
         n = pts.shape[0]
+        if self.patch_size > SMALL_CLOUD_PATCH_SHARE * n:
+            warnings.warn(
+                f"Each {self.patch_size}-point patch covers {100 * self.patch_size / n:.0f} % "
+                f"of this {n}-point cloud; the model was trained on patches of about 0.3 % "
+                "of a cloud, so expect lower accuracy (docs/reliability.md, 'Small clouds': "
+                "a small-neighbourhood fit, e.g. the jet baseline, may do better here).",
+                stacklevel=_caller_stacklevel(),
+            )
 
         # Patches are streamed: only the FPS centres, an (N,) coverage mask and one batch of
         # (C, K) indices exist at a time, so a 10-million-point cloud never holds its whole

@@ -72,6 +72,7 @@ def predict_file(cfg: DictConfig) -> dict:
         "dropped_non_finite": report.num_dropped, "patch_size": report.patch_size,
         "patches": report.num_patches, "overlap": round(report.overlap, 2),
         "ms_per_point": round(report.ms_per_point, 4),
+        "ms_per_usable_point": round(report.ms_per_usable_point, 4),
         "refine": estimator.refine.mode, "refined_fraction": round(report.refined_fraction, 4),
         "orient": orient.mode,
         "kept_attributes": bool(cfg.get("keep_attributes", True) and cloud.record is not None),

@@ -326,6 +326,25 @@ evaluation:
       stripes: 6.84
     verdict: shipped as the default model (average below v1's with the same inference settings, 12.35
       vs 12.53; select 14.13 vs 14.46)
+  meshes_val_all_66:
+    date: '2026-12-16'
+    where: experiments/results/meshes_val_v3/ (command in experiments/results/README.md)
+    clouds: 66 (11 meshes x 6 categories, 100,000 points, 5,000 scored; baselines in the same run)
+    rmse_avg:
+      shipped_default_jet_gate_h0.08: 12.31
+      plane_gate_h0.15: 12.39
+      mean: 13.26
+      select: 14.05
+      pca_medium: 16.17
+      v1_select_2026_12_15: 14.43
+    rmse_shipped_default:
+      none: 6.8
+      low: 10.13
+      med: 17.95
+      high: 25.62
+      gradient: 6.67
+      stripes: 6.7
+    refine_time_share: 2.1 % of the end-to-end time per point (1.5716 -> 1.6044 ms, same run)
 chain:
 - name: normalstitch default model
   command: python -m normalstitch.train +experiment=default_model hydra.run.dir=outputs/default_model
