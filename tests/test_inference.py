@@ -654,10 +654,10 @@ def test_estimate_normals_progress_bar_shows_the_total(tiny_ckpt, ball, capsys):
 def test_a_patch_covering_much_of_a_small_cloud_warns_and_timings_exclude_nan_rows(tiny_model):
     from normalstitch.inference import SMALL_CLOUD_PATCH_SHARE
 
-    points, _ = sphere(300, np.random.default_rng(1))
+    points, _ = sphere(150, np.random.default_rng(1))
     with warnings.catch_warnings():
-        warnings.simplefilter("error")  # K=16 is 5.3 % of 300 points
-        with pytest.raises(UserWarning, match=r"16-point patch covers 5 % of this 300-point"):
+        warnings.simplefilter("error")  # K=16 is 10.7 % of 150 points
+        with pytest.raises(UserWarning, match=r"16-point patch covers 11 % of this 150-point"):
             NormalEstimator(tiny_model, device="cpu").predict(points)
     big, _ = sphere(int(16 / SMALL_CLOUD_PATCH_SHARE) + 1, np.random.default_rng(1))
     with warnings.catch_warnings():

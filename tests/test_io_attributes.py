@@ -254,16 +254,17 @@ def test_bad_fields_are_errors(tmp_path):
 
 # -------------------------------------------------------------------- the real scans
 
-REAL = [("simple.las", ".las"), ("simple.las", ".laz"), ("autzen_trim.laz", ".laz"),
-        ("room_scan1.pcd", ".pcd"), ("table_scene_mug_stereo_textured.pcd", ".pcd"),
-        ("biwi_face.pcd", ".pcd")]
+REAL = [("scans/simple.las", ".las"), ("scans/simple.las", ".laz"),
+        ("scans/autzen_trim.laz", ".laz"), ("scans/room_scan1.pcd", ".pcd"),
+        ("scans/table_scene_mug_stereo_textured.pcd", ".pcd"), ("scans/biwi_face.pcd", ".pcd"),
+        ("meshes/val/spot.ply", ".ply")]  # a real mesh PLY: its faces must survive
 
 
 @pytest.mark.data
 @pytest.mark.skipif(DATA is None, reason="shared data not found (NORMALSTITCH_SHARED_DATA)")
 @pytest.mark.parametrize("name,out_suffix", REAL)
 def test_real_scans_keep_every_field(tmp_path, name, out_suffix):
-    cloud = read_point_cloud(DATA / "scans" / name)
+    cloud = read_point_cloud(DATA / name)
     normals = _normals(len(cloud))
     out = tmp_path / f"out{out_suffix}"
     write_point_cloud(out, cloud.points, normals, offset=cloud.offset, like=cloud,
@@ -284,6 +285,12 @@ def test_real_scans_keep_every_field(tmp_path, name, out_suffix):
             == [type(v).__name__ for v in a.header.vlrs]
         for dim in ("X", "Y", "Z"):
             np.testing.assert_array_equal(np.asarray(b[dim]), np.asarray(a[dim]))
-    else:
+    elif cloud.record.format == "pcd":
         a, b = cloud.record.data.metadata, back.record.data.metadata
         assert (b.width, b.height, b.viewpoint, b.data) == (a.width, a.height, a.viewpoint, a.data)
+    else:
+        a, b = cloud.record.data, back.record.data
+        assert [e.name for e in b.elements] == [e.name for e in a.elements]
+        assert (b.text, b.byte_order) == (a.text, a.byte_order)
+        for face_a, face_b in zip(a["face"].data, b["face"].data):
+            assert np.array_equal(face_a[0], face_b[0])

@@ -49,7 +49,7 @@ COLLINEAR_TOLERANCE = 1e-4
 #: the network was trained on (K=256 of 100k points: 0.26 %); :meth:`NormalEstimator.predict`
 #: then warns. Shrinking the patch does not fix it: on the 1,435-point cgal_oni scan the
 #: shipped model gave 27.3 degrees at K=256, 26.3 at K=32, an 18-neighbour jet 21.6.
-SMALL_CLOUD_PATCH_SHARE = 0.05
+SMALL_CLOUD_PATCH_SHARE = 0.10
 
 #: Patches per network call when neither the caller nor the checkpoint says (memory bound:
 #: about 64 x K x 1024 floats in the spatial transformer).
