@@ -197,3 +197,13 @@ def test_report_writes_a_chart_of_rmse_per_category_beside_the_markdown(tmp_path
     assert main([str(tmp_path / "runs"), "--out", str(out)]) == 0
     png = out.with_suffix(".png")
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 5000
+
+
+def test_one_markdown_table_writer_for_evaluate_and_report():
+    from normalstitch import evaluate
+    from normalstitch.utils.markdown import markdown_table
+
+    assert report.markdown_table is markdown_table is evaluate.markdown_table
+    assert markdown_table(["", "a"], [["x", "1.00"], ["y", ""]], first_align="---") == (
+        "| | a |\n|---|---:|\n| x | 1.00 |\n| y | |")
+    assert markdown_table(["K", "RMSE"], [["64", "9.50"]]).splitlines()[1] == "|:---|---:|"

@@ -26,6 +26,7 @@ from omegaconf import DictConfig
 
 from normalstitch.utils.atomic import atomic_write
 from normalstitch.utils.config import register_resolvers, to_plain
+from normalstitch.utils.markdown import markdown_table
 
 register_resolvers()
 log = logging.getLogger(__name__)
@@ -141,8 +142,7 @@ def markdown_tables(results: list[MethodResult]) -> str:
         ("pgp5", "PGP5 (share of points under 5 degrees, higher is better)", "{:.4f}"),
         ("pgp10", "PGP10 (share of points under 10 degrees, higher is better)", "{:.4f}"),
     ):
-        out.write(f"### {title}\n\n| | " + " | ".join(methods) + " |\n")
-        out.write("|---|" + "---:|" * len(methods) + "\n")
+        rows = []
         for cat in [*cats, "average"]:
             label = CATEGORY_LABELS.get(cat, "Average" if cat == "average" else cat)
             cells = []
@@ -150,13 +150,16 @@ def markdown_tables(results: list[MethodResult]) -> str:
                 value = summary[m].get(cat, {}).get(metric)
                 cells.append("" if value is None else fmt.format(value))
             bold = "**" if cat == "average" else ""
-            out.write(f"| {bold}{label}{bold} | " + " | ".join(cells) + " |\n")
-        out.write("\n")
-    out.write("### Time per point (ms)\n\n| method | ms per point | points timed |\n|---|---:|---:|\n")
+            rows.append([f"{bold}{label}{bold}", *cells])
+        out.write(f"### {title}\n\n"
+                  + markdown_table(["", *methods], rows, first_align="---") + "\n\n")
+    timing = []
     for m in methods:
         rs = [r for r in results if r.method == m]
         secs, pts = sum(r.seconds for r in rs), sum(r.timed_points for r in rs)
-        out.write(f"| {m} | {1000.0 * secs / max(pts, 1):.4f} | {pts} |\n")
+        timing.append([m, f"{1000.0 * secs / max(pts, 1):.4f}", str(pts)])
+    out.write("### Time per point (ms)\n\n" + markdown_table(
+        ["method", "ms per point", "points timed"], timing, first_align="---") + "\n")
     out.write(
         "\nThe network's time covers the whole cloud (patch set, network, stitching); "
         "the baselines' covers their k-NN fits at the evaluated points only.\n"

@@ -40,6 +40,7 @@ from omegaconf import DictConfig, OmegaConf
 from normalstitch.data.shapes import CATEGORIES, CATEGORY_LABELS
 from normalstitch.utils.atomic import atomic_write
 from normalstitch.utils.config import register_resolvers
+from normalstitch.utils.markdown import markdown_table
 
 VARIANT_LABELS: dict[str, str] = {
     "basic": "Basic",
@@ -229,14 +230,6 @@ def load_jobs(root: Path, select: str = "last") -> list[Job]:
 
 def _fmt(value: float | None, digits: int = 2) -> str:
     return MISSING if value is None or math.isnan(value) else f"{value:.{digits}f}"
-
-
-def markdown_table(header: Sequence[str], rows: Iterable[Sequence[str]]) -> str:
-    """A GitHub-flavoured Markdown table; first column left-aligned, the rest right-aligned."""
-    lines = ["| " + " | ".join(header) + " |"]
-    lines.append("|" + "|".join([":---"] + ["---:"] * (len(header) - 1)) + "|")
-    lines += ["| " + " | ".join(row) + " |" for row in rows]
-    return "\n".join(lines)
 
 
 def _mean(values: Iterable[float | None]) -> float | None:
