@@ -113,6 +113,10 @@ class MultiCountDataModule(FakeDataModule):
         self.val_patch_sets = self.val_patch_sets_by_count[self.COUNTS[0]]
         self.test_patch_sets = self.test_patch_sets_by_count[self.COUNTS[0]]
 
+    def eval_patch_sets(self, stage: str) -> dict[int, list]:
+        """The typed accessor the callback reads (PatchDataModule.eval_patch_sets)."""
+        return {"val": self.val_patch_sets_by_count, "test": self.test_patch_sets_by_count}[stage]
+
     def _sets(self, shapes: list[FakeShape]) -> tuple[dict[int, list], list[dict]]:
         by_count, items = {}, []
         for set_id, count in enumerate(self.COUNTS):

@@ -91,8 +91,12 @@ def test_val_every_patch_exactly_once_and_test_falls_back_to_val():
         np.testing.assert_array_equal(np.stack(got), ps.patch_idx)  # each patch once, in order
         assert np.unique(ps.patch_idx).size == len(s.points)  # complete coverage
         assert ps.overlap >= 3.0
+    assert dm.eval_patch_sets("val") == {None: dm.val_patch_sets}  # the typed accessor
     dm.setup("test")
     assert dm.test_shapes is dm.val_shapes and dm.test_patch_sets is dm.val_patch_sets
+    assert dm.eval_patch_sets("test") == {None: dm.val_patch_sets}
+    with pytest.raises(ValueError, match="stage must be 'val' or 'test'"):
+        dm.eval_patch_sets("train")
     assert sum(len(b["shape_id"]) for b in dm.test_dataloader()) == sum(
         ps.num_patches for ps in dm.val_patch_sets)
 
@@ -102,6 +106,7 @@ def test_several_patch_counts_serve_every_patch_once_per_set():
     dm.setup("fit")
     assert list(dm.val_patch_sets_by_count) == [24, 60]
     assert dm.val_patch_sets is dm.val_patch_sets_by_count[24]
+    assert list(dm.eval_patch_sets("val")) == [24, 60]
     seen = {c: [[] for _ in dm.val_shapes] for c in (0, 1)}
     batches = list(dm.val_dataloader())
     for b in batches:

@@ -47,8 +47,8 @@ class StitchEvalCallback(L.Callback):
     sets, ``val/overlap`` (mean ``r = M K / N`` over the shapes) and ``val/num_patches``
     (mean ``M``).
 
-    Several patch counts: when the datamodule has ``val_patch_sets_by_count`` /
-    ``test_patch_sets_by_count`` (``data.val_num_patches``) and its batches carry ``set_id``
+    Several patch counts: when the datamodule's ``eval_patch_sets(stage)`` holds several
+    counts (``data.val_num_patches``) and its batches carry ``set_id``
     (B,), each count is stitched separately and every key above is also logged with the
     suffix ``@M<count>`` (``val/rmse_avg@M1152``); the first count's values are logged
     without the suffix too, so ``val/rmse_avg`` stays the checkpoint monitor. A batch mixing
@@ -242,7 +242,7 @@ class StitchEvalCallback(L.Callback):
             if s < 0 or (num_sets is not None and s >= num_sets):
                 raise ValueError(
                     f"set_id {s} out of range for {num_sets} patch sets; the datamodule's "
-                    "<stage>_patch_sets_by_count must list one entry per set"
+                    "eval_patch_sets(stage) must list one entry per set"
                 )
             t0 = _clock(device)
             in_set = set_id == s
@@ -326,19 +326,22 @@ class StitchEvalCallback(L.Callback):
         return shapes
 
     @staticmethod
-    def _labels(trainer: L.Trainer, stage: str) -> list[int | None]:
-        """Patch count of every set id, ``[None]`` for the single unlabelled set."""
-        by_count = getattr(getattr(trainer, "datamodule", None), f"{stage}_patch_sets_by_count",
-                           None)  # fmt: skip
-        return [int(m) for m in by_count] if by_count else [None]
+    def _sets_by_count(trainer: L.Trainer, stage: str) -> dict[int | None, Sequence[Any]]:
+        """The datamodule's patch sets by count (``PatchDataModule.eval_patch_sets``); empty
+        for a datamodule without that method (then no overlap / patch counts are logged)."""
+        accessor = getattr(getattr(trainer, "datamodule", None), "eval_patch_sets", None)
+        return accessor(stage) if accessor is not None else {}
 
-    @staticmethod
-    def _patch_sets(trainer: L.Trainer, stage: str, label: int | None) -> Sequence[Any] | None:
+    @classmethod
+    def _labels(cls, trainer: L.Trainer, stage: str) -> list[int | None]:
+        """Patch count of every set id, ``[None]`` for the single unlabelled set."""
+        labels = [label for label in cls._sets_by_count(trainer, stage) if label is not None]
+        return [int(m) for m in labels] or [None]
+
+    @classmethod
+    def _patch_sets(cls, trainer: L.Trainer, stage: str, label: int | None) -> Sequence[Any] | None:
         """The stage's patch sets of one count (``InferencePatches``), if the datamodule has them."""
-        dm = getattr(trainer, "datamodule", None)
-        if label is None:
-            return getattr(dm, f"{stage}_patch_sets", None) or None
-        return getattr(dm, f"{stage}_patch_sets_by_count")[label]
+        return cls._sets_by_count(trainer, stage).get(label) or None
 
     def _gather(
         self, trainer: L.Trainer, pl_module: L.LightningModule, shapes: Sequence, num_sets: int

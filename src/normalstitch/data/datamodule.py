@@ -190,6 +190,25 @@ class PatchDataModule(L.LightningDataModule):
                 self.test_shapes, self.test_patch_sets = self.val_shapes, self.val_patch_sets
                 self.test_patch_sets_by_count = self.val_patch_sets_by_count
 
+    def eval_patch_sets(self, stage: str) -> dict[int | None, list[InferencePatches]]:
+        """The inference patch sets of a stage, by patch count.
+
+        Args:
+            stage: ``"val"`` or ``"test"``.
+
+        Returns:
+            ``{M: [one InferencePatches per shape]}`` for each count of
+            ``val_num_patches``, or ``{None: [...]}`` for the single set of
+            ``num_patches``/``overlap``; empty before :meth:`setup` built them.
+        """
+        if stage not in ("val", "test"):
+            raise ValueError(f"eval_patch_sets: stage must be 'val' or 'test', got {stage!r}")
+        by_count = self.val_patch_sets_by_count if stage == "val" else self.test_patch_sets_by_count
+        if by_count:
+            return dict(by_count)
+        sets = self.val_patch_sets if stage == "val" else self.test_patch_sets
+        return {None: sets} if sets else {}
+
     def _loader(self, dataset: Any, sampler: Any = None) -> DataLoader:
         return DataLoader(
             dataset,
