@@ -670,3 +670,29 @@ def test_a_patch_covering_much_of_a_small_cloud_warns_and_timings_exclude_nan_ro
         _, report = NormalEstimator(tiny_model, device="cpu", patch_size=8).predict(holed)
     assert report.ms_per_usable_point == pytest.approx(
         report.ms_per_point * len(big) / (len(big) - len(big) // 2))
+
+
+def test_an_open3d_cloud_comes_back_as_a_copy_with_normals(tiny_model, ball, monkeypatch):
+    """open3d does not install on this machine (its wheel needs libusb), so a stand-in with
+    open3d's module path and Vector3dVector checks the adapter: a copy, normals set, the
+    input untouched."""
+    import sys
+    import types
+
+    fake = types.ModuleType("open3d")
+    fake.utility = types.SimpleNamespace(Vector3dVector=lambda a: np.array(a, dtype=np.float64))
+
+    class PointCloud:  # the name and module open3d's class has
+        def __init__(self, points):
+            self.points = points
+            self.normals = np.zeros((0, 3))
+
+    PointCloud.__module__ = "open3d.cpu.pybind.geometry"
+    monkeypatch.setitem(sys.modules, "open3d", fake)
+    estimator = NormalEstimator(tiny_model, device="cpu")
+    cloud = PointCloud(fake.utility.Vector3dVector(ball))
+    out, confidence = estimator.estimate(cloud, return_confidence=True)
+    assert isinstance(out, PointCloud) and out is not cloud
+    assert cloud.normals.shape == (0, 3)  # the input keeps its (absent) normals
+    np.testing.assert_allclose(out.normals, estimator.estimate(ball), atol=0)
+    assert confidence.shape == (ball.shape[0],)
