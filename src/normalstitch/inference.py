@@ -403,16 +403,18 @@ class NormalEstimator:
             if return_confidence:
                 return stack([r[0] for r in results]), stack([r[1] for r in results])
             return stack(results)
-        normals, confidence = self._estimate_array(points, options, progress)
+        normals, confidence = self._estimate_array(points, options, progress, return_confidence)
         if isinstance(points, torch.Tensor):
             normals = torch.from_numpy(normals).to(points.device)
-            confidence = torch.from_numpy(confidence).to(points.device)
+            if return_confidence:
+                confidence = torch.from_numpy(confidence).to(points.device)
         return (normals, confidence) if return_confidence else normals
 
     def _estimate_array(
-        self, points: Any, options: OrientOptions, progress: bool
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """(N, 3) array-like -> float32 numpy normals (N, 3) and confidence (N,)."""
+        self, points: Any, options: OrientOptions, progress: bool, with_confidence: bool
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """(N, 3) array-like -> float32 numpy normals (N, 3) and, when asked, the
+        confidence (N,) (else None: a ``select`` stitch then skips the mean scatter)."""
         bar = None
         if progress:
             from tqdm import tqdm
@@ -424,8 +426,9 @@ class NormalEstimator:
             bar.update(done - bar.n)
 
         try:
-            normals, confidence, report = self.predict(
-                points, progress=_update if bar is not None else None, return_confidence=True)
+            result = self.predict(points, progress=_update if bar is not None else None,
+                                  return_confidence=with_confidence)
+            normals, report = result[0], result[-1]  # the confidence rides in the report
         finally:
             if bar is not None:
                 bar.close()
@@ -437,7 +440,7 @@ class NormalEstimator:
             if isinstance(points, torch.Tensor):
                 points = points.detach().cpu().double().numpy()
             normals = orient_normals(np.asarray(points, dtype=np.float64), normals, options)
-        return normals, confidence
+        return normals, report.confidence
 
     def _estimate_open3d(self, cloud: Any, options: OrientOptions, return_confidence: bool,
                          progress: bool) -> Any:
@@ -446,7 +449,8 @@ class NormalEstimator:
 
         import open3d as o3d
 
-        normals, confidence = self._estimate_array(np.asarray(cloud.points), options, progress)
+        normals, confidence = self._estimate_array(np.asarray(cloud.points), options, progress,
+                                                   return_confidence)
         out = copy.deepcopy(cloud)
         out.normals = o3d.utility.Vector3dVector(normals.astype(np.float64))
         return (out, confidence) if return_confidence else out

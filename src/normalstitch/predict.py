@@ -52,9 +52,11 @@ def predict_file(cfg: DictConfig) -> dict:
         bar.total = total
         bar.update(done - bar.n)
 
+    with_confidence = bool(cfg.get("confidence", False))
     try:
-        normals, confidence, report = estimator.predict(
-            cloud.points, progress=_progress, return_confidence=True)
+        result = estimator.predict(cloud.points, progress=_progress,
+                                   return_confidence=with_confidence)
+        normals, report = result[0], result[-1]  # the confidence rides in the report
     finally:
         bar.close()
     if orient.mode != "none":
@@ -65,7 +67,7 @@ def predict_file(cfg: DictConfig) -> dict:
     write_point_cloud(
         dst, cloud.points, normals, offset=cloud.offset,
         like=cloud if cfg.get("keep_attributes", True) else None,
-        fields={"confidence": confidence} if cfg.get("confidence", False) else None,
+        fields={"confidence": report.confidence} if with_confidence else None,
     )
     summary = {
         "input": str(src), "output": str(dst), "points": report.num_points,

@@ -126,7 +126,6 @@ def write_pcd_like(path: str | os.PathLike, pcd, normals: np.ndarray | None,
         pypcd4.PointCloud(out_meta, data).save(tmp, encoding=meta.data)
 
 
-
 def _pcd_type(dtype: np.dtype) -> tuple[str, int]:
     """PCD ``TYPE``/``SIZE`` of a numpy dtype (bool as ``U 1``, float16 widened to ``F 4``)."""
     dtype = np.dtype(dtype)
