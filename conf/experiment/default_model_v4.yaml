@@ -1,0 +1,27 @@
+# @package _global_
+# Default model v4 candidate: the shipped v3 (src/normalstitch/pretrained/default.ckpt)
+# trained on with fresh data. v2 and v3 both ran with seed 42, so they drew their clouds
+# (the point samples and noise of every training mesh) and much of their patches from the
+# same generator; here seed 43 resamples all 228 training clouds (new points, new noise) and
+# new patches, while the monitor (data.val_seed) stays the one v2/v3 were selected on, so
+# its figures compare with v3's 24.34. Same data mix, noisy categories weighted up as in v3,
+# a gentler restart of the cosine schedule (2e-4).
+#
+#   python -m normalstitch.train +experiment=default_model_v4 hydra.run.dir=outputs/default_model_v4
+#
+# Shipped only if its meshes/val average (66 clouds, `python -m normalstitch.evaluate
+# data=meshes`) beats v3's 12.31 with the same inference settings.
+defaults:
+  - default_model_v3
+  - _self_
+
+task_name: default_model_v4
+tags: [default_model, full, v4]
+seed: 43
+init_from: ${paths.root_dir}/src/normalstitch/pretrained/default.ckpt
+model:
+  optimizer:
+    lr: 2.0e-4
+trainer:
+  max_epochs: 7
+  max_time: "00:01:55:00"
