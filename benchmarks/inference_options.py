@@ -10,7 +10,7 @@ shape and interleaved (so machine load hits them alike), and is scored like the 
 RMSE per shape on its evaluation subset, mean per category, average of the six categories.
 
 The clouds are the held-out analytic validation shapes (never meshes/val, which is only
-for reporting): by default the six ``val_shapes`` of conf/data/base.yaml in all six
+for reporting): by default the six ``val_shapes`` of conf/evaluate.yaml in all six
 categories, at ``--points`` points each (seed 1042, as validation during training). An
 option is acceptable when its average RMSE is within ``--budget`` degrees (0.2) of plain.
 Prints a table and writes benchmarks/results/inference_options.json.

@@ -7,8 +7,13 @@ defaults:
   - variants: null    # `variants=stitching`: conf/variants/stitching.yaml
   - _self_
 
+data:
+  # all six held-out analytic shapes (data=synthetic or mixed; the training default is two)
+  val_shapes: [ellipsoid, capsule, box_union, octahedron, star_smooth, paraboloid]
+
 ckpt: null            # null: the model shipped with the package
-split: val            # which source of the data config to evaluate: val | test
+split: test           # which source to score: test (data=pcpnet: the test list; a data config
+                      # without a test source, synthetic/meshes/mixed, falls back to val) | val
 network: true         # false: baselines only (no checkpoint needed)
 baselines:
   methods: [pca, jet]

@@ -181,24 +181,67 @@ def _compose_data(*overrides: str):
     return cfg
 
 
-@pytest.mark.parametrize("name", ["synthetic", "meshes", "pcpnet"])
+@pytest.mark.parametrize("name", ["synthetic", "meshes", "mixed", "pcpnet"])
 def test_data_configs_compose_and_instantiate(name):
     from hydra.utils import instantiate
 
     cfg = _compose_data(f"data={name}", "data.points_per_shape=321", "data.patch_size=16")
     d = cfg.data
-    assert d.train_source.num_points == 321  # sources interpolate the top-level keys
-    assert d.val_source.eval_points == d.eval_points
+    generated = (list(d.train_source.sources.values()) if name == "mixed"
+                 else [] if name == "pcpnet" else [d.train_source])
+    for part in generated:
+        assert part.num_points == 321  # sources interpolate the top-level keys
+        assert part.seed == d.seed and list(part.categories) == list(d.train_categories)
+    val = d.val_source.sources.analytic if name == "mixed" else d.val_source
+    assert val.eval_points == d.eval_points
     if name == "synthetic":
         assert set(d.train_shapes).isdisjoint(d.val_shapes)
         assert d.val_source.seed != d.train_source.seed
         assert list(d.train_source.categories) == ["none", "low", "med", "high"]
         assert len(d.val_source.categories) == 6
-    if name == "pcpnet":
-        assert d.test_source._target_.endswith("PCPNetSource") and "list_file" in d.val_source
+    if name == "meshes":  # the folder says the split (no separate split key to contradict it)
+        assert d.train_source.root.endswith("/meshes/train") and "split" not in d.train_source
+        assert d.val_source.root.endswith("/meshes/val") and d.val_source.seed == d.val_seed
+    if name == "mixed":
+        assert set(d.train_source.sources) == {"meshes", "analytic"}
+        assert d.train_source.sources.analytic.shapes == d.train_shapes
+        assert "box" not in d.train_shapes and "torus" not in d.train_shapes  # mesh names
+        assert d.val_source.sources.meshes is None  # a preset may add meshes/val clouds
+    if name == "pcpnet":  # the benchmark's own splits: never select on the test list
+        lists = [d[s].list_file for s in ("train_source", "val_source", "test_source")]
+        assert lists == ["trainingset_whitenoise.txt", "validationset_whitenoise.txt",
+                         "testset_all.txt"]
+        assert all(d[s]._target_.endswith("PCPNetSource")
+                   for s in ("train_source", "val_source", "test_source"))
     dm = instantiate(d, train_source=None, val_source=None, test_source=None)
     assert isinstance(dm, PatchDataModule) and dm.patch_size == 16 and dm.overlap == d.overlap
     assert dm.val_num_patches is None and dm.val_patch_sets_by_count == {}
+
+
+@pytest.mark.parametrize("data", ["synthetic", "mixed"])
+def test_shape_lists_belong_to_the_data_config_not_the_scale(data):
+    # a scale applied after the data group once replaced data=mixed's shape lists
+    lists = {scale: _compose_data(f"data={data}", f"scale={scale}").data
+             for scale in ("cpu", "tiny", "paper")}
+    for key in ("train_shapes", "val_shapes", "train_categories"):
+        assert len({tuple(c[key]) for c in lists.values()}) == 1, key
+    assert lists["cpu"].points_per_shape != lists["paper"].points_per_shape  # sizes do change
+
+
+def test_paper_scale_trains_on_the_data_that_exists_unless_told_otherwise():
+    plain = _compose_data("scale=paper").data
+    assert set(plain.train_source.sources) == {"meshes", "analytic"}  # data=mixed
+    named = _compose_data("scale=paper", "data=pcpnet").data  # the command line wins
+    assert named.train_source.list_file == "trainingset_whitenoise.txt"
+    assert _compose_data().data.train_source._target_.endswith("SyntheticSource")
+
+
+def test_a_split_source_can_be_swapped_on_the_command_line():
+    d = _compose_data("data=meshes", "data/val_source=pcpnet",
+                      "data.val_list=testset_no_noise.txt").data
+    assert d.train_source._target_.endswith("MeshSource")
+    assert d.val_source._target_.endswith("PCPNetSource")
+    assert d.val_source.list_file == "testset_no_noise.txt"
 
 
 def test_synthetic_config_end_to_end():
@@ -288,7 +331,7 @@ def test_category_weights_compose_through_hydra():
 def test_unknown_data_keys_are_an_error_naming_them():
     with pytest.raises(ValueError, match=r"unknown data keys \['patch_sise'\]; known: .*patch_size"):
         _dm(patch_sise=64)
-    _dm(val_seed=3, list_file="x.txt")  # interpolation-only keys are accepted
+    _dm(val_seed=3, test_list="x.txt")  # interpolation-only keys are accepted
 
 
 def test_every_composed_data_config_instantiates_without_unknown_keys():

@@ -84,7 +84,7 @@ def test_evaluate_baselines_only_needs_no_checkpoint(compose_cfg, tmp_path):
 
 @pytest.mark.skipif(shared_data_dir() is None, reason="../shared/data is absent")
 def test_evaluate_on_the_genuine_pcpnet_shape_with_its_pidx(compose_cfg, tmp_path):
-    cfg = compose_cfg("data=pcpnet", "network=false", "data.list_file=trainingset_no_noise.txt",
+    cfg = compose_cfg("data=pcpnet", "network=false", "data.test_list=trainingset_no_noise.txt",
                       "data.skip_missing=true", "baselines.methods=[pca]",
                       "baselines.scales=[small]", "renders=false", config_name="evaluate")
     cfg.output_dir = str(tmp_path / "eval")

@@ -217,9 +217,7 @@ def test_default_model_v2_preset_continues_from_the_shipped_model(compose_cfg):
     assert len(meshes.files) == len(list((root / "meshes" / "train").glob("*.*")))
     assert not {p.stem for p in meshes.files} & set(shapes.shape_names)
     # the monitor: a few meshes/val meshes in all six categories, no analytic part
-    val = hydra.utils.instantiate(cfg.data.val_source)
-    assert isinstance(val, CombinedSource)
-    (part,) = val.sources
+    part = hydra.utils.instantiate(cfg.data.val_source)
     assert isinstance(part, MeshSource)
     assert part.root.resolve() == (root / "meshes" / "val").resolve()
     assert len(part.files) == 4 and len(part.categories) == 6

@@ -1,6 +1,9 @@
-# Keys shared by every data config (synthetic, meshes, pcpnet): the datamodule target and
-# every size/seed key, at the top level so `conf/scale/` and sweeps override them in one
-# place. Sources interpolate these keys, never copy them. Not meant to be used alone.
+# Keys shared by every data config (synthetic, meshes, mixed, pcpnet): the datamodule target,
+# every size/seed key and the data folders, at the top level so `conf/scale/` and sweeps
+# override them in one place. The sources of each split are the groups train_source/,
+# val_source/ and test_source/ (one file per kind of source, selected by the data configs,
+# or on the command line: `data/val_source=pcpnet`); they interpolate these keys, never
+# copy them. Not meant to be used alone.
 _target_: normalstitch.data.datamodule.PatchDataModule
 
 points_per_shape: 100000   # PCPNet clouds have 100k points
@@ -21,8 +24,27 @@ seed: ${seed}
 val_seed: 1042             # held-out clouds are sampled with a different seed
 cache_dir: ${paths.cache_dir}
 
-train_shapes: [sphere, cylinder, cone, torus, box, icosahedron, star_sharp, sheet]
-val_shapes: [ellipsoid, capsule, box_union, octahedron, star_smooth, paraboloid]
+# What the generated sources (train_source/ and val_source/ synthetic, meshes) draw.
+# The analytic shape lists are those every scale=cpu figure in the docs was measured with;
+# data configs that need others (mixed.yaml) set their own.
+train_shapes: [sphere, cylinder, box, torus, icosahedron, sheet]
+val_shapes: [ellipsoid, box_union]
 train_categories: [none, low, med, high]
 val_categories: [none, low, med, high, gradient, stripes]
+# validation clouds may be smaller than training clouds (a cheaper monitor)
+val_points_per_shape: ${data.points_per_shape}
 
+# Data folders: mesh splits are <meshes_root>/train and <meshes_root>/val; the PCPNet
+# benchmark folder holds NAME.xyz/.normals/.pidx and lists/ (a full copy of the dataset, or
+# the shared folder, which holds armadillo100k only)
+meshes_root: ${paths.shared_data_dir}/meshes
+pcpnet_root: ${paths.shared_data_dir}/pcpnet
+# PCPNet list files, in <pcpnet_root>/lists/ (or paths), named as the dataset ships them
+train_list: trainingset_whitenoise.txt     # 8 shapes x 4 noise levels
+val_list: validationset_whitenoise.txt     # 3 shapes x 4 noise levels
+test_list: testset_all.txt                 # 19 shapes x 6 categories (the paper's tables)
+# true: listed shapes whose files are absent are skipped with a warning; false: a clear
+# error names them
+skip_missing: false
+
+test_source: null          # null: test on the validation shapes

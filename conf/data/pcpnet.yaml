@@ -1,37 +1,15 @@
-# The real PCPNet benchmark files (../shared/data/pcpnet, or a full copy of the dataset)
-# for validation/testing; training on the meshes' train split (the PCPNet training clouds
-# are not all available here).
+# The PCPNet benchmark (Guerrero et al. 2018) as published, in the authors' splits: train on
+# the training list, select checkpoints on the validation list, test on the test list (the
+# paper's protocol; never select on the test list). A full copy of the dataset:
+#   data=pcpnet data.pcpnet_root=/path/to/pcpnet
+# The shared folder holds armadillo100k only, so its lists cannot train here; it evaluates
+# with `python -m normalstitch.evaluate data=pcpnet data.test_list=trainingset_no_noise.txt
+# data.skip_missing=true`.
 defaults:
   - base
+  - train_source: pcpnet
+  - val_source: pcpnet
+  - test_source: pcpnet
   - _self_
-
-train_source:
-  _target_: normalstitch.data.sources.MeshSource
-  root: ${paths.shared_data_dir}/meshes/train
-  split: train
-  num_points: ${data.points_per_shape}
-  categories: ${data.train_categories}
-  eval_points: ${data.eval_points}
-  seed: ${data.seed}
-  cache_dir: ${data.cache_dir}
-
-pcpnet_root: ${paths.shared_data_dir}/pcpnet
-list_file: testset_all.txt   # a file in <pcpnet_root>/lists/ (or a path)
-# true: shapes of the list whose files are absent are skipped with a warning (the shared
-# folder holds only armadillo100k: `data.list_file=trainingset_no_noise.txt
-# data.skip_missing=true` evaluates on it); false: a clear error names them.
-skip_missing: false
-
-val_source:
-  _target_: normalstitch.data.sources.PCPNetSource
-  root: ${data.pcpnet_root}
-  list_file: ${data.list_file}
-  eval_points: ${data.eval_points}
-  skip_missing: ${data.skip_missing}
-
-test_source:
-  _target_: normalstitch.data.sources.PCPNetSource
-  root: ${data.pcpnet_root}
-  list_file: ${data.list_file}
-  eval_points: ${data.eval_points}
-  skip_missing: ${data.skip_missing}
+# The lists (data.train_list, val_list, test_list) and data.skip_missing are in base.yaml,
+# so a PCPNet source can serve one split of another data config (`data/val_source=pcpnet`).

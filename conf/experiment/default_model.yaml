@@ -24,11 +24,10 @@ data:
   batch_size: 32
   val_batch_size: 128
   patches_per_shape: 64        # 126 clouds x 64 = 8,064 patches (252 steps) per epoch
-  # stated here, not only in data/mixed.yaml: conf/scale/ (applied after the data group)
-  # sets its own shape lists. The shipped v1 was trained when meshes/train held 10 meshes,
-  # with torus and box among these shapes (exact config: pretrained/default.yaml); meshes/train
-  # now has parts of those names, and names must be unique.
-  train_shapes: [sphere, cylinder, cone, cube, icosahedron, star_sharp, sheet, plane, helix]
+  # training shapes: data/mixed.yaml's. The shipped v1 was trained when meshes/train held
+  # 10 meshes, with torus and box among its analytic shapes (exact config:
+  # chain[0] of src/normalstitch/pretrained/default.yaml); meshes/train now has parts of
+  # those names, and names must be unique.
   val_shapes: [ellipsoid, box_union]
   val_points_per_shape: 20000  # cheap monitor: 2 held-out shapes x 6 categories
 model:

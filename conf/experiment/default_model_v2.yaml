@@ -21,6 +21,7 @@
 # trainer.max_epochs and data.batch_size (scripts/device_train.sh).
 defaults:
   - default_model
+  - override /data/val_source: meshes   # the monitor: meshes/val clouds only
   - _self_
 
 task_name: default_model_v2
@@ -29,17 +30,8 @@ init_from: ${paths.root_dir}/src/normalstitch/pretrained/default.ckpt
 data:
   patches_per_shape: 32        # (29 meshes + 9 shapes) x 6 = 228 clouds x 32 = 7,296 patches
   val_points_per_shape: 5000
-  val_sources:
-    analytic: null
-    meshes:
-      _target_: normalstitch.data.sources.MeshSource
-      root: ${paths.shared_data_dir}/meshes/val
-      names: [cow, homer, screwdriver, truck]
-      num_points: ${data.val_points_per_shape}
-      categories: ${data.val_categories}
-      eval_points: ${data.eval_points}
-      seed: ${data.val_seed}
-      cache_dir: ${data.cache_dir}
+  val_source:
+    names: [cow, homer, screwdriver, truck]
 model:
   optimizer:
     lr: 3.0e-4

@@ -1,6 +1,6 @@
 # @package _global_
 # Finishes in a few minutes on 2 CPU cores (the default, and what `make demo` runs): small
-# clouds, few shapes, small patches, few epochs. Same model, same protocol (all six
+# clouds, small patches, few epochs (the shape lists are the data config's). Same model, same protocol (all six
 # validation categories), so the stitched RMSE it prints is a real, if short-trained, figure.
 data:
   points_per_shape: 2048
@@ -10,8 +10,6 @@ data:
   batch_size: 16
   val_batch_size: 64
   patches_per_shape: 48
-  train_shapes: [sphere, cylinder, box, torus, icosahedron, sheet]
-  val_shapes: [ellipsoid, box_union]
 trainer:
   max_epochs: 8
   log_every_n_steps: 5

@@ -8,8 +8,6 @@ data:
   batch_size: 8
   val_batch_size: 32
   patches_per_shape: 8
-  train_shapes: [sphere, box]
-  val_shapes: [ellipsoid]
   val_categories: [none, high]
 model:
   net:

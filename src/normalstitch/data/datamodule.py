@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import inspect
 from collections.abc import Mapping, Sequence
-from typing import Any, Protocol
+from typing import Any
 
 import lightning as L
 from torch.utils.data import DataLoader
@@ -17,26 +17,19 @@ from normalstitch.data.datasets import (
     check_shapes,
 )
 from normalstitch.data.shapes import CATEGORIES, Shape
+from normalstitch.data.sources import ShapeSource
 from normalstitch.geometry import InferencePatches
 from normalstitch.utils.checks import integer_at_least, positive_number
 
 __all__ = ["PatchDataModule", "ShapeSource"]
 
 
-class ShapeSource(Protocol):
-    """Anything with ``shapes() -> list[Shape]`` (SyntheticSource, MeshSource, PCPNetSource)."""
-
-    def shapes(self) -> list[Shape]:
-        """Return the source's shapes."""
-        ...
-
-
 #: Keys of ``conf/data/`` that only sources interpolate (``${data.points_per_shape}``...),
 #: accepted and ignored by :class:`PatchDataModule`.
 INTERPOLATION_KEYS = frozenset({
-    "cache_dir", "eval_points", "list_file", "pcpnet_root", "points_per_shape", "skip_missing",
-    "train_categories", "train_shapes", "val_categories", "val_points_per_shape", "val_seed",
-    "val_shapes", "val_sources",
+    "cache_dir", "eval_points", "meshes_root", "pcpnet_root", "points_per_shape",
+    "skip_missing", "test_list", "train_categories", "train_list", "train_shapes",
+    "val_categories", "val_list", "val_points_per_shape", "val_seed", "val_shapes",
 })
 
 

@@ -428,22 +428,27 @@ class CombinedSource:
     caches, per-shape metrics and renders are keyed by name.
 
     Args:
-        sources: objects with ``.shapes()`` (Hydra instantiates the list's entries before
-            this class sees them). ``None`` entries are left out, so a config can switch a
-            part off with ``null`` (``conf/data/mixed.yaml``'s ``val_sources``).
+        sources: objects with ``.shapes()``, as a sequence or as named parts (a mapping,
+            what the configs use: ``conf/data/train_source/mixed.yaml`` has ``meshes`` and
+            ``analytic``; Hydra instantiates the entries before this class sees them).
+            ``None`` entries are left out, so a config can switch a part off with ``null``.
     """
 
-    def __init__(self, sources: Sequence[ShapeSource | None]) -> None:
-        parts = [part for part in sources if part is not None]
-        if not parts:
+    def __init__(
+        self, sources: Sequence[ShapeSource | None] | Mapping[str, ShapeSource | None]
+    ) -> None:
+        named = (list(sources.items()) if isinstance(sources, Mapping)
+                 else [(f"entry {i}", part) for i, part in enumerate(sources)])
+        named = [(name, part) for name, part in named if part is not None]
+        if not named:
             raise ValueError("CombinedSource: sources must name at least one source")
-        for i, part in enumerate(parts):
+        for name, part in named:
             if not callable(getattr(part, "shapes", None)):
                 raise ValueError(
-                    f"CombinedSource: entry {i} ({type(part).__name__}) has no .shapes(); "
+                    f"CombinedSource: {name} ({type(part).__name__}) has no .shapes(); "
                     "give instantiated sources (each with a _target_ in the config)"
                 )
-        self.sources = parts
+        self.sources = [part for _, part in named]
         self._shapes: list[Shape] | None = None
 
     def shapes(self) -> list[Shape]:
