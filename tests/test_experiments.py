@@ -205,7 +205,7 @@ def test_default_model_preset_trains_on_meshes_and_shapes_never_on_val(compose_c
 def test_default_model_v2_preset_continues_from_the_shipped_model(compose_cfg):
     import hydra
 
-    from normalstitch.data.sources import CombinedSource, MeshSource
+    from normalstitch.data.sources import MeshSource
     from normalstitch.inference import DEFAULT_CHECKPOINT
 
     root = _need_meshes()

@@ -464,7 +464,7 @@ def test_shipped_default_model_is_small_documented_and_accurate():
 def test_no_default_model_says_how_to_get_one(ball, tmp_path, monkeypatch):
     import normalstitch.inference as inference
 
-    monkeypatch.setattr(inference, "DEFAULT_CHECKPOINT", tmp_path / "absent.ckpt")
+    monkeypatch.setattr(inference.checkpoint, "DEFAULT_CHECKPOINT", tmp_path / "absent.ckpt")
     with pytest.raises(NoDefaultModelError, match="normalstitch.train") as info:
         estimate_normals(ball)
     assert "checkpoint=" in str(info.value) and "ckpt=" in str(info.value)

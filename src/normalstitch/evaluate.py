@@ -16,7 +16,6 @@ from __future__ import annotations
 import csv
 import io
 import logging
-import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -208,9 +207,9 @@ def evaluate(cfg: DictConfig) -> list[MethodResult]:
     log.info("evaluating on %d shapes", len(shapes))
 
     estimator = None
-    variants: dict = {}
+    predictors: list = []  # every one has columns(points, query_idx) (normalstitch.predictor)
     if cfg.network:
-        from normalstitch.inference import NormalEstimator, load_model
+        from normalstitch.inference import NetworkColumns, NormalEstimator, load_model
 
         model = load_model(cfg.ckpt, device=cfg.device or "cpu")
         estimator = NormalEstimator(
@@ -219,26 +218,21 @@ def evaluate(cfg: DictConfig) -> list[MethodResult]:
             seed=cfg.seed, qst_points=cfg.get("qst_points"), precision=cfg.get("precision"),
             refine=to_plain(cfg.get("refine")),
         )
-        variants = network_variants(estimator, to_plain(cfg.get("variants")))
-    baselines = make_baselines(methods=tuple(cfg.baselines.methods),
-                               scales=tuple(cfg.baselines.scales)) if cfg.baselines else []
+        # one network pass per cloud, every variant stitched and refined from the same
+        # predictions
+        predictors.append(NetworkColumns(
+            estimator, network_variants(estimator, to_plain(cfg.get("variants")))))
+    if cfg.baselines:
+        predictors += make_baselines(methods=tuple(cfg.baselines.methods),
+                                     scales=tuple(cfg.baselines.scales))
 
     results: list[MethodResult] = []
     for i, shape in enumerate(shapes):
         keep = bool(cfg.renders) and i < cfg.max_render_shapes
-        if estimator is not None:
-            # one network pass, every variant stitched and refined from the same predictions
-            for name, (normals, report) in estimator.predict_variants(
-                shape.points, variants
-            ).items():
-                secs = sum(report.seconds.values())
-                results.append(score(name, shape, normals[shape.eval_idx], secs,
-                                     len(shape.points), keep=keep, normals=normals))
-        for baseline in baselines:
-            t0 = time.perf_counter()
-            pred = baseline.predict(shape.points, shape.eval_idx)
-            secs = time.perf_counter() - t0
-            results.append(score(baseline.name, shape, pred, secs, len(shape.eval_idx), keep=keep))
+        for predictor in predictors:
+            for column in predictor.columns(shape.points, shape.eval_idx):
+                results.append(score(column.name, shape, column.normals, column.seconds,
+                                     column.timed_points, keep=keep, normals=column.full))
         # per_shape.csv / results.csv after every shape: a run stopped midway (time limit,
         # crash, Ctrl-C) keeps what it measured, and `merge=` can combine it with the rest
         write_csvs(results, out_dir)

@@ -1,7 +1,9 @@
 """Classical baselines (PCA, jets) with the network's predictor signature.
 
-Every predictor has ``.name`` and ``predict(points (N, 3), query_idx (Q,) | None) -> (Q, 3)``
-float32 unit normals, so one evaluation path scores baselines and networks alike.
+Every baseline has ``.name``, ``predict(points (N, 3), query_idx (Q,) | None) -> (Q, 3)``
+float32 unit normals, and the predictor signature it shares with the network,
+``columns(points, query_idx)`` (:mod:`normalstitch.predictor`), so one evaluation path scores
+baselines and networks alike.
 """
 
 from __future__ import annotations

@@ -8,12 +8,29 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
+from normalstitch.predictor import Column, timed_column
 from normalstitch.utils.checks import rows_of_three
 
 # Scales of the PCPNet benchmark's classical baselines (neighbour counts).
 SCALES: dict[str, int] = {"small": 18, "medium": 112, "large": 450}
 # Float64 numbers per working chunk (neighbour coordinates or design matrices): ~64 MB.
 _CHUNK_BUDGET = 1 << 23
+
+
+class Baseline:
+    """What every geometric baseline shares: ``name`` and the predictor signature.
+
+    Subclasses set ``self.name`` and implement ``predict(points, query_idx) -> (Q, 3)``.
+    """
+
+    name: str
+
+    def predict(self, points: Any, query_idx: Any = None) -> np.ndarray:  # pragma: no cover
+        raise NotImplementedError
+
+    def columns(self, points: np.ndarray, query_idx: np.ndarray) -> list[Column]:
+        """One :class:`~normalstitch.predictor.Column`: ``predict`` timed on the queries."""
+        return [timed_column(self.name, self.predict, points, query_idx)]
 
 
 def resolve_k(k: int | str, method: str) -> tuple[int, str]:

@@ -7,6 +7,7 @@ from typing import Any
 import numpy as np
 
 from normalstitch.baselines._common import (
+    Baseline,
     check_inputs,
     covariance_frames,
     neighbourhood_chunks,
@@ -41,7 +42,7 @@ def local_heights(nbrs: np.ndarray, origin: np.ndarray) -> tuple[np.ndarray, np.
     return local / radius[:, None, None], frames
 
 
-class JetNormals:
+class JetNormals(Baseline):
     """Normal of a least-squares n-jet fitted in the local PCA frame.
 
     ``z = sum a_ij x^i y^j`` (``i + j <= order``) is fitted to the neighbours, with the query

@@ -7,6 +7,7 @@ from typing import Any
 import numpy as np
 
 from normalstitch.baselines._common import (
+    Baseline,
     check_inputs,
     covariance_frames,
     neighbourhood_chunks,
@@ -14,7 +15,7 @@ from normalstitch.baselines._common import (
 )
 
 
-class PCANormals:
+class PCANormals(Baseline):
     """Classical PCA normal estimation at one scale.
 
     Args:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import logging
-import time
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -16,6 +15,7 @@ from typing_extensions import override
 from normalstitch.metrics import METRIC_KEYS, angle_errors_deg, category_table, shape_metrics
 from normalstitch.stitching import STRATEGIES, PatchStitcher
 from normalstitch.stitching.refine import RefineOptions
+from normalstitch.utils.timing import synced_clock
 
 log = logging.getLogger(__name__)
 
@@ -123,7 +123,7 @@ class StitchEvalCallback(L.Callback):
         batch_idx: int,
         dataloader_idx: int = 0,
     ) -> None:
-        self._batch_t0 = _clock(pl_module.device)
+        self._batch_t0 = synced_clock(pl_module.device)
 
     @override
     def on_test_batch_start(
@@ -134,7 +134,7 @@ class StitchEvalCallback(L.Callback):
         batch_idx: int,
         dataloader_idx: int = 0,
     ) -> None:
-        self._batch_t0 = _clock(pl_module.device)
+        self._batch_t0 = synced_clock(pl_module.device)
 
     @override
     def on_validation_batch_end(
@@ -176,7 +176,7 @@ class StitchEvalCallback(L.Callback):
     ) -> None:
         set_id = batch.get("set_id") if isinstance(batch, Mapping) else None
         if self._batch_t0 is not None:
-            elapsed = _clock(pl_module.device) - self._batch_t0
+            elapsed = synced_clock(pl_module.device) - self._batch_t0
             self._batch_t0 = None
             if set_id is None:
                 self._net_s[0] = self._net_s.get(0, 0.0) + elapsed
@@ -244,7 +244,7 @@ class StitchEvalCallback(L.Callback):
                     f"set_id {s} out of range for {num_sets} patch sets; the datamodule's "
                     "eval_patch_sets(stage) must list one entry per set"
                 )
-            t0 = _clock(device)
+            t0 = synced_clock(device)
             in_set = set_id == s
             sids = shape_id[in_set]
             # Batches are sorted by shape or mix a handful of them: one masked update per
@@ -259,7 +259,7 @@ class StitchEvalCallback(L.Callback):
                     self._stitchers[(s, sid)] = stitcher
                 stitcher.add(idx[in_set][rows], normals[in_set][rows], weights[in_set][rows],
                              points[in_set][rows])
-            self._stitch_s[s] = self._stitch_s.get(s, 0.0) + _clock(device) - t0
+            self._stitch_s[s] = self._stitch_s.get(s, 0.0) + synced_clock(device) - t0
 
     def evaluate(
         self, shapes: Sequence[Any], set_id: int = 0
@@ -287,10 +287,10 @@ class StitchEvalCallback(L.Callback):
                 cov["unseen"].append(shape.name)
                 cov["uncovered"] += len(shape.points)
                 continue
-            t0 = _clock(stitcher.device)
+            t0 = synced_clock(stitcher.device)
             normals_np, covered_np, _ = stitcher.normals(np.asarray(shape.points), self.refine)
             normals, covered = torch.from_numpy(normals_np), torch.from_numpy(covered_np)
-            cov["stitch_s"] += _clock(stitcher.device) - t0
+            cov["stitch_s"] += synced_clock(stitcher.device) - t0
             cov["uncovered"] += int((~covered).sum())
             used = eval_idx[covered[eval_idx]]
             cov["eval_covered"] += used.numel()
@@ -451,10 +451,3 @@ class StitchEvalCallback(L.Callback):
         if self.log_per_shape:
             metrics.update({f"{stage}/rmse/shape/{r['name']}": r["rmse"] for r in rows})
         return metrics
-
-
-def _clock(device: torch.device | str) -> float:
-    """``time.perf_counter()`` after the device's queued work (CUDA runs asynchronously)."""
-    if torch.device(device).type == "cuda":
-        torch.cuda.synchronize(device)
-    return time.perf_counter()

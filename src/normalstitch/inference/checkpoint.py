@@ -1,0 +1,116 @@
+"""Checkpoints for inference: the shipped default model, reading, and building the module.
+
+Every failure is a :class:`CheckpointError` (a ``ValueError``) whose message names the file
+and what to do, whether the file is missing, corrupt, foreign or made for another
+architecture.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+
+from normalstitch.inference.settings import check_inference_settings
+from normalstitch.stitching.refine import RefineOptions
+
+#: Where the project's trained default model is shipped (inside the package).
+PRETRAINED_DIR = Path(__file__).resolve().parents[1] / "pretrained"
+DEFAULT_CHECKPOINT = PRETRAINED_DIR / "default.ckpt"
+
+
+class CheckpointError(ValueError):
+    """A checkpoint is missing, corrupt, or was made for an incompatible configuration."""
+
+
+class NoDefaultModelError(CheckpointError):
+    """``checkpoint=None`` was asked for, but no trained default model ships yet."""
+
+
+def default_checkpoint() -> Path:
+    """Path of the shipped default model.
+
+    Raises:
+        NoDefaultModelError: when the package does not contain one yet.
+    """
+    if not DEFAULT_CHECKPOINT.is_file():
+        raise NoDefaultModelError(
+            "No default model ships with this version of normalstitch "
+            f"(looked for {DEFAULT_CHECKPOINT}). Train one with "
+            "`python -m normalstitch.train` (checkpoints land in "
+            "<run dir>/checkpoints/) and pass it: estimate_normals(points, checkpoint=PATH) "
+            "or `python -m normalstitch.predict input=... output=... ckpt=PATH`."
+        )
+    return DEFAULT_CHECKPOINT
+
+
+def load_model(checkpoint: str | Path | None = None, device: str | torch.device = "cpu"):
+    """Loads a :class:`~normalstitch.models.module.NormalStitchModule` for inference.
+
+    Args:
+        checkpoint: a Lightning checkpoint written by ``normalstitch.train``; ``None`` for the
+            shipped default model.
+        device: where to put the network.
+
+    Returns:
+        The module in eval mode on ``device``.
+
+    Raises:
+        CheckpointError: missing, unreadable, or not a normalstitch checkpoint, or made for an
+            architecture this version cannot build (the message says which).
+    """
+    path = Path(checkpoint) if checkpoint is not None else default_checkpoint()
+    return model_from_checkpoint(read_checkpoint(path), path).to(device).eval()
+
+
+def read_checkpoint(path: Path) -> dict:
+    """The checkpoint dict of ``path``, with the errors of :func:`load_model`."""
+    if path.is_dir():
+        raise CheckpointError(
+            f"Checkpoint {path} is a directory, not a checkpoint file (pass e.g. "
+            f"{path / 'checkpoints' / 'last.ckpt'})."
+        )
+    if not path.is_file():
+        raise CheckpointError(f"Checkpoint {path} does not exist (pass the .ckpt file of a run).")
+    try:
+        raw = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as exc:  # torch raises many types for damaged files
+        raise CheckpointError(
+            f"Checkpoint {path} could not be read ({type(exc).__name__}: {exc}); "
+            "the file is corrupt or truncated — use another checkpoint (e.g. last.ckpt)."
+        ) from exc
+    if not isinstance(raw, dict) or "state_dict" not in raw:
+        raise CheckpointError(f"{path} is not a Lightning checkpoint (no 'state_dict').")
+    return raw
+
+
+def model_from_checkpoint(raw: dict, path: Path):
+    """Builds the module a checkpoint dict describes (``path`` only names it in errors)."""
+    from normalstitch.models.module import NormalStitchModule
+
+    hparams = raw.get("hyper_parameters") or {}
+    if "net" not in hparams:
+        raise CheckpointError(
+            f"{path} was not written by normalstitch.train (no 'net' hyper-parameters)."
+        )
+    try:
+        check_inference_settings(dict(hparams.get("inference") or {}))
+        RefineOptions.from_config((hparams.get("inference") or {}).get("refine"))
+    except (ValueError, TypeError) as exc:  # an edited or foreign block: say so on load
+        raise CheckpointError(f"Checkpoint {path}: its inference block is invalid: {exc}") from exc
+    # Build from the dict already in memory rather than load_from_checkpoint(path), which
+    # would read and unpickle the file a second time.
+    try:
+        model = NormalStitchModule(**hparams)
+    except Exception as exc:
+        raise CheckpointError(
+            f"Checkpoint {path} could not be turned into a model ({type(exc).__name__}: {exc})."
+        ) from exc
+    try:
+        model.load_state_dict(raw["state_dict"], strict=True)
+    except RuntimeError as exc:  # state-dict mismatch: another architecture
+        raise CheckpointError(
+            f"Checkpoint {path} does not match the architecture it describes "
+            f"(net config {hparams.get('net')}): {str(exc).splitlines()[0]}"
+        ) from exc
+    return model

@@ -1,0 +1,405 @@
+"""The estimator loop: chunked patch set -> network -> :class:`~normalstitch.stitching.PatchStitcher`.
+
+:class:`NormalEstimator` holds a loaded network and its settings; ``predict_variants`` is
+the one loop every caller goes through (``estimate_normals``, ``predict``, ``evaluate``).
+"""
+
+from __future__ import annotations
+
+import logging
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+
+from normalstitch.geometry.duplicates import unique_rows
+from normalstitch.geometry.knn import build_tree
+from normalstitch.geometry.orient import OrientOptions, orient_normals
+from normalstitch.geometry.patches import (
+    inference_patch_count,
+    iter_inference_patches,
+    normalize_patches,
+)
+from normalstitch.inference.inputs import caller_stacklevel, is_open3d_cloud, validate_cloud
+from normalstitch.inference.settings import (
+    DEFAULT_BATCH_SIZE,
+    check_inference_settings,
+    resolve_device,
+    resolve_precision,
+    resolve_refine,
+)
+from normalstitch.predictor import Column
+from normalstitch.stitching import PatchStitcher
+from normalstitch.stitching.refine import RefineOptions
+from normalstitch.utils.timing import StageTimer
+
+log = logging.getLogger(__name__)
+
+#: A patch covering more than this share of the (distinct, finite) cloud is far from what
+#: the network was trained on (K=256 of 100k points: 0.26 %); :meth:`NormalEstimator.predict`
+#: then warns. Shrinking the patch does not fix it: on the 1,435-point cgal_oni scan the
+#: shipped model gave 27.3 degrees at K=256, 26.3 at K=32, an 18-neighbour jet 21.6.
+SMALL_CLOUD_PATCH_SHARE = 0.10
+
+@dataclass
+class InferenceReport:
+    """What one :meth:`NormalEstimator.predict` call did and how long each stage took."""
+
+    num_points: int
+    num_dropped: int
+    patch_size: int
+    num_patches: int
+    overlap: float
+    seconds: dict[str, float] = field(default_factory=dict)
+    #: share of points whose normal the guided refinement replaced (0 without refinement)
+    refined_fraction: float = 0.0
+    #: (N,) float32 per-point confidence in [0, 1] (NaN rows where the input was not
+    #: finite) when it was asked for, else None; see ``PatchStitcher.confidence``
+    confidence: np.ndarray | None = field(default=None, repr=False)
+
+    @property
+    def ms_per_point(self) -> float:
+        """End-to-end milliseconds per input point."""
+        return 1000.0 * sum(self.seconds.values()) / max(self.num_points, 1)
+
+    @property
+    def ms_per_usable_point(self) -> float:
+        """End-to-end milliseconds per finite input point (NaN/inf rows excluded): the
+        figure to compare across clouds, e.g. organised frames with many NaN pixels."""
+        return 1000.0 * sum(self.seconds.values()) / max(self.num_points - self.num_dropped, 1)
+
+
+class NormalEstimator:
+    """A loaded network plus its inference settings.
+
+    Args:
+        model: a :class:`NormalStitchModule` (its ``hparams.inference`` holds the defaults that
+            were saved with the checkpoint: patch size, overlap, sigma, strategy).
+        patch_size: K; default from the checkpoint.
+        overlap: target r = M K / N; default from the checkpoint.
+        num_patches: M directly (overrides ``overlap``).
+        batch_size: patches per network call; bounds memory.
+        sigma: distance-weight bandwidth in normalised patch units (patch radius 1).
+        strategy: ``"select"`` (the paper) or ``"mean"`` (sign-aligned weighted mean);
+            default from the checkpoint.
+        refine: guided refinement after stitching (:mod:`normalstitch.stitching.refine`):
+            a mode name (``"none"``, ``"plane"``, ``"jet"``, ``"auto"``), a mapping of
+            :class:`RefineOptions` fields, or :class:`RefineOptions`; a name or mapping
+            overrides only what it names of the checkpoint's ``refine`` block ("none"
+            when the checkpoint has none).
+        device: torch device.
+        seed: seeds farthest point sampling, so repeated calls give the same normals.
+        qst_points: points of each patch the spatial transformer looks at (an evenly strided
+            subsample; the QST predicts one rotation per patch and is about half of the
+            network's cost). ``0`` means all K; default from the checkpoint (all).
+        precision: ``"32"`` (float32), ``"bf16"`` (bfloat16 autocast; faster on CPUs with
+            AMX/AVX-512 BF16 and recent GPUs, not bit-exact) or ``"auto"`` (bf16 only where
+            the hardware runs it natively); default from the checkpoint ("32").
+            Both approximations were measured on validation data (docs/stitching.md).
+    """
+
+    def __init__(
+        self,
+        model,
+        patch_size: int | None = None,
+        overlap: float | None = None,
+        num_patches: int | None = None,
+        batch_size: int | None = None,
+        sigma: float | None = None,
+        strategy: str | None = None,
+        device: str | torch.device | None = None,
+        seed: int = 0,
+        qst_points: int | None = None,
+        precision: str | None = None,
+        refine: str | dict | RefineOptions | None = None,
+    ) -> None:
+        saved = check_inference_settings(
+            dict(getattr(model.hparams, "inference", None) or {}),
+            "NormalEstimator: the model's saved inference block: ")
+        given = check_inference_settings(
+            {"patch_size": patch_size, "overlap": overlap, "num_patches": num_patches,
+             "batch_size": batch_size, "sigma": sigma, "strategy": strategy,
+             "qst_points": qst_points, "precision": precision}, "NormalEstimator: ")
+        # None = "the checkpoint's"; a checkpoint made by normalstitch.train saves every
+        # key but batch_size (which is not a property of the model)
+        settings = {**saved, **{k: v for k, v in given.items() if v is not None}}
+        missing = [k for k in ("patch_size", "overlap", "sigma", "strategy") if settings.get(k) is None]
+        if missing:
+            raise ValueError(
+                f"NormalEstimator: the model saves no inference default for {missing} and "
+                "none was passed; pass them (e.g. patch_size=256, overlap=12, sigma=0.5, "
+                "strategy='mean')")
+        self.device = resolve_device(device)
+        self.model = model.to(self.device).eval()
+        self.patch_size = settings["patch_size"]
+        self.num_patches = settings.get("num_patches")
+        self.overlap = settings["overlap"]
+        self.batch_size = settings.get("batch_size") or DEFAULT_BATCH_SIZE
+        self.sigma = settings["sigma"]
+        self.strategy = settings["strategy"]
+        self.seed = seed
+        self.qst_points = settings.get("qst_points") or None  # None (and 0): all K points
+        requested = str(settings.get("precision") or "32")
+        #: the precision in use: "auto" resolves to bf16 only where the hardware has it
+        self.precision = resolve_precision(requested, self.device)
+        self.refine = resolve_refine(refine, saved.get("refine"))
+
+    def _predict_patches(self, local: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The network on (B, K, 3) normalised patches with this estimator's QST subsample
+        and precision; returns float32 (B, K, 3) normals and (B, K) expert weights."""
+        with torch.autocast(self.device.type, dtype=torch.bfloat16,
+                            enabled=self.precision == "bf16"):
+            normals, weights = self.model.predict_patches(local, qst_points=self.qst_points)
+        # bf16 outputs are re-normalised in float32, so callers always get unit normals
+        normals = torch.nn.functional.normalize(normals.float(), dim=-1)
+        return normals, weights.float()
+
+    def predict(
+        self, points: np.ndarray, progress: Callable[[int, int], None] | None = None,
+        return_confidence: bool = False,
+    ) -> tuple[np.ndarray, InferenceReport] | tuple[np.ndarray, np.ndarray, InferenceReport]:
+        """Estimates unoriented unit normals for every point of a cloud.
+
+        Args:
+            points: (N, 3) coordinates, any float dtype and any scale. Rows with NaN/inf are
+                dropped before estimation and get NaN normals, so the output stays aligned
+                with the input.
+            progress: called after each chunk as ``progress(done, total)``: patches finished
+                and the patches planned (the FPS count ``M``, known ahead; the few
+                coverage patches after it raise ``total`` to ``done``).
+            return_confidence: also return the per-point confidence: how much the
+                candidate normals of the patches covering a point agree, in [0, 1]
+                (low values mark likely errors; docs/stitching.md "Confidence").
+
+        Returns:
+            normals: (N, 3) float32 unit normals (NaN rows where the input row was not finite).
+            confidence: (N,) float32, only with ``return_confidence``.
+            report: sizes and per-stage timings.
+
+        Raises:
+            ValueError: wrong shape, fewer finite points than the patch size, or a cloud whose
+                points are all (nearly) on one line or one point, where normals are undefined.
+        """
+        out = self.predict_variants(points, {"": (self.strategy, self.refine)}, progress,
+                                    confidence=return_confidence)
+        normals, report = out[""]
+        if return_confidence:
+            return normals, report.confidence, report
+        return normals, report
+
+    def estimate(
+        self,
+        points: Any,
+        orient: str | dict | None = "none",
+        return_confidence: bool = False,
+        progress: bool = False,
+    ) -> Any:
+        """Normals for a cloud, a batch or a list of clouds, in the kind of the input.
+
+        What :func:`estimate_normals` does with an already loaded model: see there for
+        the accepted inputs and what comes back. Each cloud of a batch or list is
+        estimated on its own (its own patch set), one after the other.
+        """
+        options = OrientOptions.from_config(orient)  # a bad mode fails before the work
+        if isinstance(points, (list, tuple)):
+            return [self.estimate(p, orient, return_confidence, progress) for p in points]
+        if is_open3d_cloud(points):
+            return self._estimate_open3d(points, options, return_confidence, progress)
+        if getattr(points, "ndim", None) == 3:
+            results = [self.estimate(p, orient, return_confidence, progress) for p in points]
+            stack = torch.stack if isinstance(points, torch.Tensor) else np.stack
+            if return_confidence:
+                return stack([r[0] for r in results]), stack([r[1] for r in results])
+            return stack(results)
+        normals, confidence = self._estimate_array(points, options, progress, return_confidence)
+        if isinstance(points, torch.Tensor):
+            normals = torch.from_numpy(normals).to(points.device)
+            if return_confidence:
+                confidence = torch.from_numpy(confidence).to(points.device)
+        return (normals, confidence) if return_confidence else normals
+
+    def _estimate_array(
+        self, points: Any, options: OrientOptions, progress: bool, with_confidence: bool
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """(N, 3) array-like -> float32 numpy normals (N, 3) and, when asked, the
+        confidence (N,) (else None: a ``select`` stitch then skips the mean scatter)."""
+        bar = None
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(desc="normalstitch", unit="patch", total=None)
+
+        def _update(done: int, total: int) -> None:
+            bar.total = total
+            bar.update(done - bar.n)
+
+        try:
+            result = self.predict(points, progress=_update if bar is not None else None,
+                                  return_confidence=with_confidence)
+            normals, report = result[0], result[-1]  # the confidence rides in the report
+        finally:
+            if bar is not None:
+                bar.close()
+        log.info(
+            "estimated %d normals with %d patches (r=%.1f) in %.2f ms/point",
+            report.num_points, report.num_patches, report.overlap, report.ms_per_point,
+        )
+        if options.mode != "none":
+            if isinstance(points, torch.Tensor):
+                points = points.detach().cpu().double().numpy()
+            normals = orient_normals(np.asarray(points, dtype=np.float64), normals, options)
+        return normals, report.confidence
+
+    def _estimate_open3d(self, cloud: Any, options: OrientOptions, return_confidence: bool,
+                         progress: bool) -> Any:
+        """An Open3D ``PointCloud`` -> a copy with its normals set (and the confidence)."""
+        import copy
+
+        import open3d as o3d
+
+        normals, confidence = self._estimate_array(np.asarray(cloud.points), options, progress,
+                                                   return_confidence)
+        out = copy.deepcopy(cloud)
+        out.normals = o3d.utility.Vector3dVector(normals.astype(np.float64))
+        return (out, confidence) if return_confidence else out
+
+    @torch.inference_mode()
+    def predict_variants(
+        self,
+        points: np.ndarray,
+        variants: dict[str, tuple[str, RefineOptions]],
+        progress: Callable[[int, int], None] | None = None,
+        confidence: bool = False,
+    ) -> dict[str, tuple[np.ndarray, InferenceReport]]:
+        """Several stitching/refinement variants of one cloud from a single network pass.
+
+        The patch set and the network run once; every distinct strategy gets its own
+        streaming stitcher and every variant its own refinement (how ``evaluate`` compares
+        ``select``, ``mean`` and the refinements on exactly the same predictions).
+
+        Args:
+            points: as in :meth:`predict`.
+            variants: ``{name: (strategy, RefineOptions)}``.
+            progress: as in :meth:`predict`.
+            confidence: fill every report's ``confidence`` (the same array for all).
+
+        Returns:
+            ``{name: (normals, report)}``; each report's times are the shared stages
+            (patches, network) plus that variant's stitching and refinement.
+        """
+        if not variants:
+            raise ValueError("predict_variants: name at least one variant")
+        pts, finite = validate_cloud(points, self.patch_size)
+        # exact duplicates: estimate on the distinct points, every copy gets its point's
+        # normal (groups larger than K would otherwise fill patches with one position)
+        keep, copies = unique_rows(pts)
+        if keep is not None:
+            pts = pts[keep]
+            if pts.shape[0] < self.patch_size:
+                raise ValueError(
+                    f"The cloud has {pts.shape[0]} distinct finite points, fewer than the "
+                    f"patch size {self.patch_size}; pass a smaller patch_size (at most "
+                    f"{pts.shape[0]}).")
+        n = pts.shape[0]
+        if self.patch_size > SMALL_CLOUD_PATCH_SHARE * n:
+            warnings.warn(
+                f"Each {self.patch_size}-point patch covers {100 * self.patch_size / n:.0f} % "
+                f"of this {n}-point cloud; the model was trained on patches of about 0.3 % "
+                "of a cloud, so expect lower accuracy (docs/reliability.md, 'Small clouds': "
+                "a small-neighbourhood fit, e.g. the jet baseline, may do better here).",
+                stacklevel=caller_stacklevel(),
+            )
+
+        # Patches are streamed: only the FPS centres, an (N,) coverage mask and one batch of
+        # (C, K) indices exist at a time, so a 10-million-point cloud never holds its whole
+        # (M, K) index (about 1 GB); the stitchers keep O(N) state.
+        timer = StageTimer(self.device)
+        with timer("patches"):
+            tree = build_tree(pts)
+            chunks = iter_inference_patches(
+                pts, self.patch_size, num_patches=self.num_patches,
+                overlap=None if self.num_patches else self.overlap, seed=self.seed, tree=tree,
+                chunk_size=self.batch_size,
+            )
+        planned = inference_patch_count(n, self.patch_size, self.num_patches,
+                                        None if self.num_patches else self.overlap)
+
+        stitcher = PatchStitcher(n, [strategy for strategy, _ in variants.values()],
+                                 sigma=self.sigma, device="cpu", confidence=confidence)
+        done = 0
+        while True:
+            with timer("patches"):  # FPS/kNN of the next chunk happen lazily, in next()
+                chunk = next(chunks, None)
+                if chunk is None:
+                    break
+                center_chunk, idx_chunk = chunk
+                local_chunk, _ = normalize_patches(pts, idx_chunk, center_chunk)
+            with timer("network"):  # includes the copy to the device
+                local = torch.as_tensor(local_chunk, device=self.device)
+                normals, weights = self._predict_patches(local)
+            stitcher.add(torch.as_tensor(idx_chunk), normals.cpu(), weights.cpu(),
+                         local.cpu(), slot_offset=done * self.patch_size)
+            done += idx_chunk.shape[0]
+            if progress is not None:
+                progress(done, max(planned, done))
+
+        for strategy in stitcher.stitchers:
+            missing = stitcher.result(strategy).num_uncovered
+            if missing:
+                # iter_inference_patches guarantees coverage; reaching this is a bug, never a
+                # reason to hand out a made-up normal.
+                raise RuntimeError(f"{missing} points were covered by no patch (internal error).")
+
+        def _to_input_rows(values: np.ndarray) -> np.ndarray:
+            """Per distinct finite point -> per input row (copies share, NaN rows NaN)."""
+            full = np.full((finite.shape[0], *values.shape[1:]), np.nan, dtype=np.float32)
+            full[finite] = values if copies is None else values[copies]
+            return full
+
+        per_point_confidence = _to_input_rows(stitcher.confidence()) if confidence else None
+        out: dict[str, tuple[np.ndarray, InferenceReport]] = {}
+        for name, (strategy, options) in variants.items():
+            normals_np, _, info = stitcher.normals(pts, options, strategy, tree=tree)
+            full = _to_input_rows(normals_np)
+            seconds = {"patches": timer.seconds["patches"],
+                       "network": timer.seconds.get("network", 0.0),
+                       "stitching": stitcher.seconds[strategy]}
+            if options.active:
+                seconds["refine"] = info["refine_s"]
+            out[name] = (full, InferenceReport(
+                num_points=int(finite.shape[0]), num_dropped=int((~finite).sum()),
+                patch_size=self.patch_size, num_patches=done,
+                overlap=done * self.patch_size / n, seconds=seconds,
+                refined_fraction=info["refined_fraction"], confidence=per_point_confidence,
+            ))
+        return out
+
+
+class NetworkColumns:
+    """The network as a :class:`~normalstitch.predictor.Predictor`: one column per
+    stitching/refinement variant, all from one network pass per cloud.
+
+    Args:
+        estimator: the loaded network and its settings.
+        variants: ``{column name: (strategy, RefineOptions)}``.
+    """
+
+    def __init__(self, estimator: NormalEstimator,
+                 variants: dict[str, tuple[str, RefineOptions]]) -> None:
+        self.estimator = estimator
+        self.variants = dict(variants)
+
+    def columns(self, points: np.ndarray, query_idx: np.ndarray) -> list[Column]:
+        """Every variant's normals at ``query_idx``; each column's time is the shared
+        stages (patches, network) plus its own stitching and refinement, over all N points
+        (the patch set needs the whole cloud)."""
+        out = []
+        for name, (normals, report) in self.estimator.predict_variants(
+            points, self.variants
+        ).items():
+            out.append(Column(name, normals[query_idx], sum(report.seconds.values()),
+                              int(len(points)), full=normals))
+        return out

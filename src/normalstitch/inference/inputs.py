@@ -1,0 +1,130 @@
+"""Input clouds of the inference path: validation, and what kind of input came in."""
+
+from __future__ import annotations
+
+import math
+import sys
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from normalstitch.utils.checks import rows_of_three
+
+#: The package folder: frames inside it (and inside torch) are skipped when a warning
+#: looks for the caller's line.
+_PACKAGE_DIR = str(Path(__file__).resolve().parents[1])
+
+#: Clouds whose extent lies outside this range are scaled to unit extent (in float64)
+#: before the float32 cast of :func:`validate_cloud`; normals are scale-invariant.
+UNIT_SCALE_RANGE = (1e-4, 1e4)
+
+#: Relative off-line spread (90th percentile of distances to the main line, over the
+#: extent) at or below which :func:`validate_cloud` calls a cloud collinear.
+COLLINEAR_TOLERANCE = 1e-4
+
+def caller_stacklevel() -> int:
+    """``stacklevel`` of the first frame outside normalstitch and torch (whose ``no_grad``
+    decorators add frames), so a warning names the user's line, not a library's."""
+    skip = (_PACKAGE_DIR, str(Path(torch.__file__).resolve().parent))
+    frame, level = sys._getframe(1), 1
+    while frame is not None and str(Path(frame.f_code.co_filename).resolve()).startswith(skip):
+        frame, level = frame.f_back, level + 1
+    return level
+
+
+def validate_cloud(points: np.ndarray, patch_size: int) -> tuple[np.ndarray, np.ndarray]:
+    """Checks a cloud and returns its finite points, centred, as float32.
+
+    Centring happens in float64 so that clouds far from the origin (geo-referenced scans,
+    kilometre coordinates) keep their local detail when cast to float32; patches are
+    normalised per patch afterwards, so the overall scale does not matter.
+
+    Args:
+        points: (N, 3) array-like.
+        patch_size: K, the number of points per patch.
+
+    Returns:
+        finite_points: (F, 3) float32, centred on their bounding-box centre; scaled to
+            unit extent when the extent is outside :data:`UNIT_SCALE_RANGE`.
+        finite_mask: (N,) bool, which input rows are kept.
+    """
+    if isinstance(points, torch.Tensor):
+        # numpy has no bfloat16/float16 view of a tensor: widen those (exact) first
+        t = points.detach().cpu()
+        points = (t.float() if t.is_floating_point() and t.dtype != torch.float64 else t).numpy()
+    arr = rows_of_three("points", points)
+    if not np.issubdtype(arr.dtype, np.number):
+        raise ValueError(f"points must be numeric, got dtype {arr.dtype}.")
+    arr = arr.astype(np.float64, copy=False)
+    finite = np.isfinite(arr).all(axis=1)
+    dropped = int((~finite).sum())
+    if dropped:
+        warnings.warn(
+            f"{dropped} of {arr.shape[0]} points have NaN/inf coordinates; they are skipped "
+            "and get NaN normals in the output.",
+            stacklevel=caller_stacklevel(),
+        )
+    pts = arr[finite]
+    if pts.shape[0] < patch_size:
+        raise ValueError(
+            f"The cloud has {pts.shape[0]} finite points, fewer than the patch size "
+            f"{patch_size}; pass a smaller patch_size (at most {pts.shape[0]})."
+        )
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    # halves first: (lo + hi) and (hi - lo) overflow float64 near 1e308
+    pts = pts - (lo / 2.0 + hi / 2.0)
+    extent = float((hi / 2.0 - lo / 2.0).max()) * 2.0
+    if extent == 0.0:
+        raise ValueError("All points of the cloud coincide: normals are undefined.")
+    if not math.isfinite(extent):
+        raise ValueError("The cloud's extent overflows float64 (coordinates near 1e308): "
+                         "rescale it first.")
+    if not UNIT_SCALE_RANGE[0] <= extent <= UNIT_SCALE_RANGE[1]:
+        # Normals do not depend on scale, but float32 does: squared distances overflow
+        # above ~1e19 and underflow below ~1e-19, and out there plausible-looking but wrong
+        # normals came back. Such clouds are scaled to unit extent in float64 first;
+        # ordinary ones are left bit-identical.
+        pts = pts / extent
+    # Collinear clouds have no surface, so no normal: the spread orthogonal to the main axis
+    # is then negligible against the extent.
+    sample = pts[:: max(1, pts.shape[0] // 200_000)]
+    sv = np.linalg.svd(sample - sample.mean(axis=0), compute_uv=False) / np.sqrt(len(sample))
+    if sv[1] <= 1e-6 * sv[0]:
+        raise ValueError(
+            "The cloud is collinear (all points on one line): normals are undefined."
+        )
+    # The spectrum above is not robust: one outlier, or jitter of 1e-5, lifts sv[1] above
+    # the threshold. Robustly: most points (90 %) within 1e-4 of the extent from one line
+    # through the median, along the main axis, also means there is no surface.
+    inliers = sample
+    for _ in range(2):  # refit on the 90 % closest: outliers tilt a plain least-squares line
+        centre = np.median(inliers, axis=0)
+        axis = np.linalg.svd(inliers - centre, full_matrices=False)[2][0]
+        rel = sample - centre
+        off_line = np.linalg.norm(rel - np.outer(rel @ axis, axis), axis=1)
+        spread = float(np.quantile(off_line, 0.9))
+        inliers = sample[off_line <= spread]
+    size = float((sample.max(axis=0) - sample.min(axis=0)).max())
+    if spread <= COLLINEAR_TOLERANCE * size:
+        raise ValueError(
+            f"The cloud is (nearly) collinear: 90% of its points lie within {spread:.3g} of "
+            f"one line across an extent of {size:.3g} (below {COLLINEAR_TOLERANCE:g} of it); "
+            "normals are undefined there. Remove the line-like part or the outliers."
+        )
+    return pts.astype(np.float32), finite
+
+
+def is_open3d_cloud(points: Any) -> bool:
+    """Whether ``points`` is an ``open3d.geometry.PointCloud`` (without importing open3d)."""
+    kind = type(points)
+    return kind.__name__ == "PointCloud" and kind.__module__.startswith("open3d")
+
+
+def input_device(points: Any) -> torch.device | None:
+    """A GPU tensor's device (the network then runs there), else None."""
+    if isinstance(points, torch.Tensor) and points.device.type != "cpu":
+        return points.device
+    return None

@@ -1,0 +1,58 @@
+"""The one predictor signature that the network and the classical baselines share.
+
+A predictor has ``columns(points, query_idx) -> list[Column]``: one :class:`Column` per
+method it computes from one look at the cloud. A baseline gives one (its ``.name``); the
+network gives one per stitching/refinement variant from a single network pass
+(:class:`normalstitch.inference.NetworkColumns`). ``normalstitch.evaluate`` scores every
+column the same way, whichever kind made it.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+
+@dataclass
+class Column:
+    """One method's normals on one cloud.
+
+    Attributes:
+        name: the method (a table column).
+        normals: (Q, 3) float32 unit normals at the query points.
+        seconds: wall time the method took for this cloud.
+        timed_points: how many points that time estimated (the whole cloud for the
+            network, which cannot estimate a subset alone; the queries for the per-point
+            baselines), so that ms per point compares like with like.
+        full: (N, 3) normals of every point when the method computed them anyway (the
+            network), else None.
+    """
+
+    name: str
+    normals: np.ndarray
+    seconds: float
+    timed_points: int
+    full: np.ndarray | None = None
+
+
+class Predictor(Protocol):
+    """Anything that turns a cloud into table columns."""
+
+    def columns(self, points: np.ndarray, query_idx: np.ndarray) -> list[Column]:
+        """Columns for ``points`` (N, 3) at ``query_idx`` (Q,) int64."""
+        ...
+
+
+def timed_column(
+    name: str, predict: Callable[[np.ndarray, np.ndarray], np.ndarray], points: np.ndarray,
+    query_idx: np.ndarray,
+) -> Column:
+    """The :class:`Column` of a per-point method ``predict(points, query_idx) -> (Q, 3)``,
+    timed over the queries."""
+    t0 = time.perf_counter()
+    normals = predict(points, query_idx)
+    return Column(name, normals, time.perf_counter() - t0, int(len(query_idx)))
