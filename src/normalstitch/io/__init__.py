@@ -22,7 +22,12 @@ from normalstitch.io.formats import (
 )
 from normalstitch.io.mesh import read_mesh, triangulate_polygons
 from normalstitch.io.paths import shared_data_dir
-from normalstitch.io.pcpnet import read_pcpnet_shape, read_shape_list, write_pcpnet_normals
+from normalstitch.io.pcpnet import (
+    read_pcpnet_shape,
+    read_shape_list,
+    write_pcpnet_normals,
+    write_pcpnet_shape,
+)
 
 __all__ = [
     "LARGE_COORDINATE",
@@ -41,5 +46,6 @@ __all__ = [
     "to_float32_points",
     "triangulate_polygons",
     "write_pcpnet_normals",
+    "write_pcpnet_shape",
     "write_point_cloud",
 ]

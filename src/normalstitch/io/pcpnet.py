@@ -107,3 +107,41 @@ def write_pcpnet_normals(path: str | os.PathLike, normals: np.ndarray) -> None:
             "Pass one normal per point.",
         )
     write_text_matrix(path, normals.astype(np.float64), fmt="%.6f")
+
+
+def write_pcpnet_shape(
+    root: str | os.PathLike, name: str, points: np.ndarray, normals: np.ndarray,
+    eval_idx: np.ndarray | None = None,
+) -> None:
+    """Writes one shape in the PCPNet layout, each file atomically: ``NAME.xyz`` and
+    ``NAME.normals`` (``%.6f``), and ``NAME.pidx`` (0-based indices) when given.
+
+    What :func:`read_pcpnet_shape` reads back; e.g. to publish one's own clouds in the
+    benchmark's layout, or to build a small benchmark-shaped folder.
+
+    Args:
+        root: the dataset folder (created when missing).
+        name: the shape name without suffix (a category suffix such as
+            ``_noise_white_1.00e-02`` sets its protocol category).
+        points: (N, 3) coordinates.
+        normals: (N, 3) normals.
+        eval_idx: (E,) indices into ``points`` of the evaluated subset, or None.
+    """
+    root = Path(root)
+    points = np.asarray(points)
+    problem = rows_of_three_problem(points, "points", min_rows=1)
+    if problem:
+        raise io_error(root / f"{name}.xyz", problem, "Pass (N, 3) coordinates.")
+    if np.asarray(normals).shape != points.shape:
+        raise io_error(root / f"{name}.normals",
+                       f"has shape {np.asarray(normals).shape} but points {points.shape}",
+                       "Pass one normal per point.")
+    root.mkdir(parents=True, exist_ok=True)
+    write_text_matrix(root / f"{name}.xyz", points.astype(np.float64), fmt="%.6f")
+    write_pcpnet_normals(root / f"{name}.normals", normals)
+    if eval_idx is not None:
+        idx = np.asarray(eval_idx, dtype=np.int64).reshape(-1, 1)
+        if idx.size and (idx.min() < 0 or idx.max() >= len(points)):
+            raise io_error(root / f"{name}.pidx", f"indices outside 0..{len(points) - 1}",
+                           "Give 0-based indices into the points.")
+        write_text_matrix(root / f"{name}.pidx", idx, fmt="%d")
