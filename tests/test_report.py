@@ -207,3 +207,26 @@ def test_one_markdown_table_writer_for_evaluate_and_report():
     assert markdown_table(["", "a"], [["x", "1.00"], ["y", ""]], first_align="---") == (
         "| | a |\n|---|---:|\n| x | 1.00 |\n| y | |")
     assert markdown_table(["K", "RMSE"], [["64", "9.50"]]).splitlines()[1] == "|:---|---:|"
+
+
+def test_ablation_authors_reports_both_aggregation_layers_side_by_side(tmp_path):
+    # the four jobs of +experiment=ablation_authors: basic/multi_branch carry the width too
+    # (it only counts where the variant has the aggregation layer)
+    columns = [("basic", 2048), ("multi_branch", 0), ("full", 0), ("full", 2048)]
+    for i, (variant, width) in enumerate(columns):
+        cfg = {"model": {"net": {"variant": variant, "feedforward_dim": width}}}
+        _hydra_job(tmp_path, i, cfg, [f"ablation_column={variant}"], [_val_row(10.0 + i, 1)])
+    table = build_report(load_jobs(tmp_path)).split("## Ablation")[1].split("##")[0]
+    header = next(ln for ln in table.splitlines() if ln.startswith("| Category"))
+    assert header == ("| Category | Basic | Multi-Branch | Multi-Branch + Aggregation | "
+                      "Multi-Branch + Aggregation (authors' layer, FF 2048) |")
+    average = next(ln for ln in table.splitlines() if ln.startswith("| Average"))
+    assert average.split("|")[2:6] == [" 12.50 ", " 13.50 ", " 14.50 ", " 15.50 "]
+
+
+def test_ablation_authors_preset_sweeps_four_columns(compose_cfg):
+    cfg = compose_cfg("+experiment=ablation_authors", "ablation_column=full_authors")
+    assert cfg.model.net.variant == "full" and cfg.model.net.feedforward_dim == 2048
+    assert cfg.hydra.sweeper.params.ablation_column == "basic,multi_branch,full,full_authors"
+    plain = compose_cfg("+experiment=ablation_authors", "ablation_column=full")
+    assert plain.model.net.feedforward_dim == 0 and plain.stitch.strategy == "select"

@@ -255,26 +255,41 @@ def ablation_table(jobs: Sequence[Job]) -> str | None:
     Jobs with the same variant (e.g. several seeds) are averaged and the column says ``n=``.
     Returns ``None`` when fewer than two variants are present.
     """
-    by_variant: dict[str, list[dict[str, float | None]]] = {}
+    by_variant: dict[tuple[str, int], list[dict[str, float | None]]] = {}
     for job in jobs:
         variant = job.get("model.net.variant")
         if variant is None or not job.metrics:
             continue
-        by_variant.setdefault(str(variant), []).append(_category_values(job.metrics, job.stage()))
+        by_variant.setdefault(_ablation_column(job), []).append(
+            _category_values(job.metrics, job.stage()))
     if len(by_variant) < 2:
         return None
-    order = [v for v in VARIANT_LABELS if v in by_variant] + sorted(
-        v for v in by_variant if v not in VARIANT_LABELS
-    )
+    known = list(VARIANT_LABELS)
+    order = sorted(by_variant, key=lambda c: (known.index(c[0]) if c[0] in known else len(known),
+                                              c[0], c[1]))
     header = ["Category"]
     for v in order:
         n = len(by_variant[v])
-        header.append(VARIANT_LABELS.get(v, v) + (f" (n={n})" if n > 1 else ""))
+        label = VARIANT_LABELS.get(v[0], v[0])
+        if v[1]:  # the aggregation layer with a feed-forward block, as the authors' code
+            label += f" (authors' layer, FF {v[1]})"
+        header.append(label + (f" (n={n})" if n > 1 else ""))
     rows = []
     for key in [*CATEGORIES, "average"]:
         label = CATEGORY_LABELS.get(key, "Average")
         rows.append([label] + [_fmt(_mean(r[key] for r in by_variant[v])) for v in order])
     return markdown_table(header, rows)
+
+
+def _ablation_column(job: Job) -> tuple[str, int]:
+    """``(variant, feed-forward width)`` of a job: the width only counts where the variant
+    has the aggregation layer (``+experiment=ablation_authors``); 0 otherwise."""
+    variant = str(job.get("model.net.variant"))
+    use_attention = job.get("model.net.use_attention")
+    has_attention = variant == "full" if use_attention is None else bool(use_attention)
+    width = job.get("model.net.feedforward_dim")
+    width = int(width) if has_attention and width is not None else 0
+    return variant, width
 
 
 def _patch_columns(
