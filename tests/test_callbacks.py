@@ -124,7 +124,8 @@ class MultiCountDataModule(FakeDataModule):
             for sid, shape in enumerate(shapes):
                 idx, centres = covering_patches(shape.points, count, seed=sid + 7 * set_id)
                 by_count[count].append(SimpleNamespace(
-                    num_patches=len(idx), overlap=idx.size / len(shape.points)))  # fmt: skip
+                    num_patches=len(idx), overlap=idx.size / len(shape.points),
+                    build_seconds=0.25 * (set_id + 1)))  # fmt: skip
                 local = shape.points[idx] - shape.points[centres][:, None]
                 local /= np.linalg.norm(local, axis=-1).max(1)[:, None, None]
                 for m in range(len(idx)):
@@ -220,7 +221,11 @@ def test_several_patch_counts_log_suffixed_keys(mode):
         assert m[f"val/uncovered@M{count}"] == 0
         sets = dm.val_patch_sets_by_count[count]
         assert m[f"val/overlap@M{count}"] == pytest.approx(np.mean([p.overlap for p in sets]))
-        assert m[f"val/ms_per_point@M{count}"] > 0
+        # the time row counts building the patch sets (FPS + kNN), as the paper's does
+        points = sum(len(s.points) for s in dm.val_shapes)
+        build_ms = 1e3 * sum(p.build_seconds for p in sets) / points
+        assert m[f"val/patch_ms_per_point@M{count}"] == pytest.approx(build_ms, rel=1e-5)
+        assert m[f"val/ms_per_point@M{count}"] > build_ms
     assert m["val/overlap@M30"] > m["val/overlap@M10"]
     # the first count is also logged without the suffix (the checkpoint monitor)
     for key in ("rmse_avg", "pgp5_avg", "overlap", "ms_per_point", "num_patches"):

@@ -159,3 +159,13 @@ def test_streamed_patch_set_rejects_bad_sizes():
         next(iter_inference_patches(p, 32, num_patches=4, chunk_size=0))
     with pytest.raises(ValueError, match="exactly one"):
         next(iter_inference_patches(p, 32))
+
+
+def test_a_patch_set_records_how_long_it_took_to_build():
+    from normalstitch.geometry.patches import build_inference_patches
+
+    points = np.random.default_rng(0).normal(size=(3000, 3)).astype(np.float32)
+    a = build_inference_patches(points, 32, overlap=4, seed=1)
+    b = build_inference_patches(points, 32, overlap=4, seed=1)
+    assert 0 < a.build_seconds < 60
+    np.testing.assert_array_equal(a.patch_idx, b.patch_idx)  # timing is not part of the set

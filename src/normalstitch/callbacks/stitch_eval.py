@@ -41,11 +41,12 @@ class StitchEvalCallback(L.Callback):
     category (``val/rmse/<category>``, ...), as the mean over categories (``val/rmse_avg``,
     ``val/pgp5_avg``, ``val/pgp10_avg``; the benchmark's "Average"), per shape
     (``val/rmse/shape/<name>``) and as the number of uncovered points (``val/uncovered``);
-    ``test/`` for the test loop. Also logged: ``val/ms_per_point``, the wall time of the
-    network (between ``on_validation_batch_start`` and ``on_validation_batch_end``) plus
-    stitching, in ms per point of the clouds, and, where the datamodule exposes its patch
-    sets, ``val/overlap`` (mean ``r = M K / N`` over the shapes) and ``val/num_patches``
-    (mean ``M``).
+    ``test/`` for the test loop. Also logged: ``val/ms_per_point``, the wall time of building
+    the patch sets (FPS + kNN, ``InferencePatches.build_seconds``), the network (between
+    ``on_validation_batch_start`` and ``on_validation_batch_end``) and stitching, in ms per
+    point of the clouds (the paper's time row), ``val/patch_ms_per_point`` (the patch-set
+    share of it), and, where the datamodule exposes its patch sets, ``val/overlap`` (mean
+    ``r = M K / N`` over the shapes) and ``val/num_patches`` (mean ``M``).
 
     Several patch counts: when the datamodule's ``eval_patch_sets(stage)`` holds several
     counts (``data.val_num_patches``) and its batches carry ``set_id``
@@ -404,7 +405,11 @@ class StitchEvalCallback(L.Callback):
                 set_metrics[f"{stage}/num_patches"] = float(
                     np.mean([ps.num_patches for ps in sets])
                 )
-            set_metrics[f"{stage}/ms_per_point"] = 1e3 * seconds[s] / max(num_points, 1)
+            # end to end, as the paper's time row: building the patch sets (FPS + kNN, done
+            # once in the datamodule's setup) + network + stitching
+            build_s = float(sum(ps.build_seconds for ps in sets)) if sets else 0.0
+            set_metrics[f"{stage}/ms_per_point"] = 1e3 * (seconds[s] + build_s) / max(num_points, 1)
+            set_metrics[f"{stage}/patch_ms_per_point"] = 1e3 * build_s / max(num_points, 1)
             if s == 0:
                 metrics.update(set_metrics)
             if label is not None:

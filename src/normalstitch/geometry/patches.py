@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -227,11 +228,15 @@ class InferencePatches:
         patch_idx: (M, K) int64 indices into the cloud; column 0 is the centre.
         center_idx: (M,) int64 centre point of every patch.
         overlap: ``r = M * K / N``, the mean number of patches covering a point.
+        build_seconds: wall time :func:`build_inference_patches` took (kNN tree, FPS,
+            neighbour queries, coverage rounds): part of a method's running time, as the
+            paper's timing row counts it.
     """
 
     patch_idx: np.ndarray
     center_idx: np.ndarray
     overlap: float
+    build_seconds: float = field(default=0.0, compare=False)
 
     @property
     def num_patches(self) -> int:
@@ -413,11 +418,13 @@ def build_inference_patches(
     Returns:
         :class:`InferencePatches` with complete coverage.
     """
+    t0 = time.perf_counter()
     chunks = list(iter_inference_patches(points, patch_size, num_patches, overlap, seed, tree,
                                          chunk_size=1 << 62))
     center_idx = np.concatenate([c for c, _ in chunks])
     patch_idx = np.concatenate([i for _, i in chunks])
-    return InferencePatches(patch_idx, center_idx, float(patch_idx.size / points.shape[0]))
+    return InferencePatches(patch_idx, center_idx, float(patch_idx.size / points.shape[0]),
+                            build_seconds=time.perf_counter() - t0)
 
 
 def iter_patch_chunks(
