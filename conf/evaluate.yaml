@@ -21,6 +21,7 @@ baselines:
 patch_size: null
 overlap: null
 num_patches: null
+patch_mode: null      # euclidean | geodesic (null: the checkpoint's; euclidean if it has none)
 batch_size: 64
 sigma: null
 strategy: null        # select | mean (null: the checkpoint's)

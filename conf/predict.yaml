@@ -23,6 +23,7 @@ orient: none          # none | up | mst, or {mode: viewpoint, viewpoint: [x, y, 
 device: null          # null: cuda if available, else cpu
 seed: 0
 qst_points: null      # QST subsample per patch (0 = all K; null: the checkpoint's)
+patch_mode: null      # euclidean | geodesic (null: the checkpoint's)
 precision: null       # "32" | bf16 | auto (null: the checkpoint's)
 progress: true         # a bar with the planned patch count and an ETA
 keep_attributes: true  # the output keeps the input's fields (LAS records and VLRs, PCD rgb

@@ -696,3 +696,20 @@ def test_an_open3d_cloud_comes_back_as_a_copy_with_normals(tiny_model, ball, mon
     assert cloud.normals.shape == (0, 3)  # the input keeps its (absent) normals
     np.testing.assert_allclose(out.normals, estimator.estimate(ball), atol=0)
     assert confidence.shape == (ball.shape[0],)
+
+
+def test_geodesic_patch_mode_reaches_the_patch_set_and_is_validated(tiny_ckpt, ball):
+    from normalstitch.inference import NormalEstimator, load_model
+
+    model = load_model(tiny_ckpt)
+    plain = NormalEstimator(model, device="cpu")
+    geo = NormalEstimator(model, device="cpu", patch_mode="geodesic")
+    assert plain.patch_mode == "euclidean" and geo.patch_mode == "geodesic"
+    normals, report = geo.predict(ball)
+    assert np.isfinite(normals).all() and report.num_patches > 0
+    # on a sphere the surface walk and the Euclidean ball pick nearly the same points
+    base, _ = plain.predict(ball)
+    agree = np.abs(np.sum(normals * base, axis=1))
+    assert np.median(agree) > 0.99
+    with pytest.raises(ValueError, match="patch_mode must be one of"):
+        NormalEstimator(model, device="cpu", patch_mode="manifold")

@@ -169,3 +169,53 @@ def test_a_patch_set_records_how_long_it_took_to_build():
     b = build_inference_patches(points, 32, overlap=4, seed=1)
     assert 0 < a.build_seconds < 60
     np.testing.assert_array_equal(a.patch_idx, b.patch_idx)  # timing is not part of the set
+
+
+def _two_sheets(n: int = 1500, gap: float = 0.06, seed: int = 0) -> np.ndarray:
+    """Two parallel unit squares ``gap`` apart: closer than a 64-point patch is wide
+    (about 0.12), farther than a point's 8 nearest neighbours (about 0.04)."""
+    rng = np.random.default_rng(seed)
+    a = np.c_[rng.uniform(0, 1, (n, 2)), np.zeros(n)]
+    b = np.c_[rng.uniform(0, 1, (n, 2)), np.full(n, gap)]
+    return np.r_[a, b].astype(np.float32)
+
+
+def test_geodesic_patches_match_the_naive_reference():
+    from normalstitch.geometry import build_tree
+    from normalstitch.geometry.patches import geodesic_patches_at, geodesic_patches_at_naive
+
+    points = _two_sheets(400)
+    centers = np.array([0, 17, 401, 799, 250], dtype=np.int64)
+    fast = geodesic_patches_at(points, centers, 24, build_tree(points))
+    slow = geodesic_patches_at_naive(points, centers, 24)
+    assert (fast[:, 0] == centers).all()
+    for f, s in zip(fast, slow):
+        assert len(set(f)) == 24 and set(f) == set(s)
+
+
+def test_geodesic_patches_keep_to_the_sheet_of_their_centre():
+    from normalstitch.geometry import build_tree
+    from normalstitch.geometry.patches import _patches_at, geodesic_patches_at
+
+    points = _two_sheets()
+    tree = build_tree(points)
+    centers = np.random.default_rng(1).choice(len(points), 40, replace=False)
+    upper = points[:, 2] > 0.03
+
+    def straddling(idx):
+        return float(np.mean(upper[idx] != upper[centers][:, None]))
+
+    assert straddling(_patches_at(points, centers, 64, tree)) > 0.2  # Euclidean: both sheets
+    assert straddling(geodesic_patches_at(points, centers, 64, tree)) < 0.03
+
+
+def test_geodesic_patch_sets_still_cover_every_point():
+    from normalstitch.geometry.patches import build_inference_patches
+
+    points = _two_sheets(600)
+    ps = build_inference_patches(points, 32, overlap=2, seed=3, patch_mode="geodesic")
+    assert np.isin(np.arange(len(points)), ps.patch_idx).all()
+    assert (ps.patch_idx[:, 0] == ps.center_idx).all()
+    assert all(len(set(row)) == 32 for row in ps.patch_idx)
+    with pytest.raises(ValueError, match="patch_mode must be one of"):
+        build_inference_patches(points, 32, overlap=2, patch_mode="manifold")

@@ -11,6 +11,8 @@ eval_points: 5000          # PCPNet evaluates 5,000 points per shape
 patch_size: 256            # K
 num_patches: null          # M FPS centres per eval shape; when set, it wins over overlap
 overlap: 12                # target r = M K / N (paper: 12-24)
+patch_mode: euclidean      # inference patch members: euclidean (K nearest, the paper) |
+                           # geodesic (K closest along a kNN graph: no straddling of sheets)
 val_num_patches: null      # [M1, M2, ...]: stitch val/test with each count (keys @M<count>);
                            # null: the one set of num_patches/overlap
 batch_size: 128            # paper/code: 128 for K=256

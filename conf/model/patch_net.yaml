@@ -48,6 +48,7 @@ loss:
 inference:
   patch_size: ${data.patch_size}
   overlap: ${data.overlap}
+  patch_mode: ${data.patch_mode}
   sigma: ${stitch.sigma}     # conf/stitch/ (the same settings as stitched validation)
   strategy: ${stitch.strategy}
   refine: ${stitch.refine}

@@ -40,6 +40,7 @@ INFERENCE_KEYS = {
     "qst_points": int,
     "precision": str,
     "batch_size": int,
+    "patch_mode": str,
 }
 
 

@@ -19,6 +19,7 @@ from normalstitch.data.datasets import (
 from normalstitch.data.shapes import CATEGORIES, Shape
 from normalstitch.data.sources import ShapeSource
 from normalstitch.geometry import InferencePatches
+from normalstitch.geometry.patches import check_patch_mode
 from normalstitch.utils.checks import integer_at_least, positive_number
 
 __all__ = ["PatchDataModule", "ShapeSource"]
@@ -60,6 +61,9 @@ class PatchDataModule(L.LightningDataModule):
         overlap: target patches per point ``r`` for evaluation (exclusive with
             ``num_patches``; if both are given, ``num_patches`` wins, so a sweep over
             ``data.num_patches`` overrides the default overlap).
+        patch_mode: how evaluation patch members are gathered, ``"euclidean"`` (K nearest)
+            or ``"geodesic"`` (K closest along a kNN graph; see
+            :func:`~normalstitch.geometry.patches.geodesic_patches_at`).
         val_num_patches: patch counts to evaluate (validation and test) with, each a full
             patch set per shape; None evaluates the one set of ``num_patches``/``overlap``.
         batch_size: training batch size.
@@ -85,6 +89,7 @@ class PatchDataModule(L.LightningDataModule):
         patch_size: int = 256,
         num_patches: int | None = None,
         overlap: float | None = 12.0,
+        patch_mode: str = "euclidean",
         val_num_patches: Sequence[int] | None = None,
         batch_size: int = 128,
         val_batch_size: int | None = None,
@@ -112,6 +117,7 @@ class PatchDataModule(L.LightningDataModule):
                             else integer_at_least("data.num_patches", num_patches, 1))
         self.overlap = (None if num_patches is not None
                         else positive_number("data.overlap", overlap))
+        self.patch_mode = check_patch_mode(patch_mode, "data.patch_mode")
         self.val_num_patches = _check_counts(val_num_patches)
         self.batch_size = integer_at_least("data.batch_size", batch_size, 1)
         self.val_batch_size = (self.batch_size if val_batch_size is None
@@ -147,10 +153,10 @@ class PatchDataModule(L.LightningDataModule):
         check_shapes(shapes, self.patch_size, what)
         if self.val_num_patches is None:
             sets = build_patch_sets(shapes, self.patch_size, self.num_patches, self.overlap,
-                                    self.seed)
+                                    self.seed, self.patch_mode)
             return shapes, {}, sets
         by_count = {
-            m: build_patch_sets(shapes, self.patch_size, m, None, self.seed)
+            m: build_patch_sets(shapes, self.patch_size, m, None, self.seed, self.patch_mode)
             for m in self.val_num_patches
         }
         return shapes, by_count, by_count[self.val_num_patches[0]]

@@ -51,11 +51,12 @@ def build_patch_sets(
     num_patches: int | None,
     overlap: float | None,
     seed: int,
+    patch_mode: str = "euclidean",
 ) -> list[InferencePatches]:
     """One complete-coverage inference patch set per shape (seeded by ``seed``)."""
     return [
         build_inference_patches(s.points, patch_size, num_patches=num_patches,
-                                overlap=overlap, seed=seed)
+                                overlap=overlap, seed=seed, patch_mode=patch_mode)
         for s in shapes
     ]
 

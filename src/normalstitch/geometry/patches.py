@@ -9,11 +9,13 @@ the patch lies in the unit ball. Training, validation and prediction all go thro
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
 from normalstitch.geometry.knn import build_tree, knn
@@ -22,8 +24,12 @@ from normalstitch.geometry.sampling import farthest_point_sample
 from normalstitch.utils.checks import rows_of_three
 
 __all__ = [
+    "PATCH_MODES",
     "InferencePatches",
     "build_inference_patches",
+    "check_patch_mode",
+    "geodesic_patches_at",
+    "geodesic_patches_at_naive",
     "iter_inference_patches",
     "iter_patch_chunks",
     "normalize_patches",
@@ -34,6 +40,16 @@ __all__ = [
 # Coverage-fix rounds before falling back to one patch per remaining uncovered point (which
 # always completes, because every patch contains its own centre).
 _MAX_COVER_ROUNDS = 32
+
+#: How inference patch members are gathered around a centre: its K Euclidean nearest
+#: neighbours, or the K closest along a kNN graph (:func:`geodesic_patches_at`).
+PATCH_MODES = ("euclidean", "geodesic")
+
+#: Geodesic patches: Euclidean candidates per patch (times K), graph neighbours per point,
+#: centres per internal chunk (bounds the (C, CANDIDATES K, GRAPH_K) work arrays).
+GEODESIC_CANDIDATES = 2
+GEODESIC_GRAPH_K = 8
+_GEODESIC_CHUNK = 64
 
 
 def _check_cloud(name: str, points: np.ndarray) -> np.ndarray:
@@ -128,6 +144,117 @@ def _patches_at(
     dist, idx = knn(points, points[centers], k, tree=tree)
     idx = _center_first(idx, centers)
     return (idx, dist) if return_dist else idx
+
+
+def geodesic_patches_at(
+    points: np.ndarray, centers: np.ndarray, k: int, tree: cKDTree,
+    candidates: int = GEODESIC_CANDIDATES, graph_k: int = GEODESIC_GRAPH_K,
+) -> np.ndarray:
+    """(M, K) patch indices gathered along the surface: the K points closest to each centre
+    in shortest-path distance over a kNN graph, centre in column 0.
+
+    Euclidean kNN patches straddle thin parts and nearby sheets (both faces of a thin
+    wall, two fingers that almost touch); walking over the kNN graph from the centre (the
+    authors' code offers this as its geodesic patches) keeps to the sheet the centre lies
+    on. Each patch looks at its ``candidates * K`` Euclidean nearest points, links each to
+    its ``graph_k`` nearest neighbours (edges weighted by length; an edge leaving the
+    candidates is ignored) and runs scipy's Dijkstra from the centre, for a chunk of
+    patches at once (one block-diagonal graph). Candidates the walk cannot reach come last, in
+    Euclidean order, so a patch always has K distinct points, its centre first.
+
+    Args:
+        points: (N, 3) cloud.
+        centers: (M,) int64 centre indices.
+        k: K points per patch (``K <= N``).
+        tree: kd-tree of ``points``.
+        candidates: Euclidean candidates per patch, as a multiple of K.
+        graph_k: neighbours per point in the graph.
+
+    Returns:
+        (M, K) int64 indices.
+    """
+    n = points.shape[0]
+    kc = min(n, max(k, int(candidates) * k))
+    g = min(int(graph_k), n - 1)
+    out = np.empty((len(centers), k), np.int64)
+    for start in range(0, len(centers), _GEODESIC_CHUNK):
+        chunk = centers[start : start + _GEODESIC_CHUNK]
+        cand = _patches_at(points, chunk, kc, tree)  # (C, Kc), centre first
+        c = len(chunk)
+        w, nbr = knn(points, points[cand.ravel()], g + 1, tree=tree)  # column 0: itself
+        w = w[:, 1:].reshape(c, kc, g).astype(np.float64)
+        nbr = nbr[:, 1:].reshape(c, kc, g)
+        # position of every graph neighbour among its patch's candidates (-1: outside)
+        order = np.argsort(cand, axis=1)
+        keyed = (cand[np.arange(c)[:, None], order] + np.arange(c)[:, None] * n).ravel()
+        query = (nbr + np.arange(c)[:, None, None] * n).reshape(-1)
+        at = np.searchsorted(keyed, query).clip(max=keyed.size - 1)
+        found = keyed[at] == query
+        rows = np.repeat(np.arange(c), kc * g)
+        in_row = (at - rows * kc).clip(0, kc - 1)  # meaningful where found
+        local = np.where(found, order[rows, in_row], -1).reshape(c, kc, g)
+        # shortest paths from each centre in the chunk's block-diagonal graph (one block of
+        # Kc nodes per patch; an edge runs from a neighbour to the point that lists it)
+        node = np.arange(c)[:, None, None] * kc
+        keep = local >= 0
+        src = (node + local)[keep]
+        dst = np.broadcast_to(node + np.arange(kc)[None, :, None], local.shape)[keep]
+        # csgraph drops explicit zeros: coincident points get a tiny positive length
+        graph = csr_matrix((w[keep] + 1e-30, (src, dst)), shape=(c * kc, c * kc))
+        paths = dijkstra(graph, directed=True, indices=np.arange(c) * kc)  # (C, C Kc)
+        dist = paths.reshape(c, c, kc)[np.arange(c), np.arange(c)]  # each patch's own block
+        # stable: ties and unreachable candidates keep the Euclidean order (centre first)
+        pick = np.argsort(dist, axis=1, kind="stable")[:, :k]
+        out[start : start + c] = np.take_along_axis(cand, pick, axis=1)
+    return out
+
+
+def geodesic_patches_at_naive(
+    points: np.ndarray, centers: np.ndarray, k: int,
+    candidates: int = GEODESIC_CANDIDATES, graph_k: int = GEODESIC_GRAPH_K,
+) -> np.ndarray:
+    """Patch-by-patch reference of :func:`geodesic_patches_at`: brute-force neighbours and
+    scipy's Dijkstra on each patch's candidate graph (slow)."""
+    from scipy.sparse import coo_matrix
+
+    pts = np.asarray(points, dtype=np.float64)
+    n = len(pts)
+    kc = min(n, max(k, candidates * k))
+    g = min(graph_k, n - 1)
+    out = np.empty((len(centers), k), np.int64)
+    for row, centre in enumerate(centers):
+        d_centre = np.linalg.norm(pts - pts[centre], axis=1)
+        cand = np.argsort(d_centre, kind="stable")[:kc]
+        cand = np.concatenate([[centre], cand[cand != centre]])[:kc]
+        pos = {int(p): i for i, p in enumerate(cand)}
+        src, dst, wt = [], [], []
+        for j, p in enumerate(cand):
+            d = np.linalg.norm(pts - pts[p], axis=1)
+            for q in np.argsort(d, kind="stable")[1 : g + 1]:
+                if int(q) in pos:  # edge q -> p (p pulls from its own neighbours)
+                    src.append(pos[int(q)])
+                    dst.append(j)
+                    wt.append(d[q])
+        graph = coo_matrix((np.asarray(wt) + 1e-300, (src, dst)), shape=(kc, kc)).tocsr()
+        dist = dijkstra(graph, directed=True, indices=0)
+        out[row] = cand[np.argsort(dist, kind="stable")[:k]]
+    return out
+
+
+def _members_at(
+    points: np.ndarray, centers: np.ndarray, k: int, tree: cKDTree, mode: str
+) -> np.ndarray:
+    """(M, K) patch members around ``centers`` in ``mode`` (:data:`PATCH_MODES`)."""
+    if mode == "geodesic":
+        return geodesic_patches_at(points, centers, k, tree)
+    return _patches_at(points, centers, k, tree)
+
+
+def check_patch_mode(mode: str, who: str = "patch_mode") -> str:
+    """``mode`` if it is one of :data:`PATCH_MODES`, else a ValueError naming it."""
+    if mode not in PATCH_MODES:
+        raise ValueError(f"{who} must be one of {PATCH_MODES}, got {mode!r}")
+    return mode
 
 
 def _duplicate_patches(
@@ -250,7 +377,8 @@ class InferencePatches:
 
 
 def _cover_round(
-    points: np.ndarray, uncovered: np.ndarray, k: int, tree: cKDTree, seed: int
+    points: np.ndarray, uncovered: np.ndarray, k: int, tree: cKDTree, seed: int,
+    mode: str = "euclidean",
 ) -> tuple[np.ndarray, np.ndarray]:
     """One coverage-fix round: patches centred at well-spread uncovered points.
 
@@ -272,6 +400,8 @@ def _cover_round(
         c, dup_idx = _duplicate_patches(points, uncovered, k)
         if c.size:
             return c, dup_idx
+    if mode != "euclidean":
+        idx = _members_at(points, cand, k, tree, mode)
     pos = np.full(points.shape[0], -1, np.int64)
     pos[cand] = np.arange(m_c)
     member = pos[idx]  # candidate rank of every patch member, -1 for non-candidates
@@ -327,6 +457,7 @@ def iter_inference_patches(
     seed: int = 0,
     tree: cKDTree | None = None,
     chunk_size: int = 4096,
+    patch_mode: str = "euclidean",
 ) -> Iterator[tuple[np.ndarray, np.ndarray]]:
     """The patch set of :func:`build_inference_patches`, streamed in chunks of centres.
 
@@ -345,6 +476,9 @@ def iter_inference_patches(
         seed: FPS start point and coverage-round seeds.
         tree: optional prebuilt kd-tree of ``points``.
         chunk_size: ``C``, patches per yielded chunk (coverage rounds may yield smaller ones).
+        patch_mode: ``"euclidean"`` (K nearest neighbours, the paper) or ``"geodesic"``
+            (K closest along a kNN graph, :func:`geodesic_patches_at`); the coverage rounds
+            use the same mode, so coverage is complete either way.
 
     Yields:
         ``(center_idx (C,), patch_idx (C, K))`` int64; column 0 of ``patch_idx`` is the centre.
@@ -354,22 +488,24 @@ def iter_inference_patches(
     m = inference_patch_count(n, k, num_patches, overlap, "build_inference_patches")
     if chunk_size < 1:
         raise ValueError(f"iter_inference_patches: chunk_size must be >= 1, got {chunk_size}")
+    check_patch_mode(patch_mode, "iter_inference_patches: patch_mode")
     if tree is None:
         tree = build_tree(points)
     fps_centers = farthest_point_sample(points, m, seed=seed).astype(np.int64, copy=False)
     covered = np.zeros(n, bool)
     for start in range(0, m, chunk_size):
         centers = fps_centers[start : start + chunk_size]
-        idx = _patches_at(points, centers, k, tree)
+        idx = _members_at(points, centers, k, tree, patch_mode)
         covered[idx.ravel()] = True
         yield centers, idx
-    for c, idx in _coverage_patches(points, covered, k, tree, seed):
+    for c, idx in _coverage_patches(points, covered, k, tree, seed, patch_mode):
         for start in range(0, c.shape[0], chunk_size):
             yield c[start : start + chunk_size], idx[start : start + chunk_size]
 
 
 def _coverage_patches(
-    points: np.ndarray, covered: np.ndarray, k: int, tree: cKDTree, seed: int
+    points: np.ndarray, covered: np.ndarray, k: int, tree: cKDTree, seed: int,
+    mode: str = "euclidean",
 ) -> Iterator[tuple[np.ndarray, np.ndarray]]:
     """Rounds of patches at uncovered points until every point is in some patch.
 
@@ -387,10 +523,10 @@ def _coverage_patches(
     while not covered.all():
         uncovered = np.flatnonzero(~covered)
         if rounds < _MAX_COVER_ROUNDS:
-            c, idx = _cover_round(points, uncovered, k, tree, seed + rounds + 1)
+            c, idx = _cover_round(points, uncovered, k, tree, seed + rounds + 1, mode)
         else:
             # always completes: every patch contains its own centre
-            c, idx = uncovered, _patches_at(points, uncovered, k, tree)
+            c, idx = uncovered, _members_at(points, uncovered, k, tree, mode)
         covered[idx.ravel()] = True
         rounds += 1
         yield c.astype(np.int64, copy=False), idx.astype(np.int64, copy=False)
@@ -403,6 +539,7 @@ def build_inference_patches(
     overlap: float | None = None,
     seed: int = 0,
     tree: cKDTree | None = None,
+    patch_mode: str = "euclidean",
 ) -> InferencePatches:
     """Patch set for inference: FPS centres, then extra patches until every point is covered.
 
@@ -420,7 +557,7 @@ def build_inference_patches(
     """
     t0 = time.perf_counter()
     chunks = list(iter_inference_patches(points, patch_size, num_patches, overlap, seed, tree,
-                                         chunk_size=1 << 62))
+                                         chunk_size=1 << 62, patch_mode=patch_mode))
     center_idx = np.concatenate([c for c, _ in chunks])
     patch_idx = np.concatenate([i for _, i in chunks])
     return InferencePatches(patch_idx, center_idx, float(patch_idx.size / points.shape[0]),

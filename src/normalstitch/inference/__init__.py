@@ -69,6 +69,7 @@ def estimate_normals(
     orient: str | dict | None = "none",
     return_confidence: bool = False,
     progress: bool = False,
+    patch_mode: str | None = None,
 ) -> Any:
     """Estimates unit normals of a point cloud with a trained patch-stitching model.
 
@@ -99,6 +100,9 @@ def estimate_normals(
         return_confidence: also return the per-point confidence in [0, 1] (how much the
             candidate normals of a point agree; low values mark likely errors).
         progress: show a progress bar (patches done of the planned total, with an ETA).
+        patch_mode: ``"euclidean"`` (K nearest neighbours) or ``"geodesic"`` (K closest
+            along a kNN graph: patches keep to one sheet of thin walls and nearby parts);
+            default: the checkpoint's.
 
     Returns:
         Normals in the input's kind: (N, 3) float32 numpy for numpy, a float32 tensor on
@@ -110,6 +114,7 @@ def estimate_normals(
     estimator = NormalEstimator(
         model, patch_size=patch_size, overlap=overlap, batch_size=batch_size,
         device=device or input_device(points), strategy=strategy, refine=refine,
+        patch_mode=patch_mode,
     )
     return estimator.estimate(points, orient=orient, return_confidence=return_confidence,
                               progress=progress)

@@ -99,6 +99,9 @@ class NormalEstimator:
             AMX/AVX-512 BF16 and recent GPUs, not bit-exact) or ``"auto"`` (bf16 only where
             the hardware runs it natively); default from the checkpoint ("32").
             Both approximations were measured on validation data (docs/stitching.md).
+        patch_mode: ``"euclidean"`` (K nearest neighbours, the paper) or ``"geodesic"``
+            (K closest along a kNN graph, so patches keep to one sheet of thin parts);
+            default from the checkpoint (euclidean).
     """
 
     def __init__(
@@ -115,6 +118,7 @@ class NormalEstimator:
         qst_points: int | None = None,
         precision: str | None = None,
         refine: str | dict | RefineOptions | None = None,
+        patch_mode: str | None = None,
     ) -> None:
         saved = check_inference_settings(
             dict(getattr(model.hparams, "inference", None) or {}),
@@ -122,7 +126,8 @@ class NormalEstimator:
         given = check_inference_settings(
             {"patch_size": patch_size, "overlap": overlap, "num_patches": num_patches,
              "batch_size": batch_size, "sigma": sigma, "strategy": strategy,
-             "qst_points": qst_points, "precision": precision}, "NormalEstimator: ")
+             "qst_points": qst_points, "precision": precision, "patch_mode": patch_mode},
+            "NormalEstimator: ")
         # None = "the checkpoint's"; a checkpoint made by normalstitch.train saves every
         # key but batch_size (which is not a property of the model)
         settings = {**saved, **{k: v for k, v in given.items() if v is not None}}
@@ -146,6 +151,8 @@ class NormalEstimator:
         #: the precision in use: "auto" resolves to bf16 only where the hardware has it
         self.precision = resolve_precision(requested, self.device)
         self.refine = resolve_refine(refine, saved.get("refine"))
+        #: how patch members are gathered; checkpoints older than the option: euclidean
+        self.patch_mode = settings.get("patch_mode") or "euclidean"
 
     def _predict_patches(self, local: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The network on (B, K, 3) normalised patches with this estimator's QST subsample
@@ -322,7 +329,7 @@ class NormalEstimator:
             chunks = iter_inference_patches(
                 pts, self.patch_size, num_patches=self.num_patches,
                 overlap=None if self.num_patches else self.overlap, seed=self.seed, tree=tree,
-                chunk_size=self.batch_size,
+                chunk_size=self.batch_size, patch_mode=self.patch_mode,
             )
         planned = inference_patch_count(n, self.patch_size, self.num_patches,
                                         None if self.num_patches else self.overlap)

@@ -12,6 +12,7 @@ from typing import Any
 
 import torch
 
+from normalstitch.geometry.patches import check_patch_mode
 from normalstitch.stitching.refine import RefineOptions
 from normalstitch.utils.checks import integer_at_least, positive_number
 
@@ -31,7 +32,7 @@ def check_inference_settings(settings: dict[str, Any], where: str = "") -> dict[
 
     Args:
         settings: any of ``patch_size``, ``overlap``, ``num_patches``, ``batch_size``,
-            ``sigma``, ``strategy``, ``precision``, ``qst_points`` (``refine`` is checked by
+            ``sigma``, ``strategy``, ``precision``, ``qst_points``, ``patch_mode`` (``refine`` is checked by
             :class:`RefineOptions`).
         where: prefix for messages, e.g. ``"checkpoint x.ckpt: "``.
 
@@ -55,6 +56,8 @@ def check_inference_settings(settings: dict[str, Any], where: str = "") -> dict[
             out["qst_points"] = integer_at_least("qst_points (0 = all K)", out["qst_points"], 0)
         if out.get("strategy") is not None and out["strategy"] not in STRATEGIES:
             raise ValueError(f"strategy must be one of {STRATEGIES}, got {out['strategy']!r}")
+        if out.get("patch_mode") is not None:
+            check_patch_mode(out["patch_mode"])
         if out.get("precision") is not None and str(out["precision"]) not in PRECISIONS:
             raise ValueError(f"precision must be one of {PRECISIONS}, got {out['precision']!r}")
     except ValueError as exc:
