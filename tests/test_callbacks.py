@@ -505,3 +505,29 @@ def test_callback_refines_fully_stitched_shapes():
         rmse[mode] = cb.evaluate([shape])[0][0]["rmse"]
     assert rmse["none"] == pytest.approx(30.0, abs=0.05)
     assert rmse["jet"] < 2.0  # an unguided-ish jet (tau=1) of the exact sphere points
+
+
+def test_baselines_are_scored_on_the_same_clouds_and_logged_beside_the_network():
+    from normalstitch.baselines import PCANormals
+    from normalstitch.metrics import angle_errors_deg, rmse_deg
+
+    cb = StitchEvalCallback(baselines=["pca_small", "jet_k16", "pca_large"])
+    dm = FakeDataModule()
+    with pytest.warns(UserWarning, match=r"\['pca_large'\] need more neighbours"):
+        trainer = make_trainer(cb, max_epochs=2)
+        trainer.fit(FakeModule("gt"), datamodule=dm)
+    m = {k: float(v) for k, v in trainer.callback_metrics.items()}
+    assert "val/baseline/pca_large/rmse_avg" not in m  # 450 neighbours > 140-point clouds
+    by_cat = {}
+    for shape in dm.val_shapes:  # a direct computation of the logged PCA-18 figures
+        pred = PCANormals(18).predict(shape.points, shape.eval_idx)
+        rmse = float(rmse_deg(angle_errors_deg(pred, shape.normals[shape.eval_idx])))
+        by_cat.setdefault(shape.category, []).append(rmse)
+    for cat, values in by_cat.items():
+        assert m[f"val/baseline/pca_small/rmse/{cat}"] == pytest.approx(np.mean(values), rel=1e-5)
+    assert m["val/baseline/pca_small/rmse_avg"] == pytest.approx(
+        np.mean([np.mean(v) for v in by_cat.values()]), rel=1e-5)
+    assert "val/baseline/jet_k16/rmse_avg" in m
+    assert m["val/rmse_avg"] < 1e-3  # the network's own keys are untouched
+    with pytest.raises(ValueError, match="unknown scale"):
+        StitchEvalCallback(baselines=["pca_huge"])

@@ -230,3 +230,18 @@ def test_ablation_authors_preset_sweeps_four_columns(compose_cfg):
     assert cfg.hydra.sweeper.params.ablation_column == "basic,multi_branch,full,full_authors"
     plain = compose_cfg("+experiment=ablation_authors", "ablation_column=full")
     assert plain.model.net.feedforward_dim == 0 and plain.stitch.strategy == "select"
+
+
+def test_ablation_table_shows_the_baselines_logged_on_the_same_clouds(tmp_path):
+    for i, variant in enumerate(["basic", "full"]):
+        row = _val_row(10.0 + i, 1)
+        for name, base in (("pca_medium", 20.0), ("jet_small", 30.0)):
+            row.update({f"val/baseline/{name}/rmse/{c}": base + j
+                        for j, c in enumerate(CATEGORIES)})
+            row[f"val/baseline/{name}/rmse_avg"] = base + 2.5
+        _hydra_job(tmp_path, i, {"model": {"net": {"variant": variant}}}, [], [row])
+    table = build_report(load_jobs(tmp_path)).split("## Ablation")[1].split("##")[0]
+    header = next(ln for ln in table.splitlines() if ln.startswith("| Category"))
+    assert header.endswith("| Basic | Multi-Branch + Aggregation | PCA-112 | Jet-18 |")
+    average = next(ln for ln in table.splitlines() if ln.startswith("| Average"))
+    assert average.split("|")[-3:-1] == [" 22.50 ", " 32.50 "]

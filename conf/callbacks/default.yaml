@@ -5,6 +5,7 @@ stitch_eval:
   strategy: ${stitch.strategy}
   refine: ${stitch.refine}
   log_per_shape: true
+  baselines: []                   # e.g. [pca_medium, jet_small]: PCA/Jet on the same clouds
 
 # Runs in on_validation_end, after stitch_eval has logged ${monitor} in on_validation_epoch_end.
 model_checkpoint:

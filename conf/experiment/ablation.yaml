@@ -11,6 +11,9 @@ task_name: ablation
 tags: [ablation]
 grid:
   size: large
+callbacks:
+  stitch_eval:  # the PCA/Jet columns of the paper's tables, on the same validation clouds
+    baselines: [pca_small, pca_medium, pca_large, jet_small, jet_medium, jet_large]
 hydra:
   sweeper:
     params:

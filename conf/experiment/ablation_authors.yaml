@@ -18,6 +18,9 @@ task_name: ablation_authors
 tags: [ablation, authors_attention]
 grid:
   size: large
+callbacks:
+  stitch_eval:  # the PCA/Jet columns of the paper's tables, on the same validation clouds
+    baselines: [pca_small, pca_medium, pca_large, jet_small, jet_medium, jet_large]
 ablation_column: full_authors
 ablation_columns:
   basic: {variant: basic, feedforward_dim: 0}

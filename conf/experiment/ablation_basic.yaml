@@ -12,6 +12,9 @@ task_name: ablation_basic
 tags: [ablation, basic]
 grid:
   size: large
+callbacks:
+  stitch_eval:  # the PCA/Jet columns of the paper's tables, on the same validation clouds
+    baselines: [pca_small, pca_medium, pca_large, jet_small, jet_medium, jet_large]
 model:
   net:
     variant: basic

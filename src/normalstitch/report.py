@@ -274,11 +274,38 @@ def ablation_table(jobs: Sequence[Job]) -> str | None:
         if v[1]:  # the aggregation layer with a feed-forward block, as the authors' code
             label += f" (authors' layer, FF {v[1]})"
         header.append(label + (f" (n={n})" if n > 1 else ""))
+    baselines = _baseline_columns(jobs)
+    header += [label for label, _ in baselines]
     rows = []
     for key in [*CATEGORIES, "average"]:
         label = CATEGORY_LABELS.get(key, "Average")
-        rows.append([label] + [_fmt(_mean(r[key] for r in by_variant[v])) for v in order])
+        rows.append([label] + [_fmt(_mean(r[key] for r in by_variant[v])) for v in order]
+                    + [_fmt(values[key]) for _, values in baselines])
     return markdown_table(header, rows)
+
+
+def _baseline_columns(jobs: Sequence[Job]) -> list[tuple[str, dict[str, float | None]]]:
+    """``[(label, values per category)]`` of the classical baselines a job logged on its
+    validation (or test) clouds (``callbacks.stitch_eval.baselines``): the PCA/Jet columns.
+
+    Jobs of one sweep score them on the same clouds, so the first job that has them is
+    read; labels give the neighbour count (``PCA-112``, ``Jet-18``)."""
+    from normalstitch.baselines import SCALES
+
+    for job in jobs:
+        stage = job.stage()
+        names = sorted({k.split("/")[2] for k in job.metrics
+                        if k.startswith(f"{stage}/baseline/") and k.endswith("/rmse_avg")})
+        if names:
+            out = []
+            for name in sorted(names, key=lambda n: (n.split("_")[0] != "pca",
+                                                     SCALES.get(n.split("_", 1)[1], 0))):
+                method, _, scale = name.partition("_")
+                k = SCALES.get(scale, scale.removeprefix("k"))
+                out.append((f"{'PCA' if method == 'pca' else method.capitalize()}-{k}",
+                            _category_values(job.metrics, f"{stage}/baseline/{name}")))
+            return out
+    return []
 
 
 def _ablation_column(job: Job) -> tuple[str, int]:

@@ -21,6 +21,7 @@ __all__ = [
     "SCALES",
     "JetNormals",
     "PCANormals",
+    "baseline_from_name",
     "jet_normals_naive",
     "make_baselines",
     "pca_normals_naive",
@@ -44,3 +45,21 @@ def make_baselines(
     if unknown:
         raise ValueError(f"unknown baseline methods {unknown}; choose from {list(METHODS)}")
     return [METHODS[m](s) for m in methods for s in scales]
+
+
+def baseline_from_name(name: str) -> PCANormals | JetNormals:
+    """The predictor a name such as ``pca_medium`` or ``jet_k64`` stands for (what the
+    predictors call themselves: ``<method>_<scale name>`` or ``<method>_k<count>``).
+
+    Raises:
+        ValueError: an unknown method or scale, naming the known ones.
+    """
+    method, sep, scale = str(name).partition("_")
+    if not sep or method not in METHODS:
+        raise ValueError(f"baseline {name!r}: expected <method>_<scale> with a method in "
+                         f"{sorted(METHODS)} and a scale in {list(SCALES)} or a count")
+    count = scale[1:] if scale.startswith("k") else scale
+    k: str | int = int(count) if count.isdigit() else scale
+    if isinstance(k, str) and k not in SCALES:
+        raise ValueError(f"baseline {name!r}: unknown scale {scale!r}; known: {list(SCALES)}")
+    return METHODS[method](k)

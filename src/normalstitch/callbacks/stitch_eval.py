@@ -77,11 +77,17 @@ class StitchEvalCallback(L.Callback):
             :class:`~normalstitch.stitching.refine.RefineOptions` fields, or None for none),
             applied to shapes whose every point was stitched (partial runs score the raw
             stitch); ``conf/stitch/`` passes the same settings the checkpoint ships with.
+        baselines: names of classical baselines (``pca_medium``, ``jet_small``, ...) scored
+            on the same shapes and points, logged as ``<stage>/baseline/<name>/rmse/<cat>``
+            and ``.../rmse_avg`` (computed once; the report's PCA/Jet columns). A baseline
+            with more neighbours than the smallest cloud has points is left out, with a
+            warning.
     """
 
     def __init__(
         self, sigma: float = 0.5, strategy: str = "select", log_per_shape: bool = True,
         refine: str | Mapping[str, Any] | RefineOptions | None = None,
+        baselines: Sequence[str] = (),
     ) -> None:
         super().__init__()
         if not sigma > 0:
@@ -92,6 +98,11 @@ class StitchEvalCallback(L.Callback):
         self.strategy = strategy
         self.log_per_shape = log_per_shape
         self.refine = RefineOptions.from_config(refine)
+        from normalstitch.baselines import baseline_from_name
+
+        self.baselines = [baseline_from_name(b) for b in baselines or ()]  # bad names fail now
+        # the baselines' metrics per (stage, shape names): computed once, logged every epoch
+        self._baseline_cache: dict[tuple[str, tuple[str, ...]], dict[str, float]] = {}
         # keyed by (set id, shape id); set id 0 when batches carry no set_id
         self._stitchers: dict[tuple[int, int], PatchStitcher] = {}
         self._net_s: dict[int, float] = {}
@@ -418,6 +429,8 @@ class StitchEvalCallback(L.Callback):
             per_shape[label] = {
                 r["name"]: {k: v for k, v in r.items() if k != "name"} for r in rows
             }
+        if self.baselines and not sanity:
+            metrics.update(self._baseline_metrics(stage, shapes))
         for name, value in metrics.items():
             # Every process holds the merged result, so the mean over processes is exact.
             pl_module.log(name, value, sync_dist=True)
@@ -427,6 +440,31 @@ class StitchEvalCallback(L.Callback):
             self.last_results = per_shape.get(first, {})
             self.last_table_by_count = {m: t for m, t in tables.items() if m is not None}
             self.last_results_by_count = {m: r for m, r in per_shape.items() if m is not None}
+
+    def _baseline_metrics(self, stage: str, shapes: Sequence[Any]) -> dict[str, float]:
+        """``<stage>/baseline/<name>/rmse/<category>`` and ``.../rmse_avg`` of every
+        configured baseline on the same shapes and evaluation points as the network (the
+        PCA/Jet columns of the paper's tables); computed on the first epoch, then reused."""
+        key = (stage, tuple(s.name for s in shapes))
+        if key not in self._baseline_cache:
+            out: dict[str, float] = {}
+            smallest = min(len(s.points) for s in shapes)
+            too_big = [b.name for b in self.baselines if b.k > smallest]
+            if too_big:  # e.g. jet_large (450 neighbours) on the tiny test clouds
+                rank_zero_warn(f"{stage}: baselines {too_big} need more neighbours than the "
+                               f"smallest cloud has ({smallest} points); left out")
+            for baseline in (b for b in self.baselines if b.k <= smallest):
+                rows = []
+                for shape in shapes:
+                    pred = baseline.predict(shape.points, shape.eval_idx)
+                    angles = angle_errors_deg(pred, shape.normals[shape.eval_idx])
+                    rows.append({"name": shape.name, "category": shape.category,
+                                 **shape_metrics(angles)})
+                for cat, values in category_table(rows).items():
+                    name = ("rmse_avg" if cat == "average" else f"rmse/{cat}")
+                    out[f"{stage}/baseline/{baseline.name}/{name}"] = float(values["rmse"])
+            self._baseline_cache[key] = out
+        return dict(self._baseline_cache[key])
 
     def _set_metrics(
         self, rows: list[dict[str, Any]], cov: dict[str, Any], where: str, stage: str,
