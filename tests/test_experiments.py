@@ -29,7 +29,12 @@ EXPERIMENTS = sorted(p.stem for p in (CONF_DIR / "experiment").glob("*.yaml"))
 # default_model states the shipped model's full sizes instead of a row of sizes.yaml, so it
 # is composed and run by its own tests (at tiny sizes) rather than the grid tests
 # the shipped-model presets train on real meshes at full size; they have tests of their own
-GRID_EXPERIMENTS = [e for e in EXPERIMENTS if not e.startswith("default_model")]
+GRID_EXPERIMENTS = [e for e in EXPERIMENTS if not e.startswith("default_model")
+                    and (e == "sizes" or "  - sizes"
+                         in (CONF_DIR / "experiment" / f"{e}.yaml").read_text())]
+#: presets at the scale's own sizes (no row of sizes.yaml): composed and run separately
+OWN_SIZE_EXPERIMENTS = [e for e in EXPERIMENTS
+                        if not e.startswith("default_model") and e not in GRID_EXPERIMENTS]
 SCALES = ("cpu", "paper", "tiny")
 # Runs use conftest's TINY overrides (scale=tiny: experiment/sizes.yaml has a `tiny` column).
 
@@ -149,7 +154,11 @@ def test_sizes_follow_command_line(compose_cfg):
     assert (cfg.data.patch_size, cfg.data.num_patches) == (256, 4608)
 
 
-@pytest.mark.parametrize("name", GRID_EXPERIMENTS)
+def test_own_size_presets_are_known():
+    assert OWN_SIZE_EXPERIMENTS == ["lean_sweep"]
+
+
+@pytest.mark.parametrize("name", GRID_EXPERIMENTS + OWN_SIZE_EXPERIMENTS)
 def test_experiment_fast_dev_run(compose_cfg, name):
     from normalstitch.train import train
 

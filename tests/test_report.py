@@ -245,3 +245,30 @@ def test_ablation_table_shows_the_baselines_logged_on_the_same_clouds(tmp_path):
     assert header.endswith("| Basic | Multi-Branch + Aggregation | PCA-112 | Jet-18 |")
     average = next(ln for ln in table.splitlines() if ln.startswith("| Average"))
     assert average.split("|")[-3:-1] == [" 22.50 ", " 32.50 "]
+
+
+def test_lean_sweep_report_has_a_row_per_variant_with_time_and_size(tmp_path):
+    for i, variant in enumerate(["plain", "lean"]):
+        row = _val_row(10.0 + i, 1)
+        row["val/ms_per_point"] = 0.5 - 0.2 * i
+        row["model/params"] = 1_900_000 - 700_000 * i
+        _hydra_job(tmp_path, i, {"lean_variant": variant,
+                                 "model": {"net": {"variant": "full"}}}, [], [row])
+    text = build_report(load_jobs(tmp_path))
+    table = text.split("## Lean variants")[1].split("##")[0]
+    lines = [ln for ln in table.splitlines() if ln.startswith("| ")]
+    assert lines[0].endswith("| Average | ms/point | Parameters |")
+    assert lines[1].startswith("| plain |") and lines[1].endswith("| 12.50 | 0.500 | 1.900 M |")
+    assert lines[2].startswith("| lean |") and lines[2].endswith("| 13.50 | 0.300 | 1.200 M |")
+
+
+def test_lean_sweep_preset_trains_what_inference_runs(compose_cfg):
+    plain = compose_cfg("+experiment=lean_sweep", "lean_variant=plain", "scale=cpu")
+    lean = compose_cfg("+experiment=lean_sweep", "lean_variant=lean", "scale=cpu")
+    assert plain.model.net.qst_points is None and plain.model.net.k == 20
+    assert (lean.model.net.qst_points, lean.model.net.k, lean.model.net.qst_point_width) == (
+        16, 16, 256)
+    assert lean.model.inference.qst_points == 16  # the checkpoint infers as it trained
+    assert plain.seed == lean.seed and plain.data.patch_size == lean.data.patch_size
+    sweep = compose_cfg("+experiment=lean_sweep").hydra.sweeper.params.lean_variant
+    assert sweep == "plain,qst_quarter,k16,narrow_qst,lean"

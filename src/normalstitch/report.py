@@ -416,8 +416,33 @@ def build_report(jobs: Sequence[Job], title: str = "Results") -> str:
     table = patch_table(jobs)
     if table:
         parts += ["## Patch size K x patch count M", "", table, ""]
+    table = lean_table(jobs)
+    if table:
+        parts += ["## Lean variants (accuracy, time, size)", "", table, ""]
     parts += ["## Jobs", "", runs_table(jobs), ""]
     return "\n".join(parts)
+
+
+def lean_table(jobs: Sequence[Job]) -> str | None:
+    """``+experiment=lean_sweep``: a row per ``lean_variant`` (per-category RMSE, average,
+    the end-to-end validation ms per point and the parameters); None when the jobs are not
+    such a sweep."""
+    rows = []
+    for job in jobs:
+        variant = job.get("lean_variant")
+        if variant is None or not job.metrics:
+            continue
+        stage = job.stage()
+        values = _category_values(job.metrics, stage)
+        params = job.metrics.get("model/params")
+        rows.append([str(variant)] + [_fmt(values[k]) for k in [*CATEGORIES, "average"]]
+                    + [_fmt(job.metrics.get(f"{stage}/ms_per_point"), 3),
+                       MISSING if params is None else f"{params / 1e6:.3f} M"])
+    if not rows:
+        return None
+    header = ["Variant", *(CATEGORY_LABELS[c] for c in CATEGORIES), "Average", "ms/point",
+              "Parameters"]
+    return markdown_table(header, rows)
 
 
 def category_chart_data(jobs: Sequence[Job]) -> dict[str, dict[str, float]]:

@@ -40,6 +40,8 @@ def train(cfg: DictConfig) -> dict[str, float]:
         init_weights(model, cfg.init_from)
     trainer.fit(model, datamodule=datamodule, ckpt_path=resume)
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if v.numel() == 1}
+    # the model's size, for the report's lean-variant table (metrics.json)
+    metrics["model/params"] = float(sum(p.numel() for p in model.parameters()))
     if cfg.get("test"):
         best = trainer.checkpoint_callback.best_model_path if trainer.checkpoint_callback else ""
         trainer.test(model, datamodule=datamodule, ckpt_path=best or None)
