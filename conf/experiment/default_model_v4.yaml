@@ -11,8 +11,9 @@
 #
 # Status (2026-12-17): run once, 3 epochs validated in 100 min with the cores shared
 # (monitor 23.59, 23.50, 23.29 against v3's 24.34), stopped by hand when the 4th could not
-# finish inside the cap; epoch 2 exported as experiments/results/default_model_v4/v4.ckpt,
-# a candidate until its 66-cloud meshes/val run (experiments/results/README.md).
+# finish inside the cap; epoch 2 exported as experiments/results/default_model_v4/v4.ckpt.
+# On 6 meshes/val clouds at 100k points it is 0.09 worse than v3 (13.20 vs 13.11): the
+# 5k-point monitor does not predict the 100k figures; not shipped (experiments/results/README.md).
 #
 # Shipped only if its meshes/val average (66 clouds, `python -m normalstitch.evaluate
 # data=meshes`) beats v3's 12.31 with the same inference settings.

@@ -1,4 +1,4 @@
-name: 'normalstitch default model v4 candidate (not shipped: meshes/val 66-cloud run pending)'
+name: 'normalstitch default model v4 candidate (not shipped: 0.09 worse than v3 on 6 meshes/val clouds)'
 file: v4.ckpt
 command: python -m normalstitch.train +experiment=default_model_v4 hydra.run.dir=outputs/default_model_v4
   (run from a copy of the tree at the code commit, NORMALSTITCH_SHARED_DATA=../shared/data)
@@ -46,6 +46,35 @@ validation_history:
 selected:
   epoch: 2
   val_rmse_avg: 23.29
+evaluation:
+  meshes_val_6_clouds:
+    clouds: nefertiti, spot x none, med, high; 100k points, PCPNet protocol; same code and clouds as v3
+      in experiments/results/meshes_val_v3
+    command: python -m normalstitch.evaluate data=meshes variants=core renders=false baselines=null ckpt=experiments/results/default_model_v4/v4.ckpt
+      '+data.val_source.names=[nefertiti,spot]' 'data.val_categories=[none,med,high]'
+    mean+auto jet h0.08:
+      v4:
+        none: 6.33
+        med: 13.69
+        high: 19.59
+        average: 13.2
+      v3:
+        none: 6.33
+        med: 13.62
+        high: 19.39
+        average: 13.11
+    select:
+      v4:
+        none: 8.05
+        med: 14.49
+        high: 21.44
+        average: 14.66
+      v3:
+        none: 8.18
+        med: 14.26
+        high: 20.92
+        average: 14.45
+    per_shape: experiments/results/default_model_v4/per_shape_6clouds.csv
 config:
   paths:
     root_dir: ${ns_root:}
