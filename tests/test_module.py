@@ -44,7 +44,8 @@ def compose_model(*overrides: str) -> DictConfig:
     finally:
         GlobalHydra.instance().clear()
     root = OmegaConf.create(
-        {"data": {"patch_size": 32, "overlap": 12.0}, "trainer": {"max_epochs": 4},
+        {"data": {"patch_size": 32, "overlap": 12.0, "patch_mode": "euclidean"},
+         "trainer": {"max_epochs": 4},
          "stitch": OmegaConf.load(CONF_DIR / "stitch" / "default.yaml")}
     )
     root.model = cfg
@@ -145,7 +146,7 @@ def test_each_variant_instantiates_from_config(variant: str, experts: int, atten
     assert model.hparams.inference == {"patch_size": 32, "overlap": 12.0,
                                        "sigma": stitch["sigma"], "strategy": stitch["strategy"],
                                        "refine": stitch["refine"], "qst_points": None,
-                                       "precision": "32"}
+                                       "precision": "32", "patch_mode": "euclidean"}
     assert isinstance(model.hparams.inference["refine"], dict)
 
 
