@@ -9,8 +9,6 @@ column the same way, whichever kind made it.
 
 from __future__ import annotations
 
-import time
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -46,13 +44,3 @@ class Predictor(Protocol):
         """Columns for ``points`` (N, 3) at ``query_idx`` (Q,) int64."""
         ...
 
-
-def timed_column(
-    name: str, predict: Callable[[np.ndarray, np.ndarray], np.ndarray], points: np.ndarray,
-    query_idx: np.ndarray,
-) -> Column:
-    """The :class:`Column` of a per-point method ``predict(points, query_idx) -> (Q, 3)``,
-    timed over the queries."""
-    t0 = time.perf_counter()
-    normals = predict(points, query_idx)
-    return Column(name, normals, time.perf_counter() - t0, int(len(query_idx)))

@@ -289,22 +289,19 @@ def _baseline_columns(jobs: Sequence[Job]) -> list[tuple[str, dict[str, float | 
     validation (or test) clouds (``callbacks.stitch_eval.baselines``): the PCA/Jet columns.
 
     Jobs of one sweep score them on the same clouds, so the first job that has them is
-    read; labels give the neighbour count (``PCA-112``, ``Jet-18``)."""
-    from normalstitch.baselines import SCALES
+    read; labels give the neighbour count (``PCA-112``, ``Jet-18``), PCA first."""
+    from normalstitch.baselines import PCANormals, baseline_from_name
 
     for job in jobs:
         stage = job.stage()
-        names = sorted({k.split("/")[2] for k in job.metrics
-                        if k.startswith(f"{stage}/baseline/") and k.endswith("/rmse_avg")})
+        names = {k.split("/")[2] for k in job.metrics
+                 if k.startswith(f"{stage}/baseline/") and k.endswith("/rmse_avg")}
         if names:
-            out = []
-            for name in sorted(names, key=lambda n: (n.split("_")[0] != "pca",
-                                                     SCALES.get(n.split("_", 1)[1], 0))):
-                method, _, scale = name.partition("_")
-                k = SCALES.get(scale, scale.removeprefix("k"))
-                out.append((f"{'PCA' if method == 'pca' else method.capitalize()}-{k}",
-                            _category_values(job.metrics, f"{stage}/baseline/{name}")))
-            return out
+            found = sorted(((baseline_from_name(n), n) for n in names),
+                           key=lambda bn: (not isinstance(bn[0], PCANormals), bn[0].k))
+            return [(f"{'PCA' if isinstance(b, PCANormals) else 'Jet'}-{b.k}",
+                     _category_values(job.metrics, f"{stage}/baseline/{name}"))
+                    for b, name in found]
     return []
 
 

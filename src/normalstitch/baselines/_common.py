@@ -1,14 +1,15 @@
-"""Input validation and chunked kNN shared by the geometric baselines."""
+"""The base class, input validation and chunked kNN shared by the geometric baselines."""
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-from normalstitch.predictor import Column, timed_column
+from normalstitch.predictor import Column
 from normalstitch.utils.checks import rows_of_three
 
 # Scales of the PCPNet benchmark's classical baselines (neighbour counts).
@@ -30,7 +31,9 @@ class Baseline:
 
     def columns(self, points: np.ndarray, query_idx: np.ndarray) -> list[Column]:
         """One :class:`~normalstitch.predictor.Column`: ``predict`` timed on the queries."""
-        return [timed_column(self.name, self.predict, points, query_idx)]
+        t0 = time.perf_counter()
+        normals = self.predict(points, query_idx)
+        return [Column(self.name, normals, time.perf_counter() - t0, int(len(query_idx)))]
 
 
 def resolve_k(k: int | str, method: str) -> tuple[int, str]:
