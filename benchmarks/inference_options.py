@@ -3,9 +3,10 @@
     .venv/bin/python benchmarks/inference_options.py --ckpt outputs/default_model/checkpoints/last.ckpt
     .venv/bin/python benchmarks/inference_options.py --ckpt CKPT --options plain qst64 bf16+qst64
 
-Options: ``plain`` (float32, the QST sees all K points), ``qstN`` (the QST on an evenly
-strided N-point subsample of each patch), ``bf16`` (bfloat16 autocast) and combinations such
-as ``bf16+qst64``. Every option runs on the same clouds with the same patch sets, shape by
+Options: ``plain`` (float32, the QST sees all K points), ``saved`` (the checkpoint's own
+inference settings), ``qstN`` (the QST on an evenly strided N-point subsample of each
+patch), ``bf16`` (bfloat16 autocast), ``rN`` (overlap N) and combinations such as
+``bf16+qst64``. Every option runs on the same clouds with the same patch sets, shape by
 shape and interleaved (so machine load hits them alike), and is scored like the benchmark:
 RMSE per shape on its evaluation subset, mean per category, average of the six categories.
 
@@ -34,24 +35,31 @@ VAL_SHAPES = ["ellipsoid", "capsule", "box_union", "octahedron", "star_smooth", 
 def parse_option(name: str) -> dict:
     """``"bf16+qst64"`` -> ``{"precision": "bf16", "qst_points": 64}``.
 
-    Stitching parts: ``select`` / ``mean`` set the strategy, ``norefine`` / ``plane`` /
-    ``jet`` / ``auto`` the guided refinement (unset: the checkpoint's).
+    ``plain`` is float32 with the QST on all K points whatever the checkpoint saved;
+    ``saved`` starts from the checkpoint's own inference block instead (its precision, QST
+    subsample and overlap: what a user of that checkpoint gets). ``rN`` sets the overlap
+    (``r6``, ``r4.5``). Stitching parts: ``select`` / ``mean`` set the strategy,
+    ``norefine`` / ``plane`` / ``jet`` / ``auto`` the guided refinement (unset: the
+    checkpoint's).
     """
-    out: dict = {"precision": "32", "qst_points": 0}
-    for part in name.split("+"):
-        if part == "plain":
+    parts = name.split("+")
+    out: dict = {} if "saved" in parts else {"precision": "32", "qst_points": 0}
+    for part in parts:
+        if part in ("plain", "saved"):
             continue
         if part == "bf16":
             out["precision"] = "bf16"
         elif m := re.fullmatch(r"qst(\d+)", part):
             out["qst_points"] = int(m.group(1))
+        elif m := re.fullmatch(r"r(\d+(?:\.\d+)?)", part):
+            out["overlap"] = float(m.group(1))
         elif part in ("select", "mean"):
             out["strategy"] = part
         elif part in ("norefine", "plane", "jet", "auto"):
             out["refine"] = "none" if part == "norefine" else part
         else:
-            raise SystemExit(f"unknown option part {part!r} in {name!r} (plain, bf16, qstN, "
-                             "select, mean, norefine, plane, jet, auto)")
+            raise SystemExit(f"unknown option part {part!r} in {name!r} (plain, saved, bf16, "
+                             "qstN, rN, select, mean, norefine, plane, jet, auto)")
     return out
 
 

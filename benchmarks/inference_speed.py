@@ -2,12 +2,19 @@
 
     .venv/bin/python benchmarks/inference_speed.py                 # N = 10k, 100k, 1M
     .venv/bin/python benchmarks/inference_speed.py --sizes 100000 --ckpt PATH
+    .venv/bin/python benchmarks/inference_speed.py --sizes 100000 \
+        --ckpt LEAN.ckpt PLAIN.ckpt --options saved plain+r12     # checkpoints x options
 
 Each size runs in its own subprocess so that its peak resident memory (ru_maxrss) is its own.
 Stages: I/O (write + read the cloud as binary PLY), patch set construction (FPS + kNN +
 coverage), network, stitching. Figures are printed and written as JSON
 (benchmarks/results/inference_speed.json). Weights do not change the cost, so without
-``--ckpt`` an untrained default model (conf/model/patch_net.yaml) is timed.
+``--ckpt`` an untrained default model (conf/model/patch_net.yaml) is timed. Several
+checkpoints (``--ckpt A B``) run every option each, in one run, so a lean model and the
+plain network are timed side by side on the same machine; option ``saved`` is a
+checkpoint's own inference settings (precision, QST subsample, overlap), ``rN`` an overlap
+(``inference_options.parse_option``). The first (checkpoint, option) pair is the baseline
+of the speed-up lines.
 """
 
 from __future__ import annotations
@@ -41,6 +48,11 @@ def _model(ckpt: str | None):
     return hydra.utils.instantiate(cfg.model)
 
 
+def _label(ckpt: str | None, option: str) -> str:
+    """``"default:saved"``: the checkpoint's file stem (``untrained``) and the option."""
+    return f"{Path(ckpt).stem if ckpt else 'untrained'}:{option}"
+
+
 def run_one(n: int, args: argparse.Namespace) -> dict:
     """Times every stage for one cloud of ``n`` points (run in a fresh process)."""
     import torch
@@ -63,9 +75,11 @@ def run_one(n: int, args: argparse.Namespace) -> dict:
 
     from inference_options import parse_option  # benchmarks/ is this script's sys.path[0]
 
+    options = parse_option(args.option)
+    # an option's rN wins; else --overlap; else (None) the checkpoint's own
+    options.setdefault("overlap", args.overlap)
     estimator = NormalEstimator(_model(args.ckpt), patch_size=args.patch_size,
-                                overlap=args.overlap, batch_size=args.batch_size, device="cpu",
-                                **parse_option(args.option))
+                                batch_size=args.batch_size, device="cpu", **options)
     normals, report = estimator.predict(points)
     stages = dict(report.seconds)
     stages["io"] = io_s
@@ -78,7 +92,9 @@ def run_one(n: int, args: argparse.Namespace) -> dict:
 
     rmse = float(rmse_deg(angle_errors_deg(normals[shape.eval_idx], shape.normals[shape.eval_idx])))
     return {
-        "num_points": n, "option": args.option, "patch_size": report.patch_size, "num_patches": report.num_patches,
+        "num_points": n, "ckpt": args.ckpt, "option": args.option,
+        "qst_points": estimator.qst_points, "precision": estimator.precision,
+        "patch_size": report.patch_size, "num_patches": report.num_patches,
         "overlap": round(report.overlap, 2), "seconds": {k: round(v, 4) for k, v in stages.items()},
         "total_s": round(total, 4), "ms_per_point": round(1000 * total / n, 5),
         "stitching_share": round(stages["stitching"] / total, 4),
@@ -94,10 +110,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[10_000, 100_000, 1_000_000])
     parser.add_argument("--patch-size", type=int, default=256)
-    parser.add_argument("--overlap", type=float, default=12.0)
+    parser.add_argument("--overlap", type=float, default=None,
+                        help="overlap r (default: each checkpoint's own; 12 untrained)")
     parser.add_argument("--batch-size", type=int, default=64)
     parser.add_argument("--shape", default="torus")
-    parser.add_argument("--ckpt", default=None)
+    parser.add_argument("--ckpt", nargs="+", default=[None],
+                        help="checkpoint(s); default: an untrained default model")
     parser.add_argument("--options", nargs="+", default=["plain"],
                         help="inference options timed one after the other per size (plain, "
                              "bf16, qstN, bf16+qstN, mean+norefine, mean+auto, ...; see "
@@ -108,23 +126,27 @@ def main() -> None:
     args = parser.parse_args()
 
     if args.single is not None:
+        args.ckpt = args.ckpt[0]  # one checkpoint per subprocess
         print(json.dumps(run_one(args.single, args)))
         return
 
+    runs = [(n, ckpt, option) for n in args.sizes for ckpt in args.ckpt for option in args.options]
     rows = []
-    for n, option in ((n, o) for n in args.sizes for o in args.options):
+    for n, ckpt, option in runs:
         cmd = [sys.executable, __file__, "--single", str(n), "--patch-size", str(args.patch_size),
-               "--overlap", str(args.overlap), "--batch-size", str(args.batch_size),
-               "--shape", args.shape, "--option", option] + (
-                   ["--ckpt", args.ckpt] if args.ckpt else [])
+               "--batch-size", str(args.batch_size), "--shape", args.shape, "--option", option]
+        cmd += ["--overlap", str(args.overlap)] if args.overlap is not None else []
+        cmd += ["--ckpt", ckpt] if ckpt else []
         proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
         if proc.returncode != 0:
             print(proc.stderr, file=sys.stderr)
-            raise SystemExit(f"size {n} failed")
+            raise SystemExit(f"size {n} ({_label(ckpt, option)}) failed")
         row = json.loads(proc.stdout.strip().splitlines()[-1])
+        row["label"] = _label(ckpt, option)
         rows.append(row)
         s = row["seconds"]
-        print(f"N={n:>9,d} {option:>10}  K={row['patch_size']} M={row['num_patches']} r={row['overlap']:>5}  "
+        print(f"N={n:>9,d} {row['label']:>18}  K={row['patch_size']} M={row['num_patches']} "
+              f"r={row['overlap']:>5} qst={row['qst_points'] or 'all'} {row['precision']}  "
               f"total {row['total_s']:8.2f}s = {row['ms_per_point']:.4f} ms/pt  "
               f"[patches {s['patches']:.2f}s, network {s['network']:.2f}s, "
               f"stitching {s['stitching']:.2f}s ({100 * row['stitching_share']:.1f}%), "
@@ -132,16 +154,17 @@ def main() -> None:
               f"io {s['io']:.2f}s]  peak {row['peak_rss_gb']:.2f} GB  "
               f"PCA(k=64) {row['pca64_s']:.2f}s -> ours/PCA = {row['ratio_to_pca']:.2f}",
               flush=True)
-    for option in args.options:
-        by_n = {r["num_points"]: r for r in rows if r["option"] == option}
+    for label in dict.fromkeys(r["label"] for r in rows):
+        by_n = {r["num_points"]: r for r in rows if r["label"] == label}
         if 100_000 in by_n and 1_000_000 in by_n:
-            print(f"{option}: 1M / 100k time ratio "
+            print(f"{label}: 1M / 100k time ratio "
                   f"{by_n[1_000_000]['total_s'] / by_n[100_000]['total_s']:.2f} (linear = 10)")
-    base = {r["num_points"]: r["total_s"] for r in rows if r["option"] == args.options[0]}
+    first = rows[0]["label"]
+    base = {r["num_points"]: r["total_s"] for r in rows if r["label"] == first}
     for r in rows:
-        if r["option"] != args.options[0] and r["num_points"] in base:
-            print(f"N={r['num_points']:,d} {r['option']}: {base[r['num_points']] / r['total_s']:.2f}x"
-                  f" faster than {args.options[0]}")
+        if r["label"] != first and r["num_points"] in base:
+            print(f"N={r['num_points']:,d} {r['label']}: {base[r['num_points']] / r['total_s']:.2f}x"
+                  f" faster than {first}")
     payload = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
                            "python": platform.python_version()},
                "settings": vars(args) | {"single": None, "option": None}, "results": rows}

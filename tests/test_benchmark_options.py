@@ -1,0 +1,40 @@
+"""The benchmarks' option grammar (benchmarks/inference_options.parse_option): what each
+part overrides, and that ``saved`` leaves the checkpoint's own settings alone."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+_PATH = Path(__file__).resolve().parents[1] / "benchmarks" / "inference_options.py"
+_spec = importlib.util.spec_from_file_location("inference_options", _PATH)
+inference_options = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(inference_options)
+parse_option = inference_options.parse_option
+
+
+def test_plain_forces_float32_and_the_full_qst():
+    assert parse_option("plain") == {"precision": "32", "qst_points": 0}
+
+
+def test_saved_overrides_nothing_but_what_it_names():
+    assert parse_option("saved") == {}
+    assert parse_option("saved+r6") == {"overlap": 6.0}
+    assert parse_option("saved+bf16+select") == {"precision": "bf16", "strategy": "select"}
+
+
+@pytest.mark.parametrize(("name", "expected"), [
+    ("plain+r12", {"precision": "32", "qst_points": 0, "overlap": 12.0}),
+    ("bf16+qst64+r4.5", {"precision": "bf16", "qst_points": 64, "overlap": 4.5}),
+    ("mean+norefine", {"precision": "32", "qst_points": 0, "strategy": "mean", "refine": "none"}),
+])
+def test_parts_combine(name, expected):
+    assert parse_option(name) == expected
+
+
+@pytest.mark.parametrize("name", ["r", "rx", "qst", "fp8", "plain+median"])
+def test_unknown_parts_are_refused_by_name(name):
+    with pytest.raises(SystemExit, match="unknown option part"):
+        parse_option(name)
