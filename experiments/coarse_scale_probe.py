@@ -1,0 +1,125 @@
+"""Does a coarser scale help on noisy clouds? The network on random sub-clouds, and wide
+guided fits, against the shipped inference, on training-split clouds.
+
+    .venv/bin/python experiments/coarse_scale_probe.py --meshes angle-block fertility \\
+        --categories none low med high --out outputs/coarse_scale
+
+A 256-point patch of a 100k-point cloud spans about 0.3 % of the surface, and on medium
+and high noise the baselines gain from larger neighbourhoods (PCA/Jet at 450 beat 112 on
+High). Two ways to give the network's normals a larger footprint are measured here on
+clouds of ``meshes/train`` (sampled with ``--seed``, never meshes/val):
+
+- ``subS``: the network (``mean`` stitching, checkpoint settings) on a random 1/S of the
+  cloud, so each patch spans S times the area with the same noise; every cloud point then
+  takes the sign-aligned mean of its 3 nearest sub-cloud normals. ``subS|hH``: that normal
+  only where the jet noise statistic of ``normalstitch.stitching.refine`` (16 neighbours,
+  lower quartile) exceeds H, the shipped inference elsewhere.
+- ``gPk tT`` / ``gJk tT``: one guided plane / jet fit over k neighbours with the network's
+  ``mean`` normals as the guide (temperature T), everywhere.
+
+Network outputs are cached per cloud in ``OUT/<cloud>.npz`` (rerunning only re-scores), and
+one row per cloud is appended to ``OUT/coarse_scale.jsonl``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+
+def _rmse(pred: np.ndarray, gt: np.ndarray) -> float:
+    cos = np.clip(np.abs((pred * gt).sum(axis=1)), 0.0, 1.0)
+    return float(np.sqrt(np.mean(np.degrees(np.arccos(cos)) ** 2)))
+
+
+def transfer(sub_points: np.ndarray, sub_normals: np.ndarray, points: np.ndarray,
+             k: int = 3) -> np.ndarray:
+    """(N, 3): each point's sign-aligned mean of its ``k`` nearest sub-cloud normals."""
+    _, nbr = cKDTree(sub_points).query(points, k=k, workers=-1)
+    cand = sub_normals[nbr.reshape(len(points), -1)]                # (N, k, 3)
+    sign = np.where((cand * cand[:, :1]).sum(axis=2, keepdims=True) < 0, -1.0, 1.0)
+    mean = (cand * sign).sum(axis=1)
+    return mean / np.linalg.norm(mean, axis=1, keepdims=True)
+
+
+def noise_statistic(points: np.ndarray, normals: np.ndarray, tree: cKDTree) -> np.ndarray:
+    """(N,) the jet gate's local noise level (refine.py, 16 neighbours, lower quartile)."""
+    from normalstitch.stitching.refine import _neighbour_quantile, guided_fit
+
+    n, k = len(points), 16
+    chunks = [(s, min(s + 65536, n)) for s in range(0, n, 65536)]
+    stat = np.empty(n, np.float32)
+    for s, e in chunks:
+        _, nbr = tree.query(points[s:e], k=k, workers=-1)
+        _, stat[s:e] = guided_fit(points[s:e], points[nbr], normals[s:e], normals[nbr],
+                                  0.05, 2, "jet")
+    return _neighbour_quantile(points, tree, stat, k, 0.25, chunks)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--ckpt", default=None)
+    ap.add_argument("--meshes", nargs="+", default=["angle-block", "fertility"])
+    ap.add_argument("--categories", nargs="+", default=["none", "low", "med", "high"])
+    ap.add_argument("--factors", type=int, nargs="+", default=[2, 4])
+    ap.add_argument("--points", type=int, default=100_000)
+    ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--cache-dir", default=".cache")
+    ap.add_argument("--out", type=Path, default=Path("outputs/coarse_scale"))
+    args = ap.parse_args()
+    args.out.mkdir(parents=True, exist_ok=True)
+
+    from normalstitch.data.sources import MeshSource
+    from normalstitch.inference import NormalEstimator, load_model
+    from normalstitch.stitching.refine import RefineOptions, refine_normals
+
+    source = MeshSource(split="train", num_points=args.points, categories=args.categories,
+                        seed=args.seed, cache_dir=args.cache_dir, names=args.meshes)
+    estimator = NormalEstimator(load_model(args.ckpt), strategy="mean", refine="none")
+    plain = {"mean": ("mean", RefineOptions()), "select": ("select", RefineOptions())}
+    for shape in source.shapes():
+        cached = args.out / f"{shape.name}.npz"
+        if not cached.exists():
+            fine = estimator.predict_variants(shape.points, plain)
+            arrays = {"fine_mean": fine["mean"][0], "fine_select": fine["select"][0]}
+            rng = np.random.default_rng(0)
+            for s in args.factors:
+                sub = np.sort(rng.choice(len(shape.points), len(shape.points) // s, replace=False))
+                arrays[f"sub{s}_idx"] = sub
+                arrays[f"sub{s}_mean"] = estimator.predict_variants(
+                    shape.points[sub], {"mean": plain["mean"]})["mean"][0]
+            np.savez(cached, **arrays)
+        z = np.load(cached)
+        pts, gt, ev = shape.points, shape.normals[shape.eval_idx], shape.eval_idx
+        tree = cKDTree(pts)
+        fine = z["fine_mean"]
+        shipped, _ = refine_normals(pts, fine, RefineOptions(mode="auto", threshold=0.08,
+                                                             gate="jet"), tree)
+        row = {"name": shape.name, "category": shape.category,
+               "select": _rmse(z["fine_select"][ev], gt), "mean": _rmse(fine[ev], gt),
+               "shipped": _rmse(shipped[ev], gt)}
+        stat = noise_statistic(pts, fine, tree)
+        for s in args.factors:
+            sub = z[f"sub{s}_idx"]
+            coarse = transfer(pts[sub], z[f"sub{s}_mean"], pts)
+            row[f"sub{s}"] = _rmse(coarse[ev], gt)
+            for h in (0.1, 0.15, 0.2):
+                row[f"sub{s}|h{h}"] = _rmse(np.where((stat > h)[:, None], coarse, shipped)[ev], gt)
+        for k, tau in ((64, 0.05), (64, 0.2), (128, 0.05), (128, 0.2)):
+            for mode in ("plane", "jet"):
+                fitted, _ = refine_normals(pts, fine, RefineOptions(mode=mode, neighbours=k,
+                                                                    tau=tau), tree)
+                row[f"g{mode[0].upper()}{k} t{tau}"] = _rmse(fitted[ev], gt)
+        with (args.out / "coarse_scale.jsonl").open("a") as fh:
+            fh.write(json.dumps(row) + "\n")
+        print(" ".join(f"{k}={v:.2f}" if isinstance(v, float) else str(v)
+                       for k, v in row.items()), flush=True)
+
+
+if __name__ == "__main__":
+    main()
