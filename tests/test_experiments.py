@@ -236,6 +236,30 @@ def test_default_model_v2_preset_continues_from_the_shipped_model(compose_cfg):
     init_weights(hydra.utils.instantiate(cfg.model), cfg.init_from)
 
 
+def test_default_model_lean_preset_trains_what_inference_runs(compose_cfg):
+    """The lean candidate: v3's weights fit the lean network (the options change no
+    parameter shape), the QST subsample it trains with is its checkpoint's inference
+    default, and the monitor scores meshes/val clouds at the benchmark's density."""
+    import hydra
+
+    from normalstitch.data.sources import MeshSource
+    from normalstitch.inference import DEFAULT_CHECKPOINT
+    from normalstitch.train import init_weights
+
+    root = _need_meshes()
+    cfg = compose_cfg("+experiment=default_model_lean")
+    assert Path(cfg.init_from).resolve() == DEFAULT_CHECKPOINT.resolve()
+    assert cfg.model.net.qst_points == cfg.model.inference.qst_points == 64
+    assert cfg.model.net.k == 16 and cfg.data.patch_size == 256
+    monitor = hydra.utils.instantiate(cfg.data.val_source)
+    assert isinstance(monitor, MeshSource) and monitor.num_points == 100_000
+    assert monitor.root.resolve() == (root / "meshes" / "val").resolve()
+    assert [p.stem for p in monitor.files] == ["cow", "homer"]
+    model = hydra.utils.instantiate(cfg.model)
+    init_weights(model, cfg.init_from)
+    assert (model.net.qst.num_points, model.net.qst.k, model.net.backbone.layers[0].k) == (64, 16, 16)
+
+
 def test_default_model_preset_fast_dev_run(compose_cfg):
     _need_meshes()
     from normalstitch.train import train
