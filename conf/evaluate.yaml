@@ -11,7 +11,7 @@ data:
   # all six held-out analytic shapes (data=synthetic or mixed; the training default is two)
   val_shapes: [ellipsoid, capsule, box_union, octahedron, star_smooth, paraboloid]
 
-ckpt: null            # null: the model shipped with the package
+ckpt: null            # null: the model shipped with the package; or a path, or a shipped name (fast)
 split: test           # which source to score: test (data=pcpnet: the test list; a data config
                       # without a test source, synthetic/meshes/mixed, falls back to val) | val
 network: true         # false: baselines only (no checkpoint needed)

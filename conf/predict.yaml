@@ -8,7 +8,7 @@ defaults:
 
 input: ???            # any format normalstitch.io reads (.xyz .txt .ply .off .obj .las .laz .pcd .npy .npz .pwn)
 output: ???           # .ply (x y z nx ny nz), .xyz/.txt (six columns), .npy, .npz, .pcd, .las/.laz
-ckpt: null            # null: the model shipped with the package
+ckpt: null            # null: the model shipped with the package; or a path, or a shipped name (fast)
 patch_size: null      # null: the checkpoint's
 overlap: null         # null: the checkpoint's
 num_patches: null     # M directly, overrides overlap

@@ -24,7 +24,9 @@ from normalstitch.inference.checkpoint import (
     default_checkpoint,
     load_model,
     model_from_checkpoint,
+    pretrained_names,
     read_checkpoint,
+    resolve_checkpoint,
 )
 from normalstitch.inference.estimator import (
     SMALL_CLOUD_PATCH_SHARE,
@@ -53,7 +55,8 @@ __all__ = [
     "PRETRAINED_DIR", "SMALL_CLOUD_PATCH_SHARE", "UNIT_SCALE_RANGE", "CheckpointError",
     "InferenceReport", "NetworkColumns", "NoDefaultModelError", "NormalEstimator", "check_inference_settings",
     "default_checkpoint", "estimate_normals", "load_model", "model_from_checkpoint",
-    "read_checkpoint", "resolve_device", "resolve_refine", "validate_cloud",
+    "pretrained_names", "read_checkpoint", "resolve_checkpoint", "resolve_device",
+    "resolve_refine", "validate_cloud",
 ]
 
 
@@ -81,8 +84,9 @@ def estimate_normals(
             device, any unit), a (B, N, 3) batch, a list of clouds, or an Open3D
             ``PointCloud``. Rows containing NaN/inf are skipped and get NaN normals, so
             the result stays aligned with the input.
-        checkpoint: a ``.ckpt`` from ``normalstitch.train``; ``None`` uses the model shipped
-            with the package (a clear error says how to get one if none ships).
+        checkpoint: a ``.ckpt`` from ``normalstitch.train``, or the name of a model shipped
+            with the package (``"default"``, ``"fast"``: ``pretrained_names()``); ``None``
+            uses the default one (a clear error says how to get one if none ships).
         patch_size: K points per patch (default: the checkpoint's training patch size).
         overlap: target mean number of patches covering a point, r = M K / N (default: the
             checkpoint's, 12 unless changed).

@@ -1,4 +1,8 @@
-"""Checkpoints for inference: the shipped default model, reading, and building the module.
+"""Checkpoints for inference: the shipped models, reading, and building the module.
+
+A checkpoint is a path, or the name of a model shipped in the package
+(``src/normalstitch/pretrained/<name>.ckpt``, provenance beside it as ``<name>.yaml``):
+``"default"`` (what ``None`` loads) and ``"fast"`` (:func:`pretrained_names` lists them).
 
 Every failure is a :class:`CheckpointError` (a ``ValueError``) whose message names the file
 and what to do, whether the file is missing, corrupt, foreign or made for another
@@ -7,6 +11,7 @@ architecture.
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import torch
@@ -17,6 +22,8 @@ from normalstitch.stitching.refine import RefineOptions
 #: Where the project's trained default model is shipped (inside the package).
 PRETRAINED_DIR = Path(__file__).resolve().parents[1] / "pretrained"
 DEFAULT_CHECKPOINT = PRETRAINED_DIR / "default.ckpt"
+#: what a shipped model's name looks like: no path separator, no suffix
+_SHIPPED_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]*")
 
 
 class CheckpointError(ValueError):
@@ -44,12 +51,40 @@ def default_checkpoint() -> Path:
     return DEFAULT_CHECKPOINT
 
 
+def pretrained_names() -> list[str]:
+    """Names of the models shipped in the package (``checkpoint=<name>`` loads one)."""
+    return sorted(p.stem for p in PRETRAINED_DIR.glob("*.ckpt"))
+
+
+def resolve_checkpoint(checkpoint: str | Path | None) -> Path:
+    """The file a ``checkpoint`` argument means: ``None`` the shipped default; an existing
+    path itself; a bare name (``"fast"``) that is no file here the shipped model of that
+    name; anything else the path as given (:func:`read_checkpoint` reports it missing).
+
+    Raises:
+        NoDefaultModelError: ``None`` and no default model ships.
+        CheckpointError: a bare name that is neither a file nor a shipped model.
+    """
+    if checkpoint is None:
+        return default_checkpoint()
+    path = Path(checkpoint)
+    if path.exists() or not _SHIPPED_NAME.fullmatch(str(checkpoint)):
+        return path
+    shipped = PRETRAINED_DIR / f"{checkpoint}.ckpt"
+    if shipped.is_file():
+        return shipped
+    raise CheckpointError(
+        f"Checkpoint {str(checkpoint)!r} is neither a file nor a shipped model (shipped: "
+        f"{', '.join(pretrained_names()) or 'none'}); pass the .ckpt file of a run.")
+
+
 def load_model(checkpoint: str | Path | None = None, device: str | torch.device = "cpu"):
     """Loads a :class:`~normalstitch.models.module.NormalStitchModule` for inference.
 
     Args:
-        checkpoint: a Lightning checkpoint written by ``normalstitch.train``; ``None`` for the
-            shipped default model.
+        checkpoint: a Lightning checkpoint written by ``normalstitch.train``, the name of a
+            shipped model (``"default"``, ``"fast"``: :func:`resolve_checkpoint`), or
+            ``None`` for the shipped default model.
         device: where to put the network.
 
     Returns:
@@ -59,7 +94,7 @@ def load_model(checkpoint: str | Path | None = None, device: str | torch.device 
         CheckpointError: missing, unreadable, or not a normalstitch checkpoint, or made for an
             architecture this version cannot build (the message says which).
     """
-    path = Path(checkpoint) if checkpoint is not None else default_checkpoint()
+    path = resolve_checkpoint(checkpoint)
     return model_from_checkpoint(read_checkpoint(path), path).to(device).eval()
 
 
