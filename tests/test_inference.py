@@ -461,6 +461,34 @@ def test_shipped_default_model_is_small_documented_and_accurate():
         assert median < limit, (make.__name__, median)
 
 
+def test_shipped_fast_model_runs_its_lean_options():
+    """``checkpoint="fast"``: the lean network (QST on 64 of 256 points, 16 EdgeConv
+    neighbours) at a lower overlap, trained with exactly those options; small, documented,
+    and as good as the default on analytic shapes (medians within the default's limits)."""
+    from omegaconf import OmegaConf
+
+    from normalstitch.data.synthetic import cylinder
+    from normalstitch.inference import PRETRAINED_DIR
+
+    path = PRETRAINED_DIR / "fast.ckpt"
+    assert path.is_file(), "the package ships src/normalstitch/pretrained/fast.ckpt"
+    assert path.stat().st_size <= 10 * 2**20
+    provenance = OmegaConf.load(path.with_suffix(".yaml"))
+    assert "default_model_lean" in provenance.command
+    estimator = NormalEstimator(load_model("fast"), device="cpu")
+    net = estimator.model.net
+    assert (estimator.qst_points, net.qst.num_points, net.qst.k) == (64, 64, 16)
+    assert estimator.overlap == provenance.inference.overlap < 12
+    rng = np.random.default_rng(5)
+    for make, limit in ((sphere, 3.0), (plane, 1.0), (cylinder, 6.0)):
+        points, gt = make(5000, rng)
+        normals, report = estimator.predict(points)
+        _assert_unit(normals, len(points))
+        assert report.overlap < 12
+        median = float(np.median(_angle_deg(normals, gt)))
+        assert median < limit, (make.__name__, median)
+
+
 def test_no_default_model_says_how_to_get_one(ball, tmp_path, monkeypatch):
     import normalstitch.inference as inference
 
@@ -469,6 +497,34 @@ def test_no_default_model_says_how_to_get_one(ball, tmp_path, monkeypatch):
         estimate_normals(ball)
     assert "checkpoint=" in str(info.value) and "ckpt=" in str(info.value)
     assert isinstance(info.value, CheckpointError) and isinstance(info.value, ValueError)
+
+
+def test_shipped_models_load_by_name(tmp_path, monkeypatch):
+    """``checkpoint="default"`` is the shipped file; a file of that name in the working
+    folder wins (a path is never shadowed); an unknown bare name lists what ships."""
+    from normalstitch.inference import (
+        DEFAULT_CHECKPOINT,
+        pretrained_names,
+        resolve_checkpoint,
+    )
+
+    if not DEFAULT_CHECKPOINT.is_file():
+        pytest.skip("no default model ships in this tree")
+    assert "default" in pretrained_names()
+    assert resolve_checkpoint("default") == resolve_checkpoint(None) == DEFAULT_CHECKPOINT
+    by_name, default = load_model("default"), load_model(None)
+    for (k, a), (_, b) in zip(by_name.state_dict().items(), default.state_dict().items()):
+        assert torch.equal(a, b), k
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "default").write_bytes(b"not a checkpoint")
+    assert resolve_checkpoint("default") == Path("default")
+    with pytest.raises(CheckpointError, match="could not be read"):
+        load_model("default")
+    with pytest.raises(CheckpointError, match=r"neither a file nor a shipped model \(shipped: .*default"):
+        load_model("no-such-model")
+    # something that looks like a path is reported as a missing file, not as a name
+    with pytest.raises(CheckpointError, match="does not exist"):
+        load_model("runs/no-such-model.ckpt")
 
 
 @pytest.mark.data
