@@ -12,8 +12,9 @@ clouds of ``meshes/train`` (sampled with ``--seed``, never meshes/val):
 - ``subS``: the network (``mean`` stitching, checkpoint settings) on a random 1/S of the
   cloud, so each patch spans S times the area with the same noise; every cloud point then
   takes the sign-aligned mean of its 3 nearest sub-cloud normals. ``subS|hH``: that normal
-  only where the jet noise statistic of ``normalstitch.stitching.refine`` (16 neighbours,
-  lower quartile) exceeds H, the shipped inference elsewhere.
+  only where the jet noise statistic of ``normalstitch.stitching.refine`` (with the
+  checkpoint's refine block: 16 neighbours, lower quartile) exceeds H, the shipped
+  inference elsewhere.
 - ``gPk tT`` / ``gJk tT``: one guided plane / jet fit over k neighbours with the network's
   ``mean`` normals as the guide (temperature T), everywhere.
 
@@ -32,8 +33,9 @@ from scipy.spatial import cKDTree
 
 
 def _rmse(pred: np.ndarray, gt: np.ndarray) -> float:
-    cos = np.clip(np.abs((pred * gt).sum(axis=1)), 0.0, 1.0)
-    return float(np.sqrt(np.mean(np.degrees(np.arccos(cos)) ** 2)))
+    from normalstitch.metrics import angle_errors_deg, rmse_deg
+
+    return float(rmse_deg(angle_errors_deg(pred, gt)))
 
 
 def transfer(sub_points: np.ndarray, sub_normals: np.ndarray, points: np.ndarray,
@@ -46,18 +48,20 @@ def transfer(sub_points: np.ndarray, sub_normals: np.ndarray, points: np.ndarray
     return mean / np.linalg.norm(mean, axis=1, keepdims=True)
 
 
-def noise_statistic(points: np.ndarray, normals: np.ndarray, tree: cKDTree) -> np.ndarray:
-    """(N,) the jet gate's local noise level (refine.py, 16 neighbours, lower quartile)."""
+def noise_statistic(points: np.ndarray, normals: np.ndarray, tree: cKDTree,
+                    options) -> np.ndarray:
+    """(N,) the jet gate's local noise level with the shipped ``options`` (refine.py: each
+    point's guided-jet residual, then its ``gate_quantile`` over the neighbours)."""
     from normalstitch.stitching.refine import _neighbour_quantile, guided_fit
 
-    n, k = len(points), 16
-    chunks = [(s, min(s + 65536, n)) for s in range(0, n, 65536)]
+    n, k = len(points), int(options.neighbours)
+    chunks = [(s, min(s + options.chunk_size, n)) for s in range(0, n, options.chunk_size)]
     stat = np.empty(n, np.float32)
     for s, e in chunks:
         _, nbr = tree.query(points[s:e], k=k, workers=-1)
         _, stat[s:e] = guided_fit(points[s:e], points[nbr], normals[s:e], normals[nbr],
-                                  0.05, 2, "jet")
-    return _neighbour_quantile(points, tree, stat, k, 0.25, chunks)
+                                  options.tau, options.order, "jet")
+    return _neighbour_quantile(points, tree, stat, k, float(options.gate_quantile), chunks)
 
 
 def main() -> None:
@@ -80,7 +84,10 @@ def main() -> None:
 
     source = MeshSource(split="train", num_points=args.points, categories=args.categories,
                         seed=args.seed, cache_dir=args.cache_dir, names=args.meshes)
-    estimator = NormalEstimator(load_model(args.ckpt), strategy="mean", refine="none")
+    model = load_model(args.ckpt)
+    # the checkpoint's own refinement (the shipped default: mean + jet-gated jet fit)
+    shipped_refine = RefineOptions.from_config(model.hparams.inference["refine"])
+    estimator = NormalEstimator(model, strategy="mean", refine="none")
     plain = {"mean": ("mean", RefineOptions()), "select": ("select", RefineOptions())}
     for shape in source.shapes():
         cached = args.out / f"{shape.name}.npz"
@@ -98,12 +105,11 @@ def main() -> None:
         pts, gt, ev = shape.points, shape.normals[shape.eval_idx], shape.eval_idx
         tree = cKDTree(pts)
         fine = z["fine_mean"]
-        shipped, _ = refine_normals(pts, fine, RefineOptions(mode="auto", threshold=0.08,
-                                                             gate="jet"), tree)
+        shipped, _ = refine_normals(pts, fine, shipped_refine, tree)
         row = {"name": shape.name, "category": shape.category,
                "select": _rmse(z["fine_select"][ev], gt), "mean": _rmse(fine[ev], gt),
                "shipped": _rmse(shipped[ev], gt)}
-        stat = noise_statistic(pts, fine, tree)
+        stat = noise_statistic(pts, fine, tree, shipped_refine)
         for s in args.factors:
             sub = z[f"sub{s}_idx"]
             coarse = transfer(pts[sub], z[f"sub{s}_mean"], pts)

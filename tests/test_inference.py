@@ -442,23 +442,31 @@ def test_export_slims_checkpoint_and_sets_inference_defaults(tiny_ckpt, tmp_path
 # ------------------------------------------------------------------ the shipped model
 
 
+def _assert_accurate_on_analytic_shapes(predict) -> None:
+    """A shipped model's medians on 5,000-point sphere / plane / cylinder clouds;
+    ``predict(points) -> (N, 3)`` unit normals."""
+    from normalstitch.data.synthetic import cylinder
+
+    rng = np.random.default_rng(5)
+    for make, limit in ((sphere, 3.0), (plane, 1.0), (cylinder, 6.0)):
+        points, gt = make(5000, rng)
+        normals = predict(points)
+        _assert_unit(normals, len(points))
+        median = float(np.median(_angle_deg(normals, gt)))
+        assert median < limit, (make.__name__, median)
+
+
 def test_shipped_default_model_is_small_documented_and_accurate():
     from omegaconf import OmegaConf
 
-    from normalstitch.data.synthetic import cylinder
     from normalstitch.inference import DEFAULT_CHECKPOINT
 
     assert DEFAULT_CHECKPOINT.is_file(), "the package ships src/normalstitch/pretrained/default.ckpt"
     assert DEFAULT_CHECKPOINT.stat().st_size <= 10 * 2**20
     provenance = OmegaConf.load(DEFAULT_CHECKPOINT.with_suffix(".yaml"))
     assert "normalstitch.train" in provenance.command and provenance.config.data.patch_size
-    rng = np.random.default_rng(5)
-    for make, limit in ((sphere, 3.0), (plane, 1.0), (cylinder, 6.0)):
-        points, gt = make(5000, rng)
-        normals = estimate_normals(points, device="cpu")  # no checkpoint: the shipped one
-        _assert_unit(normals, len(points))
-        median = float(np.median(_angle_deg(normals, gt)))
-        assert median < limit, (make.__name__, median)
+    # no checkpoint: the shipped one
+    _assert_accurate_on_analytic_shapes(lambda points: estimate_normals(points, device="cpu"))
 
 
 def test_shipped_fast_model_runs_its_lean_options():
@@ -467,7 +475,6 @@ def test_shipped_fast_model_runs_its_lean_options():
     and as good as the default on analytic shapes (medians within the default's limits)."""
     from omegaconf import OmegaConf
 
-    from normalstitch.data.synthetic import cylinder
     from normalstitch.inference import PRETRAINED_DIR
 
     path = PRETRAINED_DIR / "fast.ckpt"
@@ -479,14 +486,13 @@ def test_shipped_fast_model_runs_its_lean_options():
     net = estimator.model.net
     assert (estimator.qst_points, net.qst.num_points, net.qst.k) == (64, 64, 16)
     assert estimator.overlap == provenance.inference.overlap < 12
-    rng = np.random.default_rng(5)
-    for make, limit in ((sphere, 3.0), (plane, 1.0), (cylinder, 6.0)):
-        points, gt = make(5000, rng)
+
+    def predict(points: np.ndarray) -> np.ndarray:
         normals, report = estimator.predict(points)
-        _assert_unit(normals, len(points))
         assert report.overlap < 12
-        median = float(np.median(_angle_deg(normals, gt)))
-        assert median < limit, (make.__name__, median)
+        return normals
+
+    _assert_accurate_on_analytic_shapes(predict)
 
 
 def test_no_default_model_says_how_to_get_one(ball, tmp_path, monkeypatch):
