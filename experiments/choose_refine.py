@@ -22,6 +22,7 @@ from hydra.core.global_hydra import GlobalHydra
 from omegaconf import OmegaConf
 
 CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
+CATEGORIES = ("none", "low", "med", "high", "gradient", "stripes")
 
 
 def variant_grid() -> dict[str, dict]:
@@ -50,6 +51,35 @@ def variant_grid() -> dict[str, dict]:
     return grid
 
 
+def compose_config(ckpt: str | None, meshes: list[str], points: int, out: Path,
+                   categories: list[str] = CATEGORIES):
+    """The ``evaluate`` config of this experiment: ``meshes/train`` clouds, every variant.
+
+    ``evaluate`` scores its ``val`` source, so that source is pointed at ``meshes/train``
+    and sampled as the training split was when this table was first made (``data.seed``,
+    i.e. evaluate's ``seed`` 0, and ``data.points_per_shape``): the same clouds as the
+    committed results, none of them from meshes/val.
+    """
+    overrides = [
+        "data=meshes", "renders=false", "baselines=null",
+        "data.val_source.root=${data.meshes_root}/train",
+        "data.val_source.seed=${data.seed}",
+        "data.val_source.num_points=${data.points_per_shape}",
+        f"data.val_categories=[{','.join(categories)}]",
+        f"data.points_per_shape={points}",
+        f"+data.val_source.names=[{','.join(meshes)}]",
+        f"output_dir={out}",
+    ]
+    if ckpt:
+        overrides.append(f"ckpt={ckpt}")
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose("evaluate", overrides=overrides)
+    OmegaConf.set_struct(cfg, False)
+    cfg.variants = variant_grid()
+    return cfg
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -57,26 +87,14 @@ def main() -> None:
     ap.add_argument("--meshes", nargs="+", default=["angle-block", "cycloidal", "featuretype"],
                     help="meshes of meshes/train to use")
     ap.add_argument("--points", type=int, default=100_000, help="points per cloud (PCPNet: 100k)")
+    ap.add_argument("--categories", nargs="+", default=list(CATEGORIES),
+                    help="PCPNet categories (default: all six)")
     ap.add_argument("--out", type=Path, default=Path("outputs/choose_refine"))
     args = ap.parse_args()
 
     from normalstitch.evaluate import evaluate
 
-    overrides = [
-        "data=meshes", "split=train", "renders=false", "baselines=null",
-        "data.train_categories=[none,low,med,high,gradient,stripes]",
-        f"data.points_per_shape={args.points}",
-        f"+data.train_source.names=[{','.join(args.meshes)}]",
-        f"output_dir={args.out}",
-    ]
-    if args.ckpt:
-        overrides.append(f"ckpt={args.ckpt}")
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        cfg = compose("evaluate", overrides=overrides)
-    OmegaConf.set_struct(cfg, False)
-    cfg.variants = variant_grid()
-    evaluate(cfg)
+    evaluate(compose_config(args.ckpt, args.meshes, args.points, args.out, args.categories))
 
 
 if __name__ == "__main__":

@@ -1,0 +1,61 @@
+"""The experiment scripts of ``experiments/`` compose configs that ``evaluate`` accepts and
+score the clouds they say they score (``meshes/train``, never meshes/val)."""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+from pathlib import Path
+
+import hydra
+import numpy as np
+import pytest
+
+from normalstitch.io import shared_data_dir
+
+_PATH = Path(__file__).resolve().parents[1] / "experiments" / "choose_refine.py"
+_spec = importlib.util.spec_from_file_location("choose_refine", _PATH)
+choose_refine = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(choose_refine)
+
+
+def _need_meshes() -> Path:
+    root = shared_data_dir()
+    if root is None or not (root / "meshes" / "train").is_dir():
+        pytest.skip("shared data meshes/train not available (set NORMALSTITCH_SHARED_DATA)")
+    return root
+
+
+def test_choose_refine_scores_training_meshes_with_the_training_split_sampling(tmp_path):
+    root = _need_meshes()
+    cfg = choose_refine.compose_config(None, ["box"], 3000, tmp_path, ["none", "high"])
+    source = hydra.utils.instantiate(cfg.data.val_source)
+    assert Path(source.root).resolve() == (root / "meshes" / "train").resolve()
+    # sampled as the training split was when the committed table was made: evaluate's seed
+    # and points_per_shape (not the held-out val_seed)
+    assert source.seed == cfg.seed == 0 and source.seed != cfg.data.val_seed
+    assert source.num_points == 3000
+    shapes = source.shapes()
+    assert len(shapes) == 2  # one mesh in two categories
+    # the very clouds the training split's source draws with these settings (how the
+    # committed results/choose_refine table was made, before evaluate took only val/test)
+    train_cfg = cfg.data.train_source.copy()
+    train_cfg.names = ["box"]
+    train_cfg.categories = ["none", "high"]
+    for mine, train in zip(shapes, hydra.utils.instantiate(train_cfg).shapes(), strict=True):
+        assert mine.name == train.name
+        np.testing.assert_array_equal(mine.points, train.points)
+        np.testing.assert_array_equal(mine.eval_idx, train.eval_idx)
+
+    from normalstitch.evaluate import evaluate
+
+    evaluate(cfg)
+    with open(tmp_path / "per_shape.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    methods = {r["method"] for r in rows}
+    assert set(choose_refine.variant_grid()) <= methods
+    assert {r["category"] for r in rows} == {"none", "high"}
+    assert all(r["shape"].startswith("box") for r in rows)
+    rmse = {(r["method"], r["category"]): float(r["rmse"]) for r in rows}
+    # a box: flat faces, so the clean cloud is far more accurate than the noisy one
+    assert rmse[("mean", "none")] < rmse[("mean", "high")]
