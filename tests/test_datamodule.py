@@ -258,9 +258,6 @@ def test_synthetic_config_end_to_end():
     assert len(dm.val_shapes) == 1 and dm.val_patch_sets[0].overlap >= cfg.data.overlap
 
 
-@pytest.mark.xfail(strict=True, reason="known issue: a resumed run replays epoch 0's "
-                   "batches (EpochBatchSampler is iterated before set_epoch); the lazy fix "
-                   "stopped checkpoint saving after the first resumed epoch")
 def test_epoch_batch_sampler_reads_the_epoch_when_iteration_starts():
     """Lightning makes the loader's iterator before set_epoch when it resumes a run: the
     keys must follow the epoch set before the first batch, not the one at iter() time."""

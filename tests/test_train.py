@@ -222,9 +222,6 @@ def _weights(path) -> dict:
     return torch.load(path, map_location="cpu", weights_only=False)["state_dict"]
 
 
-@pytest.mark.xfail(strict=True, reason="known issue: a resumed run replays epoch 0's "
-                   "batches (EpochBatchSampler is iterated before set_epoch); the lazy fix "
-                   "stopped checkpoint saving after the first resumed epoch")
 def test_crashed_and_resumed_run_ends_with_the_uninterrupted_run_weights(tmp_path):
     """Kill after epoch 1 of 3, rerun the same command: the resumed run's final weights are
     bit-identical to a run that was never interrupted (dropout 0: the resumed run's global

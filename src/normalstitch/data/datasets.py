@@ -83,13 +83,18 @@ class EpochBatchSampler(Sampler):
     def __iter__(self) -> Iterator[tuple[int, int]]:
         """Yield ``(epoch, batch_index)`` for every batch of the current epoch.
 
-        Known issue: on a resume Lightning makes this iterator *before* it calls
-        :meth:`set_epoch`, so the first resumed epoch replays epoch 0's keys. Reading the
-        epoch lazily fixes that but made Lightning stop saving checkpoints after the first
-        resumed epoch (the slow kill/resume test), so the eager list stays until that is
-        understood (tests marked xfail).
+        A generator: the epoch is read at the first batch, not when the iterator is made.
+        On a resume Lightning makes the loader's iterator *before* it calls
+        :meth:`set_epoch`; an eager key list replayed epoch 0's batches in the first resumed
+        epoch (tests: the in-process crash/resume run ends bit-identical to an uninterrupted
+        one; the slow SIGKILL test still saves every checkpoint).
         """
-        return iter([(self.epoch, b) for b in range(self.num_batches)])
+        return self._keys()
+
+    def _keys(self) -> Iterator[tuple[int, int]]:
+        epoch = self.epoch  # read at the first batch, after any set_epoch
+        for b in range(self.num_batches):
+            yield epoch, b
 
     def __len__(self) -> int:
         """Batches per epoch."""
