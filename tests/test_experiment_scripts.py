@@ -59,3 +59,30 @@ def test_choose_refine_scores_training_meshes_with_the_training_split_sampling(t
     rmse = {(r["method"], r["category"]): float(r["rmse"]) for r in rows}
     # a box: flat faces, so the clean cloud is far more accurate than the noisy one
     assert rmse[("mean", "none")] < rmse[("mean", "high")]
+
+
+_WA = Path(__file__).resolve().parents[1] / "experiments" / "weight_average.py"
+_wa_spec = importlib.util.spec_from_file_location("weight_average", _WA)
+weight_average = importlib.util.module_from_spec(_wa_spec)
+_wa_spec.loader.exec_module(weight_average)
+
+
+def test_weight_average_is_the_elementwise_mean_and_refuses_other_networks():
+    import torch
+
+    def raw(**tensors):
+        return {"state_dict": tensors, "hyper_parameters": {"tag": len(tensors)}}
+
+    a = raw(w=torch.tensor([1.0, 2.0]), n=torch.tensor(3))
+    b = raw(w=torch.tensor([3.0, 6.0]), n=torch.tensor(5))
+    c = raw(w=torch.tensor([2.0, 1.0]), n=torch.tensor(7))
+    soup = weight_average.average_checkpoints([a, b, c])
+    torch.testing.assert_close(soup["state_dict"]["w"], torch.tensor([2.0, 3.0]))
+    assert soup["state_dict"]["n"].item() == 3  # integer counters: the first input's
+    assert a["state_dict"]["w"].tolist() == [1.0, 2.0]  # inputs untouched
+    with pytest.raises(ValueError, match="at least two"):
+        weight_average.average_checkpoints([a])
+    with pytest.raises(ValueError, match="other tensors"):
+        weight_average.average_checkpoints([a, raw(v=torch.zeros(2), n=torch.tensor(1))])
+    with pytest.raises(ValueError, match="shape of"):
+        weight_average.average_checkpoints([a, raw(w=torch.zeros(3), n=torch.tensor(1))])
