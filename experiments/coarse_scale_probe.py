@@ -17,6 +17,10 @@ clouds of ``meshes/train`` (sampled with ``--seed``, never meshes/val):
   inference elsewhere.
 - ``gPk tT`` / ``gJk tT``: one guided plane / jet fit over k neighbours with the network's
   ``mean`` normals as the guide (temperature T), everywhere.
+- ``kP`` (``--patch-sizes P``): the network with P-point patches on the whole cloud (more
+  points per patch, not sparser ones: P/256 times the area at the training density), ``mean``
+  stitching; ``kP+ref``: with the checkpoint's refinement; ``kP|hH``: ``kP+ref`` only where
+  the noise statistic exceeds H, the shipped inference elsewhere.
 
 Network outputs are cached per cloud in ``OUT/<cloud>.npz`` (rerunning only re-scores), and
 one row per cloud is appended to ``OUT/coarse_scale.jsonl``.
@@ -70,7 +74,9 @@ def main() -> None:
     ap.add_argument("--ckpt", default=None)
     ap.add_argument("--meshes", nargs="+", default=["angle-block", "fertility"])
     ap.add_argument("--categories", nargs="+", default=["none", "low", "med", "high"])
-    ap.add_argument("--factors", type=int, nargs="+", default=[2, 4])
+    ap.add_argument("--factors", type=int, nargs="*", default=[2, 4])
+    ap.add_argument("--patch-sizes", type=int, nargs="*", default=[],
+                    help="also run the network with these patch sizes (e.g. 512)")
     ap.add_argument("--points", type=int, default=100_000)
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--cache-dir", default=".cache")
@@ -91,16 +97,23 @@ def main() -> None:
     plain = {"mean": ("mean", RefineOptions()), "select": ("select", RefineOptions())}
     for shape in source.shapes():
         cached = args.out / f"{shape.name}.npz"
-        if not cached.exists():
+        arrays = dict(np.load(cached)) if cached.exists() else {}
+        if "fine_mean" not in arrays:
             fine = estimator.predict_variants(shape.points, plain)
-            arrays = {"fine_mean": fine["mean"][0], "fine_select": fine["select"][0]}
-            rng = np.random.default_rng(0)
-            for s in args.factors:
-                sub = np.sort(rng.choice(len(shape.points), len(shape.points) // s, replace=False))
+            arrays.update({"fine_mean": fine["mean"][0], "fine_select": fine["select"][0]})
+        rng = np.random.default_rng(0)
+        for s in args.factors:
+            sub = np.sort(rng.choice(len(shape.points), len(shape.points) // s, replace=False))
+            if f"sub{s}_mean" not in arrays:
                 arrays[f"sub{s}_idx"] = sub
                 arrays[f"sub{s}_mean"] = estimator.predict_variants(
                     shape.points[sub], {"mean": plain["mean"]})["mean"][0]
-            np.savez(cached, **arrays)
+        for size in args.patch_sizes:
+            if f"k{size}_mean" not in arrays:
+                wide = NormalEstimator(model, strategy="mean", refine="none", patch_size=size)
+                arrays[f"k{size}_mean"] = wide.predict_variants(
+                    shape.points, {"mean": plain["mean"]})["mean"][0]
+        np.savez(cached, **arrays)
         z = np.load(cached)
         pts, gt, ev = shape.points, shape.normals[shape.eval_idx], shape.eval_idx
         tree = cKDTree(pts)
@@ -116,6 +129,14 @@ def main() -> None:
             row[f"sub{s}"] = _rmse(coarse[ev], gt)
             for h in (0.1, 0.15, 0.2):
                 row[f"sub{s}|h{h}"] = _rmse(np.where((stat > h)[:, None], coarse, shipped)[ev], gt)
+        for size in args.patch_sizes:
+            wide = z[f"k{size}_mean"]
+            wide_ref, _ = refine_normals(pts, wide, shipped_refine, tree)
+            row[f"k{size}"] = _rmse(wide[ev], gt)
+            row[f"k{size}+ref"] = _rmse(wide_ref[ev], gt)
+            for h in (0.1, 0.15, 0.2):
+                row[f"k{size}|h{h}"] = _rmse(
+                    np.where((stat > h)[:, None], wide_ref, shipped)[ev], gt)
         for k, tau in ((64, 0.05), (64, 0.2), (128, 0.05), (128, 0.2)):
             for mode in ("plane", "jet"):
                 fitted, _ = refine_normals(pts, fine, RefineOptions(mode=mode, neighbours=k,
