@@ -86,3 +86,34 @@ def test_weight_average_is_the_elementwise_mean_and_refuses_other_networks():
         weight_average.average_checkpoints([a, raw(v=torch.zeros(2), n=torch.tensor(1))])
     with pytest.raises(ValueError, match="shape of"):
         weight_average.average_checkpoints([a, raw(w=torch.zeros(3), n=torch.tensor(1))])
+
+
+_RP = Path(__file__).resolve().parents[1] / "experiments" / "rotation_probe.py"
+_rp_spec = importlib.util.spec_from_file_location("rotation_probe", _RP)
+rotation_probe = importlib.util.module_from_spec(_rp_spec)
+_rp_spec.loader.exec_module(rotation_probe)
+
+
+def test_rotation_probe_identity_pose_is_the_plain_estimator_and_poses_stay_accurate():
+    import torch
+    from scipy.spatial.transform import Rotation
+
+    from normalstitch.inference import NormalEstimator, load_model
+
+    rng = np.random.default_rng(0)
+    pts = rng.normal(size=(3000, 3))
+    pts /= np.linalg.norm(pts, axis=1, keepdims=True)
+    model = load_model(None)
+    plain, _ = NormalEstimator(model, refine="none").predict(pts)
+    one = rotation_probe.rotated_predictor(NormalEstimator, torch.eye(3)[None])
+    same, _ = one(model, refine="none").predict(pts)
+    np.testing.assert_allclose(same, plain, atol=1e-6)
+    poses = torch.tensor(np.concatenate([np.eye(3)[None],
+                                         Rotation.random(2, random_state=0).as_matrix()]),
+                         dtype=torch.float32)
+    rotated, _ = rotation_probe.rotated_predictor(NormalEstimator, poses)(
+        model, refine="none").predict(pts)
+    np.testing.assert_allclose(np.linalg.norm(rotated, axis=1), 1.0, atol=1e-5)
+    cos = np.abs((rotated * pts).sum(axis=1))  # a unit sphere's normal is its position
+    assert np.degrees(np.arccos(np.clip(cos, 0, 1))).mean() < 3.0
+    assert not np.allclose(rotated, plain, atol=1e-4)  # the poses did change the prediction
