@@ -3,6 +3,7 @@
     .venv/bin/python benchmarks/train_speed.py                          # K=256, B=32, 2 threads
     .venv/bin/python benchmarks/train_speed.py --baseline 41462d6       # against an older commit
     .venv/bin/python benchmarks/train_speed.py --precisions 32 bf16 --steps 10
+    .venv/bin/python benchmarks/train_speed.py --baseline 41462d6 --precisions 32 --nets full lean
 
 One training step = data (random kNN patches from 100k-point clouds: extraction,
 normalisation, the optional rotation; ``TrainPatchDataset``), forward, loss, backward and
@@ -15,6 +16,12 @@ can time the code of an older commit (``git archive REV src``, imported from a t
 folder) beside the working tree's. The workers take turns step by step, so machine load
 hits every path alike; the median step is reported, and the speed-up of each path over the
 baseline of the same precision.
+
+``--nets`` names the networks of the working tree's code to time (:data:`NETS`): ``full``
+is the paper's network as configured by default; ``lean`` is the shipped ``fast`` model's
+(``+experiment=default_model_lean``: the QST on a random 64 of the 256 points in training,
+k=16), a different model, trained with exactly what its inference runs. A baseline commit
+always times ``full``.
 """
 
 from __future__ import annotations
@@ -32,6 +39,8 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 STAGES = ("data", "forward", "backward", "optimizer")
+#: networks of the working tree that ``--nets`` can time: PatchNet keyword arguments
+NETS = {"full": {}, "lean": {"qst_points": 64, "k": 16}}
 
 
 def worker(args: argparse.Namespace) -> None:
@@ -49,7 +58,7 @@ def worker(args: argparse.Namespace) -> None:
     data = TrainPatchDataset(shapes, args.patch_size, patches_per_shape=10_000,
                              batch_size=args.batch_size, seed=0)
     torch.manual_seed(0)
-    net = PatchNet("full").train()
+    net = PatchNet("full", **NETS[args.net]).train()
     opt = torch.optim.Adam(net.parameters(), lr=1e-4)
     loss_fn = PatchNormalLoss()
     bf16 = args.worker == "bf16"
@@ -94,6 +103,9 @@ def main() -> None:
     ap.add_argument("--points", type=int, default=100_000)
     ap.add_argument("--baseline", metavar="REV", default=None,
                     help="also time the code of this git revision (e.g. a commit before a change)")
+    ap.add_argument("--nets", nargs="+", default=["full"], choices=sorted(NETS),
+                    help="networks of the working tree to time (the baseline times full)")
+    ap.add_argument("--net", default="full", help=argparse.SUPPRESS)
     ap.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.worker is not None:
@@ -101,17 +113,21 @@ def main() -> None:
         return
 
     with tempfile.TemporaryDirectory() as tmp:
-        roots = {"current": REPO / "src"}
+        # (code label, import root, network)
+        paths = [("current" if net == "full" else f"current {net}", REPO / "src", net)
+                 for net in args.nets]
         if args.baseline:
-            roots = {f"baseline {args.baseline}": baseline_src(args.baseline, Path(tmp)), **roots}
+            paths.insert(0, (f"baseline {args.baseline}", baseline_src(args.baseline, Path(tmp)),
+                             "full"))
         common = [f"--{k.replace('_', '-')}={getattr(args, k)}"
                   for k in ("patch_size", "batch_size", "threads", "points")]
         workers = {}
-        for code, root in roots.items():
+        for code, root, net in paths:
             for precision in args.precisions:
                 env = {**os.environ, "PYTHONPATH": str(root)}
+                # this script runs every worker; PYTHONPATH picks the code it imports
                 proc = subprocess.Popen(
-                    [sys.executable, __file__, f"--worker={precision}", *common],
+                    [sys.executable, __file__, f"--worker={precision}", *common, f"--net={net}"],
                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
                 if proc.stdout.readline().strip() != "ready":
                     raise RuntimeError(f"train_speed: the {code} {precision} worker failed to start")
@@ -140,12 +156,13 @@ def main() -> None:
         total = totals[(code, precision)] = sum(med.values())
         split = ", ".join(f"{k} {1e3 * v:.0f} ms ({100 * v / total:.0f}%)" for k, v in med.items())
         speedup = ""
-        base = next((t for (c, p), t in totals.items() if p == precision and c != code), None)
-        if base is not None and code == "current":
+        base = next((t for (c, p), t in totals.items()
+                     if p == precision and c.startswith("baseline")), None)
+        if base is not None and code.startswith("current"):
             speedup = f"  {base / total:.2f}x the baseline"
         print(f"  {code:>16} {precision:>4}: {total:.2f} s/step = "
               f"{args.batch_size / total:.1f} patches/s  [{split}]{speedup}")
-    if args.baseline:
+    if args.baseline and "full" in args.nets:  # the same network: the losses must agree
         for precision in args.precisions:
             a = losses[(f"baseline {args.baseline}", precision)]
             b = losses[("current", precision)]
