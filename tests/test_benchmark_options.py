@@ -56,3 +56,16 @@ def test_train_speed_times_the_full_and_the_lean_network_beside_a_baseline():
     # the same network in both codes: the loss comparison is printed (its value depends on
     # whether the working tree's model code differs from HEAD's)
     assert "largest loss difference baseline vs current over 2 steps" in out
+
+
+def test_train_profile_lists_the_operators_of_a_lean_step():
+    import subprocess
+    import sys
+
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "train_profile.py"
+    out = subprocess.run(
+        [sys.executable, str(script), "--net=lean", "--patch-size=32", "--batch-size=4",
+         "--points=2000", "--steps=1", "--threads=1", "--rows=8"],
+        capture_output=True, text=True, timeout=600, check=True).stdout
+    assert out.startswith("lean network, K=32 B=4 threads=1, 1 steps")
+    assert "aten::mm" in out and "Self CPU time total" in out
