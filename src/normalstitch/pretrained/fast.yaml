@@ -116,6 +116,18 @@ evaluation:
         med: 14.61
         high: 21.34
         average: 14.74
+evaluation_meshes_val_66:
+  date: '2026-12-17'
+  clouds: all 66 clouds of meshes/val (11 meshes x 6 categories, 100k points, seed 1042), the
+    clouds of experiments/results/meshes_val_v3
+  command: python -m normalstitch.evaluate data=meshes variants=core renders=false baselines=null
+    ckpt=fast shard=i/2 (i = 0, 1), merged; experiments/results/fast_meshes_val/
+  mean+auto jet h0.08 (the shipped inference):
+    fast: {none: 6.81, low: 10.27, med: 18.22, high: 25.94, gradient: 6.70, stripes: 6.71, average: 12.44}
+    v3: {none: 6.80, low: 10.13, med: 17.95, high: 25.62, gradient: 6.67, stripes: 6.70, average: 12.31}
+  select:
+    fast: {average: 14.44}
+    v3: {average: 14.05}
 config:
   paths:
     root_dir: ${ns_root:}
