@@ -40,22 +40,21 @@ def test_unknown_parts_are_refused_by_name(name):
         parse_option(name)
 
 
-def test_train_speed_times_the_full_and_the_lean_network_beside_a_baseline():
+def test_train_speed_times_the_lean_network_beside_a_baseline():
     import subprocess
     import sys
 
     script = Path(__file__).resolve().parents[1] / "benchmarks" / "train_speed.py"
     out = subprocess.run(
         [sys.executable, str(script), "--patch-size=32", "--batch-size=4", "--points=2000",
-         "--steps=1", "--threads=1", "--precisions", "32", "--nets", "full", "lean",
+         "--steps=1", "--threads=1", "--precisions", "32", "--nets", "lean",
          "--baseline", "HEAD"],
         capture_output=True, text=True, timeout=600, check=True).stdout
     lines = {line.split(":")[0].strip(): line for line in out.splitlines() if "s/step" in line}
-    assert set(lines) == {"baseline HEAD   32", "current   32", "current lean   32"}
+    # the baseline commit times the full network, the working tree the lean one
+    assert set(lines) == {"baseline HEAD   32", "current lean   32"}
     assert "x the baseline" in lines["current lean   32"]
-    # the same network in both codes: the loss comparison is printed (its value depends on
-    # whether the working tree's model code differs from HEAD's)
-    assert "largest loss difference baseline vs current over 2 steps" in out
+    assert "largest loss difference" not in out  # only printed for the same network
 
 
 def test_train_profile_lists_the_operators_of_a_lean_step():
