@@ -33,24 +33,13 @@ def main() -> None:
     import torch
     from torch.profiler import ProfilerActivity, profile
 
-    from normalstitch.data.datasets import TrainPatchDataset
-    from normalstitch.data.sources import SyntheticSource
-    from normalstitch.models import PatchNet, PatchNormalLoss
-
     spec = importlib.util.spec_from_file_location("train_speed", _SPEED)
     train_speed = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(train_speed)
 
     torch.set_num_threads(args.threads)
-    shapes = SyntheticSource(shapes=["sphere", "box", "torus", "star_sharp"],
-                             num_points=args.points, categories=["low"], eval_points=100,
-                             seed=0).shapes()
-    data = TrainPatchDataset(shapes, args.patch_size, patches_per_shape=10_000,
-                             batch_size=args.batch_size, seed=0)
-    torch.manual_seed(0)
-    net = PatchNet("full", **train_speed.NETS[args.net]).train()
-    opt = torch.optim.Adam(net.parameters(), lr=1e-4)
-    loss_fn = PatchNormalLoss()
+    data, net, opt, loss_fn = train_speed.training_setup(args.net, args.patch_size,
+                                                         args.batch_size, args.points)
 
     def step(i: int) -> None:
         batch = data[(0, i)]

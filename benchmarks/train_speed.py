@@ -43,24 +43,32 @@ STAGES = ("data", "forward", "backward", "optimizer")
 NETS = {"full": {}, "lean": {"qst_points": 64, "k": 16}}
 
 
-def worker(args: argparse.Namespace) -> None:
-    """Builds one path, then times one step per line read from stdin (JSON per step)."""
+def training_setup(net_name: str, patch_size: int, batch_size: int, points: int):
+    """``(data, net, optimiser, loss)`` of the timed step: random kNN patches of four
+    analytic clouds, ``PatchNet("full", **NETS[net_name])`` in training mode, Adam."""
     import torch
 
-    torch.set_num_threads(args.threads)
     from normalstitch.data.datasets import TrainPatchDataset
     from normalstitch.data.sources import SyntheticSource
     from normalstitch.models import PatchNet, PatchNormalLoss
 
     shapes = SyntheticSource(shapes=["sphere", "box", "torus", "star_sharp"],
-                             num_points=args.points, categories=["low"], eval_points=100,
+                             num_points=points, categories=["low"], eval_points=100,
                              seed=0).shapes()
-    data = TrainPatchDataset(shapes, args.patch_size, patches_per_shape=10_000,
-                             batch_size=args.batch_size, seed=0)
+    data = TrainPatchDataset(shapes, patch_size, patches_per_shape=10_000,
+                             batch_size=batch_size, seed=0)
     torch.manual_seed(0)
-    net = PatchNet("full", **NETS[args.net]).train()
-    opt = torch.optim.Adam(net.parameters(), lr=1e-4)
-    loss_fn = PatchNormalLoss()
+    net = PatchNet("full", **NETS[net_name]).train()
+    return data, net, torch.optim.Adam(net.parameters(), lr=1e-4), PatchNormalLoss()
+
+
+def worker(args: argparse.Namespace) -> None:
+    """Builds one path, then times one step per line read from stdin (JSON per step)."""
+    import torch
+
+    torch.set_num_threads(args.threads)
+    data, net, opt, loss_fn = training_setup(args.net, args.patch_size, args.batch_size,
+                                             args.points)
     bf16 = args.worker == "bf16"
     step = 0
     print("ready", flush=True)

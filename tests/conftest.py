@@ -101,3 +101,13 @@ def unit_sphere_points(n: int, seed: int = 0) -> np.ndarray:
     """(n, 3) float32 points uniform on the unit sphere (their normals are the points)."""
     p = np.random.default_rng(seed).standard_normal((n, 3))
     return (p / np.linalg.norm(p, axis=1, keepdims=True)).astype(np.float32)
+
+
+def need_meshes_train() -> Path:
+    """The shared data folder, or skip the test when it has no ``meshes/train``."""
+    from normalstitch.io import shared_data_dir
+
+    root = shared_data_dir()
+    if root is None or not (root / "meshes" / "train").is_dir():
+        pytest.skip("shared data meshes/train not available (set NORMALSTITCH_SHARED_DATA)")
+    return root

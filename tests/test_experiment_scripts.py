@@ -11,7 +11,7 @@ import hydra
 import numpy as np
 import pytest
 
-from normalstitch.io import shared_data_dir
+from tests.conftest import need_meshes_train
 
 _PATH = Path(__file__).resolve().parents[1] / "experiments" / "choose_refine.py"
 _spec = importlib.util.spec_from_file_location("choose_refine", _PATH)
@@ -19,15 +19,8 @@ choose_refine = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(choose_refine)
 
 
-def _need_meshes() -> Path:
-    root = shared_data_dir()
-    if root is None or not (root / "meshes" / "train").is_dir():
-        pytest.skip("shared data meshes/train not available (set NORMALSTITCH_SHARED_DATA)")
-    return root
-
-
 def test_choose_refine_scores_training_meshes_with_the_training_split_sampling(tmp_path):
-    root = _need_meshes()
+    root = need_meshes_train()
     cfg = choose_refine.compose_config(None, ["box"], 3000, tmp_path, ["none", "high"])
     source = hydra.utils.instantiate(cfg.data.val_source)
     assert Path(source.root).resolve() == (root / "meshes" / "train").resolve()

@@ -23,7 +23,7 @@ from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import OmegaConf, open_dict
 
 from normalstitch.utils.config import register_resolvers
-from tests.conftest import CONF_DIR, TINY
+from tests.conftest import CONF_DIR, TINY, need_meshes_train
 
 EXPERIMENTS = sorted(p.stem for p in (CONF_DIR / "experiment").glob("*.yaml"))
 # default_model states the shipped model's full sizes instead of a row of sizes.yaml, so it
@@ -176,21 +176,12 @@ def test_experiment_fast_dev_run(compose_cfg, name):
 # ------------------------------------------------------------------ the shipped model
 
 
-def _need_meshes() -> Path:
-    from normalstitch.io import shared_data_dir
-
-    root = shared_data_dir()
-    if root is None or not (root / "meshes" / "train").is_dir():
-        pytest.skip("shared data meshes/train not available (set NORMALSTITCH_SHARED_DATA)")
-    return root
-
-
 def test_default_model_preset_trains_on_meshes_and_shapes_never_on_val(compose_cfg):
     import hydra
 
     from normalstitch.data.sources import CombinedSource, MeshSource, SyntheticSource
 
-    root = _need_meshes()
+    root = need_meshes_train()
     cfg = compose_cfg("+experiment=default_model")
     data = OmegaConf.to_container(cfg.data, resolve=True)
     assert (data["patch_size"], data["overlap"], data["points_per_shape"]) == (256, 12, 100000)
@@ -217,7 +208,7 @@ def test_default_model_v2_preset_continues_from_the_shipped_model(compose_cfg):
     from normalstitch.data.sources import MeshSource
     from normalstitch.inference import DEFAULT_CHECKPOINT
 
-    root = _need_meshes()
+    root = need_meshes_train()
     cfg = compose_cfg("+experiment=default_model_v2")
     assert Path(cfg.init_from).resolve() == DEFAULT_CHECKPOINT.resolve()
     assert cfg.task_name == "default_model_v2" and cfg.model.net.variant == "full"
@@ -246,7 +237,7 @@ def test_default_model_lean_preset_trains_what_inference_runs(compose_cfg):
     from normalstitch.inference import DEFAULT_CHECKPOINT
     from normalstitch.train import init_weights
 
-    root = _need_meshes()
+    root = need_meshes_train()
     cfg = compose_cfg("+experiment=default_model_lean")
     assert Path(cfg.init_from).resolve() == DEFAULT_CHECKPOINT.resolve()
     assert cfg.model.net.qst_points == cfg.model.inference.qst_points == 64
@@ -261,7 +252,7 @@ def test_default_model_lean_preset_trains_what_inference_runs(compose_cfg):
 
 
 def test_default_model_preset_fast_dev_run(compose_cfg):
-    _need_meshes()
+    need_meshes_train()
     from normalstitch.train import train
 
     small = ["data.points_per_shape=400", "data.val_points_per_shape=400",
