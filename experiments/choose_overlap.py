@@ -30,12 +30,31 @@ from normalstitch.data import CATEGORIES
 VARIANTS = ("select", "mean", "shipped")
 
 
+def score_variants(estimator, shape) -> tuple[dict[str, float], object]:
+    """RMSE of :data:`VARIANTS` from one network pass of ``estimator`` over ``shape``.
+
+    ``select`` and ``mean`` without refinement, ``shipped`` = ``mean`` with the
+    estimator's (the checkpoint's) refinement; scored on the shape's evaluation points.
+
+    Returns:
+        ``({variant: rmse}, the mean variant's InferenceReport)``.
+    """
+    from normalstitch.metrics import angle_errors_deg, rmse_deg
+    from normalstitch.stitching.refine import RefineOptions
+
+    variants = {"select": ("select", RefineOptions()), "mean": ("mean", RefineOptions()),
+                "shipped": ("mean", estimator.refine)}
+    out = estimator.predict_variants(shape.points, variants)
+    gt = shape.normals[shape.eval_idx]
+    scores = {name: float(rmse_deg(angle_errors_deg(normals[shape.eval_idx], gt)))
+              for name, (normals, _) in out.items()}
+    return scores, out["mean"][1]
+
+
 def measure(args: argparse.Namespace) -> list[dict]:
     """Runs every (cloud, r) not yet in ``OUT/overlap.jsonl``; returns all its rows."""
     from normalstitch.data.sources import MeshSource
     from normalstitch.inference import NormalEstimator, load_model
-    from normalstitch.metrics import angle_errors_deg, rmse_deg
-    from normalstitch.stitching.refine import RefineOptions
 
     log_path = args.out / "overlap.jsonl"
     rows = [json.loads(line) for line in log_path.read_text().splitlines()] if log_path.exists() else []
@@ -49,18 +68,12 @@ def measure(args: argparse.Namespace) -> list[dict]:
             if (shape.name, r) in done:
                 continue
             estimator = NormalEstimator(model, overlap=r, strategy="mean")
-            # the shipped refinement is the checkpoint's own block; none for the other two
-            variants = {"select": ("select", RefineOptions()), "mean": ("mean", RefineOptions()),
-                        "shipped": ("mean", estimator.refine)}
             start = time.perf_counter()
-            out = estimator.predict_variants(shape.points, variants)
+            scores, report = score_variants(estimator, shape)
             row = {"name": shape.name, "category": shape.category, "r": r,
-                   "achieved_r": out["mean"][1].overlap,
+                   "achieved_r": report.overlap,
                    "seconds": time.perf_counter() - start,
-                   "network_s": out["mean"][1].seconds["network"]}
-            for name, (normals, _) in out.items():
-                row[name] = float(rmse_deg(angle_errors_deg(
-                    normals[shape.eval_idx], shape.normals[shape.eval_idx])))
+                   "network_s": report.seconds["network"], **scores}
             rows.append(row)
             with log_path.open("a") as fh:  # one line per measurement: nothing is lost
                 fh.write(json.dumps(row) + "\n")

@@ -23,6 +23,17 @@ import numpy as np
 import torch
 
 
+def _load_sibling(name: str):
+    """Another script of ``experiments/`` as a module (the folder is not a package)."""
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location(name, Path(__file__).with_name(f"{name}.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def rotated_predictor(estimator_cls, rotations: torch.Tensor):
     """A subclass of ``estimator_cls`` whose patch prediction averages ``rotations``.
 
@@ -68,9 +79,8 @@ def main() -> None:
 
     from normalstitch.data.sources import MeshSource
     from normalstitch.inference import NormalEstimator, load_model
-    from normalstitch.metrics import angle_errors_deg, rmse_deg
-    from normalstitch.stitching.refine import RefineOptions
 
+    choose_overlap = _load_sibling("choose_overlap")
     extra = Rotation.random(args.rotations - 1, random_state=0).as_matrix().reshape(-1, 3, 3)
     rotations = torch.tensor(np.concatenate([np.eye(3)[None], extra]), dtype=torch.float32)
     estimator_cls = rotated_predictor(NormalEstimator, rotations)
@@ -79,15 +89,11 @@ def main() -> None:
     model = load_model(args.ckpt)
     for shape in source.shapes():
         estimator = estimator_cls(model, overlap=args.overlap, strategy="mean")
-        variants = {"select": ("select", RefineOptions()), "mean": ("mean", RefineOptions()),
-                    "shipped": ("mean", estimator.refine)}
         start = time.perf_counter()
-        out = estimator.predict_variants(shape.points, variants)
+        # the variants and scoring of choose_overlap.py, whose rows this is compared with
+        scores, _ = choose_overlap.score_variants(estimator, shape)
         row = {"name": shape.name, "category": shape.category, "r": args.overlap,
-               "rotations": args.rotations, "seconds": time.perf_counter() - start}
-        for name, (normals, _) in out.items():
-            row[name] = float(rmse_deg(angle_errors_deg(normals[shape.eval_idx],
-                                                        shape.normals[shape.eval_idx])))
+               "rotations": args.rotations, "seconds": time.perf_counter() - start, **scores}
         print(json.dumps(row), flush=True)
 
 

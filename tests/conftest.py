@@ -111,3 +111,15 @@ def need_meshes_train() -> Path:
     if root is None or not (root / "meshes" / "train").is_dir():
         pytest.skip("shared data meshes/train not available (set NORMALSTITCH_SHARED_DATA)")
     return root
+
+
+def load_script(relative: str):
+    """A script of the repository (``benchmarks/``, ``experiments/``: folders that are not
+    packages) imported as a module, e.g. ``load_script("experiments/choose_refine.py")``."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / relative
+    spec = importlib.util.spec_from_file_location(path.stem, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

@@ -3,15 +3,13 @@ part overrides, and that ``saved`` leaves the checkpoint's own settings alone.""
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 import pytest
 
-_PATH = Path(__file__).resolve().parents[1] / "benchmarks" / "inference_options.py"
-_spec = importlib.util.spec_from_file_location("inference_options", _PATH)
-inference_options = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(inference_options)
+from tests.conftest import load_script
+
+inference_options = load_script("benchmarks/inference_options.py")
 parse_option = inference_options.parse_option
 
 

@@ -4,19 +4,15 @@ score the clouds they say they score (``meshes/train``, never meshes/val)."""
 from __future__ import annotations
 
 import csv
-import importlib.util
 from pathlib import Path
 
 import hydra
 import numpy as np
 import pytest
 
-from tests.conftest import need_meshes_train
+from tests.conftest import load_script, need_meshes_train
 
-_PATH = Path(__file__).resolve().parents[1] / "experiments" / "choose_refine.py"
-_spec = importlib.util.spec_from_file_location("choose_refine", _PATH)
-choose_refine = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(choose_refine)
+choose_refine = load_script("experiments/choose_refine.py")
 
 
 def test_choose_refine_scores_training_meshes_with_the_training_split_sampling(tmp_path):
@@ -54,10 +50,7 @@ def test_choose_refine_scores_training_meshes_with_the_training_split_sampling(t
     assert rmse[("mean", "none")] < rmse[("mean", "high")]
 
 
-_WA = Path(__file__).resolve().parents[1] / "experiments" / "weight_average.py"
-_wa_spec = importlib.util.spec_from_file_location("weight_average", _WA)
-weight_average = importlib.util.module_from_spec(_wa_spec)
-_wa_spec.loader.exec_module(weight_average)
+weight_average = load_script("experiments/weight_average.py")
 
 
 def test_weight_average_is_the_elementwise_mean_and_refuses_other_networks():
@@ -81,10 +74,7 @@ def test_weight_average_is_the_elementwise_mean_and_refuses_other_networks():
         weight_average.average_checkpoints([a, raw(w=torch.zeros(3), n=torch.tensor(1))])
 
 
-_RP = Path(__file__).resolve().parents[1] / "experiments" / "rotation_probe.py"
-_rp_spec = importlib.util.spec_from_file_location("rotation_probe", _RP)
-rotation_probe = importlib.util.module_from_spec(_rp_spec)
-_rp_spec.loader.exec_module(rotation_probe)
+rotation_probe = load_script("experiments/rotation_probe.py")
 
 
 def test_rotation_probe_identity_pose_is_the_plain_estimator_and_poses_stay_accurate():

@@ -89,10 +89,7 @@ class EpochBatchSampler(Sampler):
         epoch (tests: the in-process crash/resume run ends bit-identical to an uninterrupted
         one; the slow SIGKILL test still saves every checkpoint).
         """
-        return self._keys()
-
-    def _keys(self) -> Iterator[tuple[int, int]]:
-        epoch = self.epoch  # read at the first batch, after any set_epoch
+        epoch = self.epoch  # runs at the first next(), after any set_epoch
         for b in range(self.num_batches):
             yield epoch, b
 
