@@ -9,7 +9,15 @@ noise of 0.1% of its diagonal). ``--fake-net`` replaces the network by a stand-i
 constant normals, which costs nothing, so the figures show what patch-set construction,
 normalisation and stitching cost in time and memory on their own. Without it an untrained
 default model (``conf/model/patch_net.yaml``; weights do not change the cost) runs at
-``--patch-size`` (default 256) and ``--overlap`` (default 12).
+``--patch-size`` (default 256) and ``--overlap`` (default 12); with ``--ckpt`` every setting
+not given on the command line (patch size, overlap, QST points, precision, stitching,
+refinement) is the checkpoint's own, so
+
+    .venv/bin/python benchmarks/large_cloud.py --sizes 10000000 --threads 1 \
+        --ckpt src/normalstitch/pretrained/fast.ckpt
+
+times a model exactly as it ships. ``--threads`` sets torch's intra-op threads (default: all
+cores), so a long run can leave a core free.
 """
 
 from __future__ import annotations
@@ -60,7 +68,7 @@ def run_one(n: int, args: argparse.Namespace) -> dict:
     from normalstitch.data.synthetic import torus
     from normalstitch.inference import NormalEstimator
 
-    torch.set_num_threads(os.cpu_count() or 1)
+    torch.set_num_threads(args.threads or os.cpu_count() or 1)
     t0 = time.perf_counter()
     rng = np.random.default_rng(0)
     points, _ = torus(n, rng)
@@ -77,6 +85,9 @@ def run_one(n: int, args: argparse.Namespace) -> dict:
         model = _model()
     if args.fake_net:
         model.predict_patches = _fake_predict
+    if not args.ckpt:  # an untrained model saves no inference settings of its own
+        args.patch_size = args.patch_size or 256
+        args.overlap = args.overlap or 12.0
     estimator = NormalEstimator(
         model, patch_size=args.patch_size, overlap=args.overlap, batch_size=args.batch_size,
         device="cpu", qst_points=args.qst_points, precision=args.precision,
@@ -86,8 +97,10 @@ def run_one(n: int, args: argparse.Namespace) -> dict:
     total_s = time.perf_counter() - t1
     finite = np.isfinite(normals).all(axis=1)
     return {
-        "points": n, "fake_net": bool(args.fake_net), "qst_points": args.qst_points,
-        "precision": args.precision, "patch_size": report.patch_size,
+        "points": n, "fake_net": bool(args.fake_net), "ckpt": args.ckpt,
+        "threads": torch.get_num_threads(), "qst_points": estimator.qst_points or 0,
+        "precision": estimator.precision, "strategy": estimator.strategy,
+        "refine": getattr(estimator.refine, "mode", None), "patch_size": report.patch_size,
         "patches": report.num_patches, "overlap": round(report.overlap, 2),
         "generate_s": round(gen_s, 2),
         "stage_s": {k: round(v, 2) for k, v in report.seconds.items()},
@@ -101,13 +114,19 @@ def main() -> None:
     """Parses arguments; the parent loops over sizes, each child runs one."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[1_000_000, 2_000_000])
-    parser.add_argument("--patch-size", type=int, default=256)
-    parser.add_argument("--overlap", type=float, default=12.0)
+    parser.add_argument("--patch-size", type=int, default=None,
+                        help="K (default: the checkpoint's, 256 untrained)")
+    parser.add_argument("--overlap", type=float, default=None,
+                        help="r (default: the checkpoint's, 12 untrained)")
     parser.add_argument("--batch-size", type=int, default=64)
     parser.add_argument("--fake-net", action="store_true")
     parser.add_argument("--ckpt", default=None, help="a trained checkpoint (default: untrained)")
-    parser.add_argument("--qst-points", type=int, default=0, help="QST subsample (0: all K)")
-    parser.add_argument("--precision", default="32", choices=["32", "bf16"])
+    parser.add_argument("--qst-points", type=int, default=None,
+                        help="QST subsample (0: all K; default: the checkpoint's)")
+    parser.add_argument("--precision", default=None, choices=["32", "bf16", "auto"],
+                        help="default: the checkpoint's (32 untrained)")
+    parser.add_argument("--threads", type=int, default=None,
+                        help="torch threads (default: all cores)")
     parser.add_argument("--child", type=int, default=None, help=argparse.SUPPRESS)
     parser.add_argument("--json", type=Path, default=None, help="also write the figures here")
     args = parser.parse_args()
@@ -116,9 +135,12 @@ def main() -> None:
         return
     rows = []
     for n in args.sizes:
-        cmd = [sys.executable, __file__, "--child", str(n), "--patch-size", str(args.patch_size),
-               "--overlap", str(args.overlap), "--batch-size", str(args.batch_size),
-               "--qst-points", str(args.qst_points), "--precision", args.precision]
+        cmd = [sys.executable, __file__, "--child", str(n), "--batch-size", str(args.batch_size)]
+        for flag, value in (("--patch-size", args.patch_size), ("--overlap", args.overlap),
+                            ("--qst-points", args.qst_points), ("--precision", args.precision),
+                            ("--threads", args.threads)):
+            if value is not None:
+                cmd += [flag, str(value)]
         if args.ckpt:
             cmd += ["--ckpt", args.ckpt]
         if args.fake_net:
