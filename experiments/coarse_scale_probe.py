@@ -65,7 +65,8 @@ def noise_statistic(points: np.ndarray, normals: np.ndarray, tree: cKDTree,
         _, nbr = tree.query(points[s:e], k=k, workers=-1)
         _, stat[s:e] = guided_fit(points[s:e], points[nbr], normals[s:e], normals[nbr],
                                   options.tau, options.order, "jet")
-    return _neighbour_quantile(points, tree, stat, k, float(options.gate_quantile), chunks)
+    return _neighbour_quantile(points, tree, stat, k, float(options.gate_quantile),
+                               np.arange(n), options.chunk_size)
 
 
 def main() -> None:

@@ -8,7 +8,13 @@ clouds, patch sets and stitching settings), loads the checkpoint's weights into 
 model (``train.init_weights``) and runs Lightning's ``validate``: the number is the one the
 run's ``val/rmse_avg`` curve would show for those weights, so a run that starts from a
 checkpoint (``init_from``) can be compared with its starting point. Prints every
-``val/rmse*`` value.
+``val/rmse*`` value; ``--json PATH`` also writes every logged ``val/`` value there (per
+shape included), ``--threads N`` limits torch's threads.
+
+A monitor at the benchmark's density, scored on a sample of points (``data.val_scored_points``):
+
+    .venv/bin/python experiments/monitor_score.py CKPT --experiment default_model_v3 \
+        data.val_points_per_shape=100000 data.val_scored_points=64
 """
 
 from __future__ import annotations
@@ -24,8 +30,18 @@ def main() -> None:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("ckpt", type=Path, help="a full or slim normalstitch checkpoint")
     ap.add_argument("--experiment", default="default_model_v2")
+    ap.add_argument("--json", type=Path, default=None, help="write every val/ value here")
+    ap.add_argument("--threads", type=int, default=None, help="torch threads")
     ap.add_argument("overrides", nargs="*", help="extra Hydra overrides")
     args = ap.parse_args()
+
+    import json
+    import time
+
+    import torch
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
 
     import hydra
     import lightning as L
@@ -48,10 +64,20 @@ def main() -> None:
     callbacks = [c for c in hydra.utils.instantiate(cfg.callbacks).values() if c is not None]
     trainer = L.Trainer(accelerator="cpu", devices=1, logger=False, callbacks=callbacks,
                         enable_progress_bar=False, precision=cfg.trainer.precision)
+    t0 = time.perf_counter()
     trainer.validate(model, datamodule=datamodule)
-    for key, value in sorted(trainer.callback_metrics.items()):
+    seconds = time.perf_counter() - t0
+    metrics = {k: float(v) for k, v in sorted(trainer.callback_metrics.items())}
+    for key, value in metrics.items():
         if key.startswith("val/rmse") and "/shape/" not in key:
-            print(f"{key:<24s} {float(value):8.3f}")
+            print(f"{key:<24s} {value:8.3f}")
+    patches = sum(ps.num_patches for ps in datamodule.val_patch_sets)
+    print(f"{len(datamodule.val_shapes)} clouds, {patches} patches, validate {seconds:.0f} s")
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({"ckpt": str(args.ckpt), "experiment": args.experiment,
+                                         "overrides": args.overrides, "patches": patches,
+                                         "validate_s": seconds, "metrics": metrics}, indent=1))
 
 
 if __name__ == "__main__":

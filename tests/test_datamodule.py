@@ -347,3 +347,59 @@ def test_every_composed_data_config_instantiates_without_unknown_keys():
                       + [["+experiment=" + e] for e in presets]):
         cfg = _compose_data(*overrides)
         assert set(cfg.data.keys()) - accepted == set(), overrides
+
+
+def _validate_tiny(compose_cfg, *overrides: str):
+    """Untrained tiny model (seeded), stitched validation: (callback, datamodule)."""
+    import lightning as L
+    from hydra.utils import instantiate
+
+    cfg = compose_cfg("data.val_points_per_shape=2000", "data.eval_points=400", *overrides)
+    L.seed_everything(0)
+    dm = instantiate(cfg.data)
+    model = instantiate(cfg.model)
+    callback = instantiate(cfg.callbacks.stitch_eval)
+    trainer = L.Trainer(accelerator="cpu", devices=1, logger=False, callbacks=[callback],
+                        enable_progress_bar=False, enable_model_summary=False)
+    trainer.validate(model, datamodule=dm)
+    return callback, dm, trainer
+
+
+@pytest.mark.parametrize("refine", ["jet", "auto"])
+def test_val_scored_points_give_the_full_clouds_scores_at_the_kept_points(compose_cfg, refine):
+    """data.val_scored_points cuts the patch sets to what a sample of points needs; stitching
+    and refinement then give exactly the complete set's normals there, for far fewer patches."""
+    mode = [f"stitch.refine.mode={refine}", "stitch.refine.threshold=10"]  # auto: gate passes
+    full_cb, full_dm, _ = _validate_tiny(compose_cfg, *mode)
+    raw_cb, _, _ = _validate_tiny(compose_cfg, "stitch.refine.mode=none")
+    cut_cb, cut_dm, trainer = _validate_tiny(compose_cfg, *mode, "data.val_scored_points=10")
+    assert len(cut_cb.last_results) == len(full_cb.last_results) == len(full_dm.val_shapes)
+    for shape, cut_shape, full_set, cut_set in zip(
+            full_dm.val_shapes, cut_dm.val_shapes, full_dm.val_patch_sets,
+            cut_dm.val_patch_sets, strict=True):
+        kept = cut_shape.eval_idx
+        assert len(kept) == 10 and np.isin(kept, shape.eval_idx).all()
+        assert len(np.unique(kept)) == 10
+        assert cut_set.num_patches < full_set.num_patches  # (K=16 here: the support is wide)
+        full, cut, raw = (cb.last_results[shape.name] for cb in (full_cb, cut_cb, raw_cb))
+        np.testing.assert_array_equal(cut["eval_idx"], kept)
+        np.testing.assert_allclose(cut["normals"][kept], full["normals"][kept], atol=1e-5)
+        # the refinement did change these points, so the cut reproduced a refined result
+        assert np.abs(raw["normals"][kept] - full["normals"][kept]).max() > 1e-3
+        assert cut["rmse"] == pytest.approx(
+            float(np.sqrt(np.mean(full["angles"][np.isin(full["eval_idx"], kept)] ** 2))),
+            abs=1e-3)
+    # most points are uncovered by design: no coverage warning, the count is still logged
+    assert float(trainer.callback_metrics["val/uncovered"]) > 0
+    # the test loop on the validation shapes gets the complete clouds
+    cut_dm.setup("test")
+    assert len(cut_dm.test_shapes[0].eval_idx) == 400
+    assert cut_dm.test_patch_sets[0].num_patches == full_dm.val_patch_sets[0].num_patches
+
+
+def test_val_scored_points_rejects_bad_values(compose_cfg):
+    from hydra.utils import instantiate
+
+    cfg = compose_cfg("data.val_scored_points=0")
+    with pytest.raises(Exception, match="data.val_scored_points must be an integer >= 1"):
+        instantiate(cfg.data)

@@ -219,3 +219,45 @@ def test_geodesic_patch_sets_still_cover_every_point():
     assert all(len(set(row)) == 32 for row in ps.patch_idx)
     with pytest.raises(ValueError, match="patch_mode must be one of"):
         build_inference_patches(points, 32, overlap=2, patch_mode="manifold")
+
+
+def test_patches_reaching_keeps_exactly_the_patches_with_a_needed_member():
+    """Against a per-patch loop; every needed point keeps all of its covering patches."""
+    from normalstitch.geometry import build_inference_patches, patches_reaching
+
+    rng = np.random.default_rng(8)
+    pts = rng.normal(size=(1500, 3)).astype(np.float32)
+    full = build_inference_patches(pts, 32, overlap=6, seed=0)
+    needed = np.zeros(1500, bool)
+    needed[rng.choice(1500, 20, replace=False)] = True
+    cut = patches_reaching(full, needed)
+    want = [m for m in range(full.num_patches) if needed[full.patch_idx[m]].any()]
+    np.testing.assert_array_equal(cut.patch_idx, full.patch_idx[want])
+    np.testing.assert_array_equal(cut.center_idx, full.center_idx[want])
+    assert cut.overlap == pytest.approx(len(want) * 32 / 1500)
+    for i in np.flatnonzero(needed):
+        assert (cut.patch_idx == i).any(axis=1).sum() == (full.patch_idx == i).any(axis=1).sum()
+    with pytest.raises(ValueError, match="needed must be an"):
+        patches_reaching(full, needed[:100])
+
+
+def test_scored_subset_keeps_every_point_when_asked_for_as_many():
+    from normalstitch.data.datasets import scored_subset
+    from normalstitch.data.shapes import Shape
+    from normalstitch.geometry import build_inference_patches
+    from normalstitch.stitching.refine import RefineOptions
+
+    rng = np.random.default_rng(9)
+    pts = rng.normal(size=(400, 3)).astype(np.float32)
+    shape = Shape("s", "none", pts, pts / np.linalg.norm(pts, axis=1, keepdims=True),
+                  np.arange(0, 400, 4), "s")
+    sets = [build_inference_patches(pts, 16, overlap=4, seed=0)]
+    same, same_sets = scored_subset(shape, sets, 100, RefineOptions(mode="jet"), seed=0)
+    assert same is shape and same_sets[0] is sets[0]
+    cut, cut_sets = scored_subset(shape, sets, 5, RefineOptions(mode="none"), seed=(0, 1))
+    again, _ = scored_subset(shape, sets, 5, RefineOptions(mode="none"), seed=(0, 1))
+    np.testing.assert_array_equal(cut.eval_idx, again.eval_idx)  # seeded
+    assert len(cut.eval_idx) == 5 and np.isin(cut.eval_idx, shape.eval_idx).all()
+    covered = np.zeros(400, bool)
+    covered[cut_sets[0].patch_idx.ravel()] = True
+    assert covered[cut.eval_idx].all()

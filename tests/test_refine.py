@@ -258,3 +258,69 @@ def test_collinear_neighbourhoods_fall_back_to_finite_normals():
     gt = np.r_[gt, np.tile([0.0, 0.0, 1.0], (40, 1))]
     out, _ = refine_normals(pts, gt, RefineOptions(mode="jet"))
     assert np.isfinite(out).all()
+
+
+def _two_ring_naive(points: np.ndarray, at: np.ndarray, k: int, rings: int) -> set[int]:
+    """The support of refine_support by brute force: rings of k nearest neighbours."""
+    support = {int(i) for i in at}
+    for _ in range(rings):
+        for i in list(support):
+            d = np.linalg.norm(points - points[i], axis=1)
+            support |= {int(j) for j in np.argsort(d, kind="stable")[:k]}
+    return support
+
+
+@pytest.mark.parametrize("opts,rings", [
+    ({"mode": "none"}, 0), ({"mode": "plane"}, 1), ({"mode": "jet"}, 1),
+    ({"mode": "auto", "gate": "plane"}, 1), ({"mode": "auto", "gate": "jet"}, 2),
+    ({"mode": "jet", "iterations": 2}, 2)])
+def test_refine_support_matches_brute_force_rings(opts, rings):
+    from normalstitch.stitching.refine import refine_support
+
+    rng = np.random.default_rng(3)
+    pts = rng.normal(size=(600, 3)).astype(np.float32)
+    at = rng.choice(600, 7, replace=False)
+    options = RefineOptions(neighbours=8, **opts)
+    assert options.support_rings == rings
+    got = refine_support(pts, at, options)
+    assert set(got.tolist()) == _two_ring_naive(pts, at, 8, rings)
+    assert (np.diff(got) > 0).all()
+    with pytest.raises(ValueError, match="indices must be in"):
+        refine_support(pts, np.array([600]), options)
+
+
+@pytest.mark.parametrize("opts", [{"mode": "plane"}, {"mode": "jet"},
+                                  {"mode": "auto", "gate": "plane"},
+                                  {"mode": "auto", "gate": "jet"}])
+def test_refining_at_a_subset_equals_refining_everything_there(opts):
+    """refine_normals(at=S) gives at S the rows of the whole-cloud refinement, needs finite
+    normals only on refine_support(S), and leaves the other rows as given."""
+    from normalstitch.stitching.refine import refine_support
+
+    rng = np.random.default_rng(5)
+    pts, gt = _paraboloid(3000, 0.8, seed=11)
+    noisy_half = pts[:, 0] > 0  # clean on one half, noisy on the other: auto's gate splits
+    pts = (pts + noisy_half[:, None] * rng.normal(scale=0.02, size=pts.shape)).astype(np.float32)
+    guide = _perturb(gt, 5.0, seed=12).astype(np.float32)
+    options = RefineOptions(**opts, threshold=0.08 if opts.get("gate") == "jet" else 0.15,
+                            chunk_size=500)
+    full, full_info = refine_normals(pts, guide, options)
+    if options.mode == "auto":
+        assert 0.2 < full_info["refined_fraction"] < 0.8
+    noisy = pts
+    at = rng.choice(3000, 40, replace=False)
+    support = refine_support(noisy, at, options)
+    partial = np.full_like(guide, np.nan)
+    partial[support] = guide[support]
+    got, info = refine_normals(noisy, partial, options, at=at)
+    np.testing.assert_array_equal(got[at], full[at])
+    rest = np.setdiff1d(np.arange(3000), at)
+    np.testing.assert_array_equal(np.isnan(got[rest]), np.isnan(partial[rest]))
+    assert 0.0 <= info["refined_fraction"] <= 1.0
+    # a hole in the support is an error naming it, not a silent wrong answer
+    holed = partial.copy()
+    holed[np.setdiff1d(support, at)[0]] = np.nan
+    with pytest.raises(ValueError, match="refinement support"):
+        refine_normals(noisy, holed, options, at=at)
+    with pytest.raises(ValueError, match="iterations"):
+        refine_normals(noisy, partial, RefineOptions(**opts, iterations=2), at=at)

@@ -15,6 +15,13 @@ patch_mode: euclidean      # inference patch members: euclidean (K nearest, the 
                            # geodesic (K closest along a kNN graph: no straddling of sheets)
 val_num_patches: null      # [M1, M2, ...]: stitch val/test with each count (keys @M<count>);
                            # null: the one set of num_patches/overlap
+val_scored_points: null    # score each validation cloud on a seeded sample of this many of its
+                           # eval points, running only the patches they (and their refinement
+                           # neighbourhoods) need: the full-cloud score of a sample, e.g. a
+                           # monitor at 100k points for ~1/4 of the cost; null: every point
+# the refinement validation is stitched with (decides the neighbourhood the cut patch sets
+# keep); conf/stitch/ is its one home, evaluate.yaml has none (it never cuts)
+val_scored_refine: ${oc.select:stitch.refine,null}
 batch_size: 128            # paper/code: 128 for K=256
 val_batch_size: 256
 patches_per_shape: 3840    # code: 3,840 random patches per shape per epoch for K=256

@@ -300,7 +300,9 @@ class StitchEvalCallback(L.Callback):
                 cov["uncovered"] += len(shape.points)
                 continue
             t0 = synced_clock(stitcher.device)
-            normals_np, covered_np, _ = stitcher.normals(np.asarray(shape.points), self.refine)
+            # at=: a patch set cut to a scored sample (data.val_scored_points) refines there
+            normals_np, covered_np, _ = stitcher.normals(np.asarray(shape.points), self.refine,
+                                                         at=eval_idx.numpy())
             normals, covered = torch.from_numpy(normals_np), torch.from_numpy(covered_np)
             cov["stitch_s"] += synced_clock(stitcher.device) - t0
             cov["uncovered"] += int((~covered).sum())
@@ -407,7 +409,8 @@ class StitchEvalCallback(L.Callback):
         per_shape: dict[int | None, dict] = {}
         for s, (label, (rows, cov)) in enumerate(zip(labels, results)):
             where = stage if label is None else f"{stage} (M={label})"
-            set_metrics = self._set_metrics(rows, cov, where, stage, sanity)
+            set_metrics = self._set_metrics(rows, cov, where, stage, sanity,
+                                            cut=self._cut_to_scored_points(trainer, stage))
             if set_metrics is None:
                 continue
             sets = self._patch_sets(trainer, stage, label)
@@ -466,11 +469,19 @@ class StitchEvalCallback(L.Callback):
             self._baseline_cache[key] = out
         return dict(self._baseline_cache[key])
 
+    @staticmethod
+    def _cut_to_scored_points(trainer: L.Trainer, stage: str) -> bool:
+        """Whether the stage's patch sets were cut to a scored sample of points
+        (``data.val_scored_points``), where most points are uncovered by design."""
+        dm = getattr(trainer, "datamodule", None)
+        return stage == "val" and getattr(dm, "val_scored_points", None) is not None
+
     def _set_metrics(
         self, rows: list[dict[str, Any]], cov: dict[str, Any], where: str, stage: str,
-        sanity: bool,
+        sanity: bool, cut: bool = False,
     ) -> dict[str, float] | None:
-        """Unsuffixed metrics of one patch set; None (after a notice) when nothing was scored."""
+        """Unsuffixed metrics of one patch set; None (after a notice) when nothing was scored.
+        ``cut``: the patch sets reach only the scored points (no warning for the rest)."""
         if not rows:
             _notify(f"{where}: no evaluation point was covered by a patch; nothing to log",
                     quiet=sanity)  # fmt: skip
@@ -484,7 +495,7 @@ class StitchEvalCallback(L.Callback):
                 "do not cover the clouds."
             )
             _notify(msg, quiet=sanity)
-        elif cov["uncovered"]:
+        elif cov["uncovered"] and not cut:
             rank_zero_warn(f"{where}: {cov['uncovered']} points (none evaluated) were not covered")
         metrics: dict[str, float] = {f"{stage}/uncovered": float(cov["uncovered"])}
         for cat, values in category_table(rows).items():

@@ -15,11 +15,13 @@ from normalstitch.data.datasets import (
     TrainPatchDataset,
     build_patch_sets,
     check_shapes,
+    scored_subset,
 )
 from normalstitch.data.shapes import CATEGORIES, Shape
 from normalstitch.data.sources import ShapeSource
 from normalstitch.geometry import InferencePatches
 from normalstitch.geometry.patches import check_patch_mode
+from normalstitch.stitching.refine import RefineOptions
 from normalstitch.utils.checks import integer_at_least, positive_number
 
 __all__ = ["PatchDataModule", "ShapeSource"]
@@ -66,6 +68,14 @@ class PatchDataModule(L.LightningDataModule):
             :func:`~normalstitch.geometry.patches.geodesic_patches_at`).
         val_num_patches: patch counts to evaluate (validation and test) with, each a full
             patch set per shape; None evaluates the one set of ``num_patches``/``overlap``.
+        val_scored_points: score each validation cloud on only this many of its evaluation
+            points (a seeded random draw) and keep only the patches that reach them or their
+            refinement support (:func:`~normalstitch.data.datasets.scored_subset`): the
+            validation score is then the full-cloud score of a sample of points, so a monitor
+            can run at the benchmark's 100k-point density for a fraction of the cost. None
+            scores every evaluation point. Test clouds are never cut.
+        val_scored_refine: the refinement validation is stitched with (``stitch.refine``;
+            mode name, mapping or None), which decides how far the kept support reaches.
         batch_size: training batch size.
         val_batch_size: evaluation batch size (default: ``batch_size``).
         patches_per_shape: random training patches per shape per epoch.
@@ -91,6 +101,8 @@ class PatchDataModule(L.LightningDataModule):
         overlap: float | None = 12.0,
         patch_mode: str = "euclidean",
         val_num_patches: Sequence[int] | None = None,
+        val_scored_points: int | None = None,
+        val_scored_refine: str | Mapping[str, Any] | RefineOptions | None = None,
         batch_size: int = 128,
         val_batch_size: int | None = None,
         patches_per_shape: int = 3840,
@@ -119,6 +131,9 @@ class PatchDataModule(L.LightningDataModule):
                         else positive_number("data.overlap", overlap))
         self.patch_mode = check_patch_mode(patch_mode, "data.patch_mode")
         self.val_num_patches = _check_counts(val_num_patches)
+        self.val_scored_points = (None if val_scored_points is None else
+                                  integer_at_least("data.val_scored_points", val_scored_points, 1))
+        self.val_scored_refine = RefineOptions.from_config(val_scored_refine)
         self.batch_size = integer_at_least("data.batch_size", batch_size, 1)
         self.val_batch_size = (self.batch_size if val_batch_size is None
                                else integer_at_least("data.val_batch_size", val_batch_size, 1))
@@ -137,6 +152,8 @@ class PatchDataModule(L.LightningDataModule):
         self.val_patch_sets_by_count: dict[int, list[InferencePatches]] = {}
         self.test_patch_sets_by_count: dict[int, list[InferencePatches]] = {}
         self._train_set: TrainPatchDataset | None = None
+        self._val_complete: tuple[list[Shape], dict[int, list[InferencePatches]],
+                                  list[InferencePatches]] = ([], {}, [])
 
     def patches_per_training_shape(self) -> list[int]:
         """Patches per epoch of each training shape, ``data.category_weights`` applied."""
@@ -166,6 +183,32 @@ class PatchDataModule(L.LightningDataModule):
             self.val_shapes, self.val_patch_sets_by_count, self.val_patch_sets = (
                 self._eval_split(self.val_source, "validation source")
             )
+            # the complete split, for testing on the validation shapes (never cut)
+            self._val_complete = (self.val_shapes, self.val_patch_sets_by_count,
+                                  self.val_patch_sets)
+            if self.val_scored_points is not None:
+                self._cut_val_to_scored_points()
+
+    def _cut_val_to_scored_points(self) -> None:
+        """``data.val_scored_points``: every validation shape scored on a sample of its
+        evaluation points, every patch set cut to the patches those need."""
+        counts = list(self.val_patch_sets_by_count) or [None]
+        by_count: dict[int | None, list[InferencePatches]] = {m: [] for m in counts}
+        shapes = []
+        for i, shape in enumerate(self.val_shapes):
+            sets = [(self.val_patch_sets_by_count[m] if m is not None else self.val_patch_sets)[i]
+                    for m in counts]
+            shape, cut = scored_subset(shape, sets, self.val_scored_points,
+                                       self.val_scored_refine, seed=(self.seed, i))
+            shapes.append(shape)
+            for m, ps in zip(counts, cut):
+                by_count[m].append(ps)
+        self.val_shapes = shapes
+        if self.val_patch_sets_by_count:
+            self.val_patch_sets_by_count = {m: by_count[m] for m in counts}
+            self.val_patch_sets = by_count[counts[0]]
+        else:
+            self.val_patch_sets = by_count[None]
 
     @override
     def setup(self, stage: str | None = None) -> None:
@@ -186,8 +229,8 @@ class PatchDataModule(L.LightningDataModule):
                 )
             else:
                 self._setup_val()
-                self.test_shapes, self.test_patch_sets = self.val_shapes, self.val_patch_sets
-                self.test_patch_sets_by_count = self.val_patch_sets_by_count
+                self.test_shapes, self.test_patch_sets_by_count, self.test_patch_sets = (
+                    self._val_complete)
 
     def eval_patch_sets(self, stage: str) -> dict[int | None, list[InferencePatches]]:
         """The inference patch sets of a stage, by patch count.

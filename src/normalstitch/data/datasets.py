@@ -8,6 +8,7 @@ call per patch.
 from __future__ import annotations
 
 from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -21,8 +22,10 @@ from normalstitch.geometry import (
     build_inference_patches,
     build_tree,
     normalize_patches,
+    patches_reaching,
     sample_training_patches,
 )
+from normalstitch.stitching.refine import RefineOptions, refine_support
 
 __all__ = [
     "EpochBatchSampler",
@@ -30,6 +33,7 @@ __all__ = [
     "TrainPatchDataset",
     "build_patch_sets",
     "check_shapes",
+    "scored_subset",
 ]
 
 
@@ -59,6 +63,39 @@ def build_patch_sets(
                                 overlap=overlap, seed=seed, patch_mode=patch_mode)
         for s in shapes
     ]
+
+
+def scored_subset(
+    shape: Shape, sets: Sequence[InferencePatches], count: int, refine: RefineOptions,
+    seed: int | Sequence[int],
+) -> tuple[Shape, list[InferencePatches]]:
+    """A shape scored on ``count`` of its evaluation points, with only the patches they need.
+
+    The points are drawn without replacement (seeded). Each patch set is cut to the patches
+    that reach the points' refinement support (:func:`~normalstitch.stitching.refine.
+    refine_support` with ``refine``; the points themselves when refinement is off), so
+    stitching and refining give at the kept points exactly what the complete set gives:
+    the score is the full-cloud score of a random sample of its points, at a fraction of
+    the network's cost.
+
+    Args:
+        shape: the evaluation shape (its ``eval_idx`` are the candidates).
+        sets: its complete patch sets (one per patch count).
+        count: evaluation points to keep; at least the shape's own count keeps all.
+        refine: the refinement the scores are stitched with.
+        seed: seed of the draw (anything ``numpy.random.default_rng`` takes).
+
+    Returns:
+        The shape with the kept ``eval_idx`` (sorted) and the cut patch sets; the inputs
+        unchanged when nothing is dropped.
+    """
+    eval_idx = np.asarray(shape.eval_idx)
+    if count >= len(eval_idx):
+        return shape, list(sets)
+    keep = np.sort(np.random.default_rng(seed).choice(eval_idx, size=count, replace=False))
+    needed = np.zeros(len(shape.points), dtype=bool)
+    needed[refine_support(shape.points, keep, refine)] = True
+    return replace(shape, eval_idx=keep), [patches_reaching(ps, needed) for ps in sets]
 
 
 class EpochBatchSampler(Sampler):

@@ -9,6 +9,7 @@ from normalstitch.geometry.patches import (
     iter_patch_chunks,
     normalize_patches,
     normalize_patches_naive,
+    patches_reaching,
     sample_training_patches,
 )
 from normalstitch.geometry.rotation import (
@@ -35,6 +36,7 @@ __all__ = [
     "knn_naive",
     "normalize_patches",
     "normalize_patches_naive",
+    "patches_reaching",
     "quaternion_to_matrix",
     "quaternion_to_matrix_naive",
     "random_rotations",

@@ -34,6 +34,7 @@ __all__ = [
     "iter_patch_chunks",
     "normalize_patches",
     "normalize_patches_naive",
+    "patches_reaching",
     "sample_training_patches",
 ]
 
@@ -374,6 +375,33 @@ class InferencePatches:
     def patch_size(self) -> int:
         """``K``, points per patch."""
         return int(self.patch_idx.shape[1])
+
+
+def patches_reaching(patches: InferencePatches, needed: np.ndarray) -> InferencePatches:
+    """The patches of a set that contain at least one needed point.
+
+    Every needed point keeps all the patches that cover it, so its stitched normal (any
+    strategy) is the one the complete set gives; the other points lose some or all of
+    theirs. A validation monitor that scores a few points of a large cloud runs only these.
+
+    Args:
+        patches: a complete patch set of an N-point cloud.
+        needed: (N,) bool mask of the points whose normals matter.
+
+    Returns:
+        The kept patches, in their order; ``overlap`` is theirs (``M' K / N``), the build
+        time that of the complete set (it had to be built to be cut).
+    """
+    needed = np.asarray(needed, dtype=bool)
+    if needed.ndim != 1 or needed.size <= int(patches.patch_idx.max(initial=-1)):
+        raise ValueError(f"patches_reaching: needed must be an (N,) bool mask over the cloud, "
+                         f"got shape {needed.shape} for indices up to "
+                         f"{int(patches.patch_idx.max(initial=-1))}")
+    keep = needed[patches.patch_idx].any(axis=1)
+    return InferencePatches(
+        patch_idx=patches.patch_idx[keep], center_idx=patches.center_idx[keep],
+        overlap=float(keep.sum() * patches.patch_size / needed.size),
+        build_seconds=patches.build_seconds)
 
 
 def _cover_round(

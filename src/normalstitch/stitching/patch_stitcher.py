@@ -23,7 +23,7 @@ import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
-from normalstitch.stitching.refine import RefineOptions, refine_normals
+from normalstitch.stitching.refine import RefineOptions, refine_normals, refine_support
 from normalstitch.stitching.result import StitchResult
 from normalstitch.stitching.stitcher import STRATEGIES, Stitcher
 from normalstitch.stitching.weights import distance_weights
@@ -149,8 +149,15 @@ class PatchStitcher:
         refine: RefineOptions | None = None,
         strategy: str | None = None,
         tree: cKDTree | None = None,
+        at: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
-        """Per-point normals: the stitch, refined where the whole cloud is covered.
+        """Per-point normals: the stitch, refined where its inputs are complete.
+
+        With every point covered the whole cloud is refined. Otherwise, when ``at`` is
+        given and every point of its :func:`~normalstitch.stitching.refine.refine_support`
+        is covered (e.g. a patch set cut down to the patches that reach a scored subset),
+        only ``at`` is refined, which gives there what refining a complete stitch would.
+        Else nothing is refined (a partial run scores the raw stitch).
 
         Args:
             points: (N, 3) the cloud the patch indices point into (the refinement's
@@ -158,6 +165,7 @@ class PatchStitcher:
             refine: guided refinement settings (None: none).
             strategy: as in :meth:`result`.
             tree: a cKDTree of ``points`` to reuse.
+            at: optional (Q,) indices of the points that matter (the scored ones).
 
         Returns:
             normals: (N, 3) float32 numpy normals (NaN rows where uncovered).
@@ -168,11 +176,22 @@ class PatchStitcher:
         normals = result.normals.cpu().numpy()
         covered = result.covered.cpu().numpy()
         info = {"refined_fraction": 0.0, "refine_s": 0.0}
-        if refine is not None and refine.active and bool(covered.all()):
-            t0 = time.perf_counter()
+        if refine is None or not refine.active:
+            return normals, covered, info
+        t0 = time.perf_counter()
+        if bool(covered.all()):
             normals, fit = refine_normals(points, normals, refine, tree=tree)
-            info = {**fit, "refine_s": time.perf_counter() - t0}
-        return normals, covered, info
+        elif at is not None and refine.iterations == 1:
+            if tree is None:
+                from normalstitch.geometry.knn import build_tree
+
+                tree = build_tree(points)
+            if not bool(covered[refine_support(points, at, refine, tree)].all()):
+                return normals, covered, info
+            normals, fit = refine_normals(points, normals, refine, tree=tree, at=at)
+        else:
+            return normals, covered, info
+        return normals, covered, {**fit, "refine_s": time.perf_counter() - t0}
 
     def reset(self) -> None:
         """Forgets every candidate (and the timings)."""

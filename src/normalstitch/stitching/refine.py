@@ -48,6 +48,7 @@ __all__ = [
     "guided_fit",
     "guided_fit_naive",
     "refine_normals",
+    "refine_support",
 ]
 
 #: ``none``: stitched normals as they are; ``plane`` / ``jet``: the guided fit of that order at
@@ -146,6 +147,16 @@ class RefineOptions:
     def active(self) -> bool:
         """Whether refinement changes anything."""
         return self.mode != "none"
+
+    @property
+    def support_rings(self) -> int:
+        """Rings of ``neighbours`` nearest points a refined normal depends on: 0 when
+        inactive; per iteration 2 for ``auto`` with the jet gate (a quantile of the
+        neighbours' residuals, each fitted over its own neighbours), else 1."""
+        if not self.active:
+            return 0
+        per_iteration = 2 if self.mode == "auto" and self.gate == "jet" else 1
+        return per_iteration * int(self.iterations)
 
 
 def _weights(normals_i: np.ndarray, normals_j: np.ndarray, tau: float) -> np.ndarray:
@@ -308,11 +319,50 @@ def guided_fit_naive(
     return out, ratios
 
 
+def refine_support(
+    points: np.ndarray, at: np.ndarray, options: RefineOptions, tree: cKDTree | None = None,
+) -> np.ndarray:
+    """Every point whose stitched normal the refined normals at ``at`` depend on.
+
+    A guided fit at ``i`` reads the normals of its ``neighbours`` nearest points; the jet
+    gate's statistic at ``i`` is a quantile of its neighbours' fit residuals, so it reaches
+    their neighbours too (:attr:`RefineOptions.support_rings`). Where every point of the
+    support carries the normal a complete stitch gives it, ``refine_normals(..., at=at)``
+    returns at ``at`` exactly what refining the whole cloud would.
+
+    Args:
+        points: (N, 3) the cloud.
+        at: (Q,) int indices into ``points``.
+        options: the refinement settings.
+        tree: a cKDTree of ``points`` when the caller already has one.
+
+    Returns:
+        (S,) sorted unique int64 indices, ``at`` included (``at`` itself when inactive).
+    """
+    points = rows_of_three("refine_support: points", points)
+    support = np.unique(np.asarray(at, dtype=np.int64).ravel())
+    if support.size and (support[0] < 0 or support[-1] >= len(points)):
+        raise ValueError(f"refine_support: indices must be in [0, {len(points)}), got "
+                         f"[{support[0]}, {support[-1]}]")
+    rings = options.support_rings
+    if rings:
+        if tree is None:
+            from normalstitch.geometry.knn import build_tree
+
+            tree = build_tree(points)
+        k = min(int(options.neighbours), len(points))
+        for _ in range(rings):
+            _, nbr = tree.query(points[support], k=k, workers=-1)
+            support = np.union1d(support, np.asarray(nbr, dtype=np.int64).ravel())
+    return support
+
+
 def refine_normals(
     points: np.ndarray,
     normals: np.ndarray,
     options: RefineOptions,
     tree: cKDTree | None = None,
+    at: np.ndarray | None = None,
 ) -> tuple[np.ndarray, dict[str, float]]:
     """Refines stitched normals with the guided fit (see the module docstring).
 
@@ -321,14 +371,21 @@ def refine_normals(
         normals: (N, 3) unit stitched normals.
         options: :class:`RefineOptions`; ``mode="none"`` returns the normals unchanged.
         tree: a cKDTree of ``points`` when the caller already has one.
+        at: optional (Q,) indices: refine only these points. The normals then need to be
+            finite only on :func:`refine_support` of ``at`` (NaN elsewhere is fine, e.g.
+            a stitch of only the patches that reach those points), and the rows at ``at``
+            equal those of refining the whole cloud; the other rows are returned as given.
+            Needs ``options.iterations == 1``.
 
     Returns:
         normals: (N, 3) float32 refined unit normals (the input where not refined).
-        info: ``{"refined_fraction": share of points whose normal was replaced}``.
+        info: ``{"refined_fraction": share of the refined points (all N, or ``at``) whose
+        normal was replaced}``.
 
     Raises:
-        ValueError: mismatched shapes, non-finite normals, or fewer points than
-            ``neighbours``.
+        ValueError: mismatched shapes, non-finite normals (on the support of ``at``),
+            fewer points than ``neighbours``, indices out of range, or ``at`` with several
+            iterations.
     """
     normals = np.asarray(normals)
     if not options.active:
@@ -339,8 +396,6 @@ def refine_normals(
             f"refine_normals: points {points.shape} and normals {normals.shape} must both be "
             "(N, 3)"
         )
-    if not np.isfinite(normals).all():
-        raise ValueError("refine_normals: normals contain NaN/inf (stitch every point first)")
     n = points.shape[0]
     k = int(options.neighbours)
     if n < k:
@@ -353,38 +408,63 @@ def refine_normals(
     auto = options.mode == "auto"
     # the jet gate needs every point's residual before it can take neighbourhood quantiles
     two_pass = auto and options.gate == "jet"
-    chunks = [(start, min(start + options.chunk_size, n))
-              for start in range(0, n, options.chunk_size)]
+    if at is None:
+        if not np.isfinite(normals).all():
+            raise ValueError("refine_normals: normals contain NaN/inf (stitch every point first)")
+        query_idx = fit_idx = np.arange(n)
+    else:
+        if int(options.iterations) != 1:
+            raise ValueError("refine_normals: `at` needs refine.iterations == 1, got "
+                             f"{options.iterations}")
+        support = refine_support(points, at, options, tree)
+        if not np.isfinite(normals[support]).all():
+            raise ValueError(
+                "refine_normals: normals contain NaN/inf on the refinement support of `at` "
+                f"(the {options.support_rings}-ring of {options.neighbours} neighbours); "
+                "stitch those points first")
+        query_idx = np.unique(np.asarray(at, dtype=np.int64).ravel())
+        # the jet gate takes its quantile over each query point's neighbours' residuals
+        fit_idx = query_idx if not two_pass else np.unique(
+            tree.query(points[query_idx], k=k, workers=-1)[1])
     current = normals.astype(np.float32)
     refined_any = np.zeros(n, dtype=bool)
     for _ in range(int(options.iterations)):
         guide = current
         fits = guide.copy()
-        statistic = np.empty(n, dtype=np.float32)
-        for start, stop in chunks:
-            _, nbr = tree.query(points[start:stop], k=k, workers=-1)
-            fits[start:stop], statistic[start:stop] = guided_fit(
-                points[start:stop], points[nbr], guide[start:stop], guide[nbr], options.tau,
+        statistic = np.full(n, np.inf, dtype=np.float32)
+        for chunk in _index_chunks(fit_idx, options.chunk_size):
+            _, nbr = tree.query(points[chunk], k=k, workers=-1)
+            fits[chunk], statistic[chunk] = guided_fit(
+                points[chunk], points[nbr], guide[chunk], guide[nbr], options.tau,
                 # without auto no statistic is used: skip the jet the jet gate would need
                 order, options.gate if auto else "plane")
         if two_pass:
             statistic = _neighbour_quantile(points, tree, statistic, k,
-                                            float(options.gate_quantile), chunks)
-        take = statistic < options.threshold if auto else np.ones(n, dtype=bool)
+                                            float(options.gate_quantile), query_idx,
+                                            options.chunk_size)
+        take = np.zeros(n, dtype=bool)
+        take[query_idx] = statistic[query_idx] < options.threshold if auto else True
         current = np.where(take[:, None], fits, guide)
         refined_any |= take
-    return current.astype(np.float32), {"refined_fraction": float(refined_any.mean())}
+    return current.astype(np.float32), {
+        "refined_fraction": float(refined_any[query_idx].mean()) if query_idx.size else 0.0}
+
+
+def _index_chunks(idx: np.ndarray, chunk_size: int) -> list[np.ndarray]:
+    """``idx`` in consecutive pieces of at most ``chunk_size`` (bounds per-chunk memory)."""
+    return [idx[start:start + chunk_size] for start in range(0, len(idx), int(chunk_size))]
 
 
 def _neighbour_quantile(
     points: np.ndarray, tree: cKDTree, values: np.ndarray, k: int, q: float,
-    chunks: list[tuple[int, int]],
+    query_idx: np.ndarray, chunk_size: int,
 ) -> np.ndarray:
-    """(N,) the ``q`` quantile (lower order statistic) of ``values`` over each point's k
-    nearest neighbours, itself included; neighbours re-queried per chunk (O(N) memory)."""
+    """(N,) the ``q`` quantile (lower order statistic) of ``values`` over the k nearest
+    neighbours (itself included) of each point of ``query_idx``, +inf at the other points;
+    neighbours re-queried per chunk (O(N) memory)."""
     rank = int(np.floor(q * (k - 1)))
-    out = np.empty_like(values)
-    for start, stop in chunks:
-        _, nbr = tree.query(points[start:stop], k=k, workers=-1)
-        out[start:stop] = np.partition(values[nbr], rank, axis=1)[:, rank]
+    out = np.full_like(values, np.inf)
+    for chunk in _index_chunks(query_idx, chunk_size):
+        _, nbr = tree.query(points[chunk], k=k, workers=-1)
+        out[chunk] = np.partition(values[nbr], rank, axis=1)[:, rank]
     return out
