@@ -9,7 +9,8 @@ model (``train.init_weights``) and runs Lightning's ``validate``: the number is 
 run's ``val/rmse_avg`` curve would show for those weights, so a run that starts from a
 checkpoint (``init_from``) can be compared with its starting point. Prints every
 ``val/rmse*`` value; ``--json PATH`` also writes every logged ``val/`` value there (per
-shape included), ``--threads N`` limits torch's threads.
+shape included) and every scored point's angle error (for paired comparisons of
+checkpoints), ``--threads N`` limits torch's threads.
 
 A monitor at the benchmark's density, scored on a sample of points (``data.val_scored_points``):
 
@@ -29,11 +30,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("ckpt", type=Path, help="a full or slim normalstitch checkpoint")
-    ap.add_argument("--experiment", default="default_model_v2")
+    ap.add_argument("--experiment", default="default_model_v2",
+                    help="the preset whose monitor to run ('' composes train.yaml alone)")
     ap.add_argument("--json", type=Path, default=None, help="write every val/ value here")
     ap.add_argument("--threads", type=int, default=None, help="torch threads")
     ap.add_argument("overrides", nargs="*", help="extra Hydra overrides")
-    args = ap.parse_args()
+    args = ap.parse_intermixed_args()  # overrides may follow the options
 
     import json
     import time
@@ -52,7 +54,8 @@ def main() -> None:
     from normalstitch.train import init_weights
 
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        cfg = compose("train", overrides=[f"+experiment={args.experiment}", "logger=[]",
+        preset = [f"+experiment={args.experiment}"] if args.experiment else []
+        cfg = compose("train", overrides=[*preset, "logger=[]",
                                           "callbacks.model_checkpoint=null", "callbacks.progress_bar=null",
                                           *args.overrides],
                       return_hydra_config=True)
@@ -62,6 +65,7 @@ def main() -> None:
     model = hydra.utils.instantiate(cfg.model)
     init_weights(model, args.ckpt)
     callbacks = [c for c in hydra.utils.instantiate(cfg.callbacks).values() if c is not None]
+    stitch_eval = next(c for c in callbacks if hasattr(c, "last_results"))
     trainer = L.Trainer(accelerator="cpu", devices=1, logger=False, callbacks=callbacks,
                         enable_progress_bar=False, precision=cfg.trainer.precision)
     t0 = time.perf_counter()
@@ -77,7 +81,14 @@ def main() -> None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps({"ckpt": str(args.ckpt), "experiment": args.experiment,
                                          "overrides": args.overrides, "patches": patches,
-                                         "validate_s": seconds, "metrics": metrics}, indent=1))
+                                         "validate_s": seconds, "metrics": metrics,
+                                         # per shape: the scored points and their angle
+                                         # errors (paired comparisons of checkpoints)
+                                         "points": {
+                                             name: {"eval_idx": r["eval_idx"].tolist(),
+                                                    "angles": r["angles"].tolist()}
+                                             for name, r in stitch_eval.last_results.items()}},
+                                        indent=1))
 
 
 if __name__ == "__main__":

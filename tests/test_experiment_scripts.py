@@ -100,3 +100,77 @@ def test_rotation_probe_identity_pose_is_the_plain_estimator_and_poses_stay_accu
     cos = np.abs((rotated * pts).sum(axis=1))  # a unit sphere's normal is its position
     assert np.degrees(np.arccos(np.clip(cos, 0, 1))).mean() < 3.0
     assert not np.allclose(rotated, plain, atol=1e-4)  # the poses did change the prediction
+
+
+monitor_score = load_script("experiments/monitor_score.py")
+
+
+def test_monitor_score_with_a_scored_sample_matches_the_complete_monitor(tiny_ckpt, tmp_path,
+                                                                         monkeypatch):
+    """The script's printed monitor; with data.val_scored_points the per-shape scores are
+    those of the complete patch sets on a sample of points (same clouds, fewer patches)."""
+    import json
+    import sys
+
+    monkeypatch.setenv("NORMALSTITCH_CACHE", str(tmp_path / "cache"))
+    common = ["--experiment", "", "--threads", "1", "scale=tiny", "trainer.accelerator=cpu",
+              "data.val_points_per_shape=1500", "data.eval_points=300"]
+    out = {}
+    for name, extra in (("full", []), ("cut", ["data.val_scored_points=300"]),
+                        ("sample", ["data.val_scored_points=25"])):
+        monkeypatch.setattr(sys, "argv", ["monitor_score.py", str(tiny_ckpt), *common,
+                                          "--json", str(tmp_path / f"{name}.json"), *extra])
+        monitor_score.main()
+        out[name] = json.loads((tmp_path / f"{name}.json").read_text())
+    full, cut, sample = (out[k]["metrics"] for k in ("full", "cut", "sample"))
+    # asking for every evaluation point cuts nothing: the same monitor
+    assert cut["val/rmse_avg"] == pytest.approx(full["val/rmse_avg"], abs=1e-6)
+    assert out["cut"]["patches"] == out["full"]["patches"]
+    assert out["sample"]["patches"] < out["full"]["patches"]
+    assert np.isfinite(sample["val/rmse_avg"]) and sample["val/rmse_avg"] > 0
+    assert {k for k in full if k.startswith("val/rmse/shape/")} == {
+        k for k in sample if k.startswith("val/rmse/shape/")}
+    # the per-point errors behind each shape's score, for paired comparisons
+    for name, pts in out["sample"]["points"].items():
+        angles = np.asarray(pts["angles"])
+        assert len(angles) == len(pts["eval_idx"]) == 25
+        assert np.sqrt(np.mean(angles**2)) == pytest.approx(sample[f"val/rmse/shape/{name}"],
+                                                            rel=1e-4)
+
+
+compare_monitor = load_script("experiments/compare_monitor.py")
+
+
+def _monitor_json(path: Path, angles: dict[str, np.ndarray]) -> Path:
+    import json
+
+    path.write_text(json.dumps({"metrics": {}, "points": {
+        name: {"eval_idx": list(range(len(a))), "angles": a.tolist()}
+        for name, a in angles.items()}}))
+    return path
+
+
+def test_compare_monitor_pairs_the_points_and_scores_like_the_benchmark(tmp_path):
+    rng = np.random.default_rng(0)
+    names = ["cow", "cow_noise_white_1.00e-01", "homer", "homer_noise_white_1.00e-01"]
+    a = {n: rng.gamma(2.0, 5.0, size=64) for n in names}
+    b = {n: v + rng.normal(0.5, 0.1, size=64).clip(0) for n, v in a.items()}  # B a bit worse
+    pa, pb = _monitor_json(tmp_path / "a.json", a), _monitor_json(tmp_path / "b.json", b)
+    got = compare_monitor.paired_difference(compare_monitor.load(pa), compare_monitor.load(pb),
+                                            boot=500)
+    rmse = {n: float(np.sqrt(np.mean(v**2))) for n, v in a.items()}
+    # the benchmark's score by hand: per-category mean of per-cloud RMSE, then the mean
+    want_none = (rmse["cow"] + rmse["homer"]) / 2
+    want_high = (rmse["cow_noise_white_1.00e-01"] + rmse["homer_noise_white_1.00e-01"]) / 2
+    assert got["none"][0] == pytest.approx(want_none)
+    assert got["average"][0] == pytest.approx((want_none + want_high) / 2)
+    score_a, score_b, diff, se = got["average"]
+    assert diff == pytest.approx(score_b - score_a) and diff > 0
+    # pairing: the shared part cancels, so the error bar is far below the unpaired spread
+    assert 0 < se < 0.1 < np.std([rmse[n] for n in names])
+    # different points are refused, not silently compared
+    c = dict(a)
+    c["cow"] = c["cow"][:-1]
+    with pytest.raises(ValueError, match="different points"):
+        compare_monitor.paired_difference(compare_monitor.load(pa), compare_monitor.load(
+            _monitor_json(tmp_path / "c.json", c)))

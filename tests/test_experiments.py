@@ -251,6 +251,26 @@ def test_default_model_lean_preset_trains_what_inference_runs(compose_cfg):
     assert (model.net.qst.num_points, model.net.qst.k, model.net.backbone.layers[0].k) == (64, 16, 16)
 
 
+def test_default_model_v5_preset_monitors_at_the_benchmarks_density(compose_cfg):
+    """v5: the shipped weights, fresh data, and the sampled 100k-point monitor whose cut
+    reaches as far as the refinement validation runs with (the jet gate's 2-ring)."""
+    import hydra
+
+    from normalstitch.inference import DEFAULT_CHECKPOINT
+    from normalstitch.stitching.refine import RefineOptions
+
+    need_meshes_train()
+    cfg = compose_cfg("+experiment=default_model_v5")
+    assert Path(cfg.init_from).resolve() == DEFAULT_CHECKPOINT.resolve()
+    assert cfg.seed == 45 and cfg.data.val_scored_points == 64
+    monitor = hydra.utils.instantiate(cfg.data.val_source)
+    assert monitor.num_points == 100_000 and len(monitor.categories) == 6
+    assert [p.stem for p in monitor.files] == ["cow", "homer", "screwdriver", "truck"]
+    refine = RefineOptions.from_config(cfg.data.val_scored_refine)
+    assert refine == RefineOptions.from_config(cfg.callbacks.stitch_eval.refine)
+    assert refine.support_rings == 2
+
+
 def test_default_model_preset_fast_dev_run(compose_cfg):
     need_meshes_train()
     from normalstitch.train import train
