@@ -66,3 +66,30 @@ def test_train_profile_lists_the_operators_of_a_lean_step():
         capture_output=True, text=True, timeout=600, check=True).stdout
     assert out.startswith("lean network, K=32 B=4 threads=1, 1 steps")
     assert "aten::mm" in out and "Self CPU time total" in out
+
+
+large_cloud = load_script("benchmarks/large_cloud.py")
+
+
+def _large_cloud_args(**kw):
+    import argparse
+
+    args = dict(patch_size=None, overlap=None, batch_size=64, fake_net=False, ckpt=None,
+                qst_points=None, precision=None, threads=1)
+    return argparse.Namespace(**{**args, **kw})
+
+
+def test_large_cloud_runs_a_checkpoint_with_its_own_settings(tiny_ckpt):
+    """Without --patch-size/--overlap/... the checkpoint's saved inference settings apply
+    (the tiny model: K=16, r=3, mean + auto); given ones win; untrained: K=256, r=12."""
+    from normalstitch.inference import load_model
+
+    saved = load_model(tiny_ckpt).hparams.inference
+    row = large_cloud.run_one(3000, _large_cloud_args(ckpt=str(tiny_ckpt)))
+    assert (row["patch_size"], row["overlap"]) == (saved["patch_size"], saved["overlap"])
+    assert row["strategy"] == saved["strategy"] and row["threads"] == 1
+    assert row["all_finite"] and row["peak_rss_mib"] > 0
+    given = large_cloud.run_one(3000, _large_cloud_args(ckpt=str(tiny_ckpt), overlap=5.0))
+    assert given["overlap"] == pytest.approx(5.0, abs=0.05)
+    untrained = large_cloud.run_one(3000, _large_cloud_args(fake_net=True))
+    assert (untrained["patch_size"], untrained["overlap"]) == (256, pytest.approx(12, abs=0.1))
