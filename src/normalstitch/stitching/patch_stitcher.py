@@ -155,9 +155,10 @@ class PatchStitcher:
 
         With every point covered the whole cloud is refined. Otherwise, when ``at`` is
         given and every point of its :func:`~normalstitch.stitching.refine.refine_support`
-        is covered (e.g. a patch set cut down to the patches that reach a scored subset),
-        only ``at`` is refined, which gives there what refining a complete stitch would.
-        Else nothing is refined (a partial run scores the raw stitch).
+        is covered, only ``at`` is refined; where those points carry all of their patches
+        (a patch set cut to the patches that reach a scored subset, ``patches_reaching``)
+        that is exactly what refining the complete stitch gives at ``at``. Else nothing is
+        refined (a partial run scores the raw stitch).
 
         Args:
             points: (N, 3) the cloud the patch indices point into (the refinement's
