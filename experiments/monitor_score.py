@@ -64,8 +64,9 @@ def main() -> None:
     datamodule = hydra.utils.instantiate(cfg.data)
     model = hydra.utils.instantiate(cfg.model)
     init_weights(model, args.ckpt)
-    callbacks = [c for c in hydra.utils.instantiate(cfg.callbacks).values() if c is not None]
-    stitch_eval = next(c for c in callbacks if hasattr(c, "last_results"))
+    instantiated = hydra.utils.instantiate(cfg.callbacks)
+    callbacks = [c for c in instantiated.values() if c is not None]
+    stitch_eval = instantiated["stitch_eval"]
     trainer = L.Trainer(accelerator="cpu", devices=1, logger=False, callbacks=callbacks,
                         enable_progress_bar=False, precision=cfg.trainer.precision)
     t0 = time.perf_counter()

@@ -192,23 +192,20 @@ class PatchDataModule(L.LightningDataModule):
     def _cut_val_to_scored_points(self) -> None:
         """``data.val_scored_points``: every validation shape scored on a sample of its
         evaluation points, every patch set cut to the patches those need."""
-        counts = list(self.val_patch_sets_by_count) or [None]
-        by_count: dict[int | None, list[InferencePatches]] = {m: [] for m in counts}
+        by_count = self.eval_patch_sets("val")  # {M: sets}, or {None: sets} for one set
+        cut: dict[int | None, list[InferencePatches]] = {m: [] for m in by_count}
         shapes = []
         for i, shape in enumerate(self.val_shapes):
-            sets = [(self.val_patch_sets_by_count[m] if m is not None else self.val_patch_sets)[i]
-                    for m in counts]
-            shape, cut = scored_subset(shape, sets, self.val_scored_points,
-                                       self.val_scored_refine, seed=(self.seed, i))
+            shape, sets = scored_subset(shape, [s[i] for s in by_count.values()],
+                                        self.val_scored_points, self.val_scored_refine,
+                                        seed=(self.seed, i))
             shapes.append(shape)
-            for m, ps in zip(counts, cut):
-                by_count[m].append(ps)
+            for m, ps in zip(cut, sets):
+                cut[m].append(ps)
         self.val_shapes = shapes
+        self.val_patch_sets = next(iter(cut.values()))
         if self.val_patch_sets_by_count:
-            self.val_patch_sets_by_count = {m: by_count[m] for m in counts}
-            self.val_patch_sets = by_count[counts[0]]
-        else:
-            self.val_patch_sets = by_count[None]
+            self.val_patch_sets_by_count = cut
 
     @override
     def setup(self, stage: str | None = None) -> None:

@@ -23,7 +23,7 @@ import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
-from normalstitch.stitching.refine import RefineOptions, refine_normals, refine_support
+from normalstitch.stitching.refine import IncompleteSupportError, RefineOptions, refine_normals
 from normalstitch.stitching.result import StitchResult
 from normalstitch.stitching.stitcher import STRATEGIES, Stitcher
 from normalstitch.stitching.weights import distance_weights
@@ -183,13 +183,10 @@ class PatchStitcher:
         if bool(covered.all()):
             normals, fit = refine_normals(points, normals, refine, tree=tree)
         elif at is not None and refine.iterations == 1:
-            if tree is None:
-                from normalstitch.geometry.knn import build_tree
-
-                tree = build_tree(points)
-            if not bool(covered[refine_support(points, at, refine, tree)].all()):
+            try:  # uncovered points carry NaN normals: refine_normals checks the support
+                normals, fit = refine_normals(points, normals, refine, tree=tree, at=at)
+            except IncompleteSupportError:
                 return normals, covered, info
-            normals, fit = refine_normals(points, normals, refine, tree=tree, at=at)
         else:
             return normals, covered, info
         return normals, covered, {**fit, "refine_s": time.perf_counter() - t0}

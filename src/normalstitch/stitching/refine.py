@@ -44,6 +44,7 @@ from normalstitch.utils.checks import rows_of_three
 __all__ = [
     "REFINE_GATES",
     "REFINE_MODES",
+    "IncompleteSupportError",
     "RefineOptions",
     "guided_fit",
     "guided_fit_naive",
@@ -157,6 +158,11 @@ class RefineOptions:
             return 0
         per_iteration = 2 if self.mode == "auto" and self.gate == "jet" else 1
         return per_iteration * int(self.iterations)
+
+
+class IncompleteSupportError(ValueError):
+    """``refine_normals(..., at=)``: a point of the refinement support of ``at`` has no
+    stitched normal (a partial stitch), so the refined normals there cannot be exact."""
 
 
 def _weights(normals_i: np.ndarray, normals_j: np.ndarray, tau: float) -> np.ndarray:
@@ -383,9 +389,9 @@ def refine_normals(
         normal was replaced}``.
 
     Raises:
-        ValueError: mismatched shapes, non-finite normals (on the support of ``at``),
-            fewer points than ``neighbours``, indices out of range, or ``at`` with several
-            iterations.
+        ValueError: mismatched shapes, non-finite normals (on the support of ``at``:
+            :class:`IncompleteSupportError`), fewer points than ``neighbours``, indices out
+            of range, or ``at`` with several iterations.
     """
     normals = np.asarray(normals)
     if not options.active:
@@ -418,7 +424,7 @@ def refine_normals(
                              f"{options.iterations}")
         support = refine_support(points, at, options, tree)
         if not np.isfinite(normals[support]).all():
-            raise ValueError(
+            raise IncompleteSupportError(
                 "refine_normals: normals contain NaN/inf on the refinement support of `at` "
                 f"(the {options.support_rings}-ring of {options.neighbours} neighbours); "
                 "stitch those points first")
