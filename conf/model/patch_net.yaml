@@ -36,6 +36,12 @@ net:
   residual_norm: true        # residual + post-LayerNorm around the attention (authors)
   attention_dropout: 0.0
   validate_input: true
+  fit_head: none             # none | plane | jet: a learned weighted fit per patch point (docs/model.md)
+  fit_k: 16                  # neighbours of each fit (itself included)
+  fit_iterations: 1          # re-weighted fits in a row, each guided by the last one's normals
+  fit_tau: 0.05              # temperature of the hand-set weights the head corrects
+  fit_hidden: 32             # width of the head's edge-weight MLP
+  freeze_backbone: false     # train only the fit head (the network before it in eval, no autograd)
 
 loss:
   _target_: normalstitch.models.loss.PatchNormalLoss
@@ -43,6 +49,8 @@ loss:
   normalize: true            # unit-normalise expert outputs inside the loss
   spatial_weight: true       # authors' exp(-(d^2/max d^2)/0.8) centre weighting
   spatial_temperature: 0.8
+  fit_weight: 1.0            # the fit head's normals, same unoriented loss (when there is a head)
+  expert_weight: 1.0         # the experts' term (0 for a frozen backbone: they do not train)
 
 # saved with every checkpoint: the defaults of normalstitch.inference
 inference:

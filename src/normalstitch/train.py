@@ -75,14 +75,20 @@ def init_weights(model, path: str | Path) -> None:
     path = Path(path)
     raw = read_checkpoint(path)
     try:
-        model.load_state_dict(raw["state_dict"], strict=True)
+        # a fit head is new on top of a trained network: only its own weights may be
+        # missing (they start from the head's initialisation, which is the hand-set fit)
+        result = model.load_state_dict(raw["state_dict"], strict=False)
+        missing = [key for key in result.missing_keys if not key.startswith("net.fit_head.")]
+        if missing or result.unexpected_keys:
+            raise RuntimeError(f"missing keys {missing}, unexpected keys {result.unexpected_keys}")
     except RuntimeError as exc:
         net_cfg = (raw.get("hyper_parameters") or {}).get("net")
         raise CheckpointError(
             f"init_from={path}: its weights do not fit this run's model (model.net must "
             f"match the checkpoint's net config {net_cfg}): {str(exc).splitlines()[0]}"
         ) from exc
-    log.info("Initialised the network from %s", path)
+    log.info("Initialised the network from %s%s", path,
+             " (the fit head from its initialisation)" if result.missing_keys else "")
 
 
 def _continue_csv_history(trainer: L.Trainer, resume: str) -> None:

@@ -6,7 +6,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-__all__ = ["PatchNormalLoss", "expert_normal_loss", "spatial_weights"]
+__all__ = ["PatchNormalLoss", "expert_normal_loss", "spatial_weights", "unoriented_normal_loss"]
 
 
 def spatial_weights(points: Tensor, temperature: float = 0.8) -> Tensor:
@@ -90,6 +90,34 @@ def expert_normal_loss(
     return per_point.mean()
 
 
+def unoriented_normal_loss(
+    pred: Tensor,
+    normals: Tensor,
+    points: Tensor | None = None,
+    squared: bool = True,
+    spatial_temperature: float | None = 0.8,
+    eps: float = 1e-8,
+) -> Tensor:
+    """``mean_points [w_sp] min(|n - g|, |n + g|)`` (optionally squared) of one candidate.
+
+    The loss of a single per-point prediction, e.g. the fit head's normals: the expert loss
+    with one expert of weight 1.
+
+    Args:
+        pred: (B, K, 3) predicted normals (normalised inside).
+        normals: (B, K, 3) ground truth; points: (B, K, 3) for the spatial weight.
+        squared, spatial_temperature, eps: as in :func:`expert_normal_loss`.
+
+    Returns:
+        Scalar float32 loss.
+    """
+    if pred.ndim != 3 or pred.shape[-1] != 3:
+        raise ValueError(f"unoriented_normal_loss: pred must be (B, K, 3), got {tuple(pred.shape)}")
+    ones = pred.new_ones(pred.shape[0], pred.shape[1], 1, dtype=torch.float32)
+    return expert_normal_loss(pred.unsqueeze(1), ones, normals, points, squared=squared,
+                              normalize=True, spatial_temperature=spatial_temperature, eps=eps)
+
+
 class PatchNormalLoss(nn.Module):
     """Hydra-configurable wrapper of :func:`expert_normal_loss` on a ``PatchNet`` output.
 
@@ -98,6 +126,10 @@ class PatchNormalLoss(nn.Module):
         normalize: unit-normalise expert outputs inside the loss.
         spatial_weight: multiply by the authors' centre-favouring spatial weight.
         spatial_temperature: its temperature (0.8 in the authors' code).
+        fit_weight: weight of the fit head's term (:func:`unoriented_normal_loss` on
+            ``fit_normal``), added when the output has one.
+        expert_weight: weight of the experts' term (0 drops it, e.g. for a frozen backbone,
+            whose experts do not train).
     """
 
     def __init__(
@@ -106,6 +138,8 @@ class PatchNormalLoss(nn.Module):
         normalize: bool = True,
         spatial_weight: bool = True,
         spatial_temperature: float = 0.8,
+        fit_weight: float = 1.0,
+        expert_weight: float = 1.0,
     ):
         super().__init__()
         if spatial_temperature <= 0:
@@ -113,25 +147,36 @@ class PatchNormalLoss(nn.Module):
         self.squared = squared
         self.normalize = normalize
         self.spatial_temperature = spatial_temperature if spatial_weight else None
+        if not (float(fit_weight) >= 0 and float(expert_weight) >= 0):
+            raise ValueError(f"PatchNormalLoss: fit_weight and expert_weight must be >= 0, got "
+                             f"{fit_weight!r}, {expert_weight!r}")
+        self.fit_weight, self.expert_weight = float(fit_weight), float(expert_weight)
 
     def forward(self, out: dict[str, Tensor], normals: Tensor, points: Tensor | None = None) -> Tensor:
         """Computes the loss.
 
         Args:
             out: ``PatchNet`` output (uses ``experts`` (B, E, K, 3), ``expert_weights``
-                (B, K, E)).
+                (B, K, E), and ``fit_normal`` (B, K, 3) when there is one).
             normals: (B, K, 3) ground truth.
             points: (B, K, 3) patch coordinates (for the spatial weight).
 
         Returns:
             Scalar float32 loss.
         """
-        return expert_normal_loss(
-            out["experts"],
-            out["expert_weights"],
-            normals,
-            points,
-            squared=self.squared,
-            normalize=self.normalize,
-            spatial_temperature=self.spatial_temperature,
-        )
+        loss = normals.new_zeros((), dtype=torch.float32)
+        if self.expert_weight > 0:
+            loss = loss + self.expert_weight * expert_normal_loss(
+                out["experts"],
+                out["expert_weights"],
+                normals,
+                points,
+                squared=self.squared,
+                normalize=self.normalize,
+                spatial_temperature=self.spatial_temperature,
+            )
+        if "fit_normal" in out and self.fit_weight > 0:
+            loss = loss + self.fit_weight * unoriented_normal_loss(
+                out["fit_normal"], normals, points, squared=self.squared,
+                spatial_temperature=self.spatial_temperature)
+        return loss

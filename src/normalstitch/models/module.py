@@ -163,7 +163,9 @@ class NormalStitchModule(L.LightningModule):
     @override
     def configure_optimizers(self) -> Any:
         try:
-            optimizer = hydra.utils.instantiate(self.hparams.optimizer)(params=self.parameters())
+            # only what trains (a frozen backbone's parameters have requires_grad off)
+            trainable = [p for p in self.parameters() if p.requires_grad]
+            optimizer = hydra.utils.instantiate(self.hparams.optimizer)(params=trainable)
         except (TypeError, ValueError) as exc:  # e.g. lr=fast: torch's message names no key
             raise ValueError(f"model.optimizer {dict(self.hparams.optimizer)}: {exc}") from exc
         if not self.hparams.scheduler or self.hparams.scheduler.get("_target_") is None:

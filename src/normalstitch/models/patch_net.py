@@ -9,6 +9,7 @@ from torch import Tensor, nn
 from normalstitch.models.attention import PointSelfAttention
 from normalstitch.models.dgcnn import EdgeConv, ResidualDGCNN
 from normalstitch.models.experts import PlanarExperts
+from normalstitch.models.fit_head import FIT_HEADS, FitHead
 from normalstitch.models.ops import at_least_float32
 from normalstitch.models.qst import QuaternionSpatialTransformer
 
@@ -91,6 +92,16 @@ class PatchNet(nn.Module):
         attention_dropout: dropout inside the attention layer.
         validate_input: check shape, dtype and finiteness of every input (costs a device
             sync on GPU, so the inference pipeline may switch it off after its own check).
+        fit_head: ``"none"``, ``"plane"`` or ``"jet"``: a learned weighted fit over each
+            point's patch neighbours (:class:`~normalstitch.models.fit_head.FitHead`) whose
+            normal becomes the output ``normal`` (the network's own stays as
+            ``net_normal``).
+        fit_k: neighbours of each fit (itself included).
+        fit_iterations: fits in a row, each guided by the previous one's normals.
+        fit_tau: temperature of the hand-set agreement weights the head corrects.
+        fit_hidden: width of the head's edge-weight MLP.
+        freeze_backbone: train only the fit head: everything before it runs in eval mode
+            without autograd and its parameters do not train.
     """
 
     def __init__(
@@ -116,8 +127,19 @@ class PatchNet(nn.Module):
         residual_norm: bool = True,
         attention_dropout: float = 0.0,
         validate_input: bool = True,
+        fit_head: str = "none",
+        fit_k: int = 16,
+        fit_iterations: int = 1,
+        fit_tau: float = 0.05,
+        fit_hidden: int = 32,
+        freeze_backbone: bool = False,
     ):
         super().__init__()
+        if fit_head not in FIT_HEADS:
+            raise ValueError(f"PatchNet: fit_head must be one of {sorted(FIT_HEADS)}, got {fit_head!r}")
+        if freeze_backbone and fit_head == "none":
+            raise ValueError("PatchNet: freeze_backbone=true trains only the fit head; set "
+                             "model.net.fit_head=jet (or plane), or freeze_backbone=false")
         if variant not in VARIANTS:
             raise ValueError(f"PatchNet: variant must be one of {sorted(VARIANTS)}, got {variant!r}")
         defaults = VARIANTS[variant]
@@ -155,6 +177,26 @@ class PatchNet(nn.Module):
         self.experts = PlanarExperts(
             in_channels=feat_dim, num_experts=self.num_experts, widths=list(head_widths), dropout=dropout
         )
+        self.fit_head = (
+            FitHead(feat_dim, mode=fit_head, k=fit_k, iterations=fit_iterations, tau=fit_tau,
+                    hidden=fit_hidden)
+            if fit_head != "none"
+            else None
+        )
+        self.freeze_backbone = bool(freeze_backbone)
+        if self.freeze_backbone:
+            for name, param in self.named_parameters():
+                param.requires_grad_(name.startswith("fit_head."))
+
+    def train(self, mode: bool = True) -> PatchNet:
+        """``nn.Module.train``, except that a frozen backbone stays in eval mode (its
+        BatchNorm statistics and dropout are those it was trained with)."""
+        super().train(mode)
+        if self.freeze_backbone:
+            for name, child in self.named_children():
+                if name != "fit_head":
+                    child.train(False)
+        return self
 
     def forward(self, points: Tensor, validate: bool | None = None,
                 qst_points: int | None | str = "configured") -> dict[str, Tensor]:
@@ -168,10 +210,30 @@ class PatchNet(nn.Module):
 
         Returns:
             Dict with ``normal (B, K, 3)``, ``weight (B, K)``, ``experts (B, E, K, 3)``,
-            ``expert_weights (B, K, E)``, ``rotation (B, 3, 3)``; all float32.
+            ``expert_weights (B, K, E)``, ``rotation (B, 3, 3)``; all float32. With a fit
+            head also ``net_normal (B, K, 3)`` (the experts' choice), ``fit_normal``
+            (= ``normal``), ``fit_residual (B, K)`` and ``fit_fallback (B, K)`` bool.
         """
         if self.validate_input if validate is None else validate:
             check_points(points)
+        if self.freeze_backbone:
+            with torch.no_grad():
+                out, feat = self._network(points, qst_points)
+        else:
+            out, feat = self._network(points, qst_points)
+        if self.fit_head is None:
+            return out
+        with torch.autocast(device_type=points.device.type, enabled=False):
+            fit = self.fit_head(at_least_float32(points), feat, out["normal"])
+        out["net_normal"] = out["normal"]
+        out["normal"] = out["fit_normal"] = fit["normal"].to(out["net_normal"].dtype)
+        out["fit_residual"], out["fit_fallback"] = fit["residual"], fit["fallback"]
+        return out
+
+    def _network(self, points: Tensor, qst_points: int | None | str
+                 ) -> tuple[dict[str, Tensor], Tensor]:
+        """QST, backbone, attention and experts: the output dict of :meth:`forward`
+        without the fit head, and the (B, K, C) per-point features."""
         batch = points.shape[0]
         if self.qst is not None:
             canonical, rotation = self.qst(points, qst_points)
@@ -198,4 +260,4 @@ class PatchNet(nn.Module):
             "experts": experts,
             "expert_weights": weights,
             "rotation": rotation,
-        }
+        }, feat

@@ -1,0 +1,168 @@
+"""The fit head: a learned weighted surface fit over each patch point's nearest neighbours.
+
+For every patch point ``i`` and each of its ``k`` nearest patch neighbours ``j`` (itself
+included) the head predicts a correction ``delta_ij`` to the log-weight of the hand-set
+guided-fit rule (:mod:`normalstitch.stitching.refine`),
+
+    log w_ij = -(1 - |n_i . n_j|) / tau + delta_ij,
+
+from the two points' network features and their geometry relative to the current fit (the
+height of ``j`` over the tangent plane at ``i``, their distance, the normals' agreement);
+a weighted plane or jet (:mod:`normalstitch.geometry.fitting`) through the weighted
+neighbours gives the point's normal. ``iterations`` fits run in a row, each guided by the
+previous one's normals (IterNet-style re-weighting), starting from the network's own.
+
+The last layer of the correction is initialised to zero, so the untrained head *is* the
+guided refinement inside the patch (``refine=jet``/``plane`` with the network's normals as
+guide); training can only move from there. Neighbourhoods whose fit is degenerate (weights
+on fewer than three points, collinear points, a non-finite result) keep the guide normal.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+from normalstitch.geometry.fitting import (
+    agreement_log_weights,
+    effective_count,
+    weighted_jet_fit,
+    weighted_plane_fit,
+)
+from normalstitch.models.ops import feature_knn_rows, gather_rows
+
+__all__ = ["FIT_HEADS", "FitHead"]
+
+#: ``model.net.fit_head`` choices and the fit order each one runs.
+FIT_HEADS = {"none": 0, "plane": 1, "jet": 2}
+
+# The guided refinement's rule: a jet needs six coefficients, so with fewer effective
+# neighbours than this it keeps the plane (the same constant as stitching/refine.py).
+MIN_JET_NEIGHBOURS = 8.0
+# Middle over largest eigenvalue of the weighted covariance below which the neighbourhood
+# counts as collinear (no plane through it is determined).
+_COLLINEAR = 1e-6
+
+
+class FitHead(nn.Module):
+    """Per-point weighted fits over the patch's kNN graph, with learned weights.
+
+    Args:
+        feat_dim: width of the network's per-point feature.
+        mode: ``"plane"`` or ``"jet"`` (:data:`FIT_HEADS`).
+        k: neighbours of each fit (itself included; clamped to the patch size).
+        iterations: fits in a row, each guided by the previous one's normals.
+        tau: temperature of the hand-set agreement weights.
+        hidden: width of the edge-weight MLP.
+    """
+
+    def __init__(self, feat_dim: int, mode: str = "jet", k: int = 16, iterations: int = 1,
+                 tau: float = 0.05, hidden: int = 32):
+        super().__init__()
+        if mode not in FIT_HEADS or mode == "none":
+            raise ValueError(f"FitHead: mode must be 'plane' or 'jet', got {mode!r}")
+        # a jet is fitted only where the weights' effective count reaches MIN_JET_NEIGHBOURS
+        least = 3 if mode == "plane" else int(MIN_JET_NEIGHBOURS) + 2
+        if isinstance(k, bool) or int(k) < least:
+            raise ValueError(f"FitHead: fit_k must be >= {least} for a {mode} head, got {k!r}")
+        if isinstance(iterations, bool) or int(iterations) < 1:
+            raise ValueError(f"FitHead: fit_iterations must be >= 1, got {iterations!r}")
+        if not float(tau) > 0:
+            raise ValueError(f"FitHead: fit_tau must be > 0, got {tau!r}")
+        if int(hidden) < 1:
+            raise ValueError(f"FitHead: fit_hidden must be >= 1, got {hidden!r}")
+        self.mode, self.order = mode, FIT_HEADS[mode]
+        self.k, self.iterations, self.tau = int(k), int(iterations), float(tau)
+        # edge MLP, factorised: W [f_i, f_j, g_ij] = A f_i + B f_j + G g_ij, so the features
+        # are projected once per point, not once per edge
+        self.point_i = nn.Linear(feat_dim, hidden)
+        self.point_j = nn.Linear(feat_dim, hidden, bias=False)
+        self.geometry = nn.Linear(3, hidden, bias=False)
+        self.act = nn.LeakyReLU(0.2)
+        # no bias: a constant added to all log-weights of a neighbourhood changes no fit
+        self.correction = nn.Linear(hidden, 1, bias=False)
+        nn.init.zeros_(self.correction.weight)
+
+    def forward(self, points: Tensor, feat: Tensor, guide: Tensor) -> dict[str, Tensor]:
+        """Fits every patch point's neighbourhood.
+
+        Args:
+            points: (B, K, 3) patch coordinates (any frame: the fit is rotation-equivariant).
+            feat: (B, K, C) per-point network features.
+            guide: (B, K, 3) unit normals to start from (the network's), in ``points``' frame.
+
+        Returns:
+            ``normal (B, K, 3)``: unit fitted normals, signed to agree with ``guide``;
+            ``residual (B, K)``: the last fit's relative RMS residual (jet), or its
+            off-plane ratio ``sqrt(l0 / (l1 + l2))`` (plane); ``fallback (B, K)`` bool:
+            where the fit was degenerate and ``guide`` was kept.
+        """
+        work = points.float() if points.dtype not in (torch.float32, torch.float64) else points
+        guide = guide.to(work.dtype)
+        idx = feature_knn_rows(work, min(self.k, work.shape[1]))  # (B, K, k), itself first
+        rel = gather_rows(work, idx) - work.unsqueeze(2)  # (B, K, k, 3)
+        tiny = torch.finfo(work.dtype).tiny
+        # unit RMS radius: every quantity below is of order one whatever the patch scale
+        radius = rel.square().sum(-1).mean(-1).sqrt()
+        rel = rel / radius.clamp_min(tiny)[..., None, None]
+        proj_i = self.point_i(feat.to(work.dtype))
+        proj_j = gather_rows(self.point_j(feat.to(work.dtype)), idx)  # (B, K, k, H)
+        distance = rel.square().sum(-1).sqrt()
+        current = guide
+        for _ in range(self.iterations):
+            guide_j = gather_rows(current, idx)
+            log_w = agreement_log_weights(current, guide_j, self.tau)
+            height = (rel * current.unsqueeze(2)).sum(-1).abs()
+            agreement = (guide_j * current.unsqueeze(2)).sum(-1).abs()
+            geometry = torch.stack([height, distance, agreement], dim=-1)
+            hidden = self.act(proj_i.unsqueeze(2) + proj_j + self.geometry(geometry))
+            log_w = log_w + self.correction(hidden).squeeze(-1)
+            # a fit is invariant to a common factor of its weights: shift by the maximum so
+            # that no learned correction can underflow all of them
+            weights = torch.exp(log_w - log_w.amax(-1, keepdim=True).detach())
+            current, residual, fallback = self._fit(rel, weights, current)
+        return {"normal": current, "residual": residual, "fallback": fallback}
+
+    def _fit(self, rel: Tensor, weights: Tensor, guide: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """One weighted fit per point: (B, K, k, 3), (B, K, k), (B, K, 3) guides ->
+        ``(normals, residual, fallback)`` as in :meth:`forward`."""
+        tiny = torch.finfo(rel.dtype).tiny
+        with torch.no_grad():
+            _, evals, frames = weighted_plane_fit(rel, weights)
+            degenerate = (effective_count(weights) < 3.0) | (evals[..., 1] <= _COLLINEAR * evals[..., 2])
+            degenerate = degenerate | ~torch.isfinite(evals).all(-1) | ~torch.isfinite(frames).all((-2, -1))
+        # Degenerate rows are fitted on a harmless stand-in and then replaced by the guide:
+        # a where() after the fit would keep NaN out of the values but not out of the
+        # gradients (0 * inf in the eigen- and solve-backward of the singular rows).
+        rel = torch.where(degenerate[..., None, None], _disc(rel), rel)
+        weights = torch.where(degenerate.unsqueeze(-1), torch.ones_like(weights), weights)
+        if self.order == 2:
+            # the frame only chooses the height direction: no gradient through it (that
+            # would go through the in-plane eigenvectors, unstable where l1 ~ l2); the
+            # stand-in disc lies in z = 0, so its frame is (z, y, x)
+            disc_frame = torch.eye(3, dtype=rel.dtype, device=rel.device).flip(-1)
+            frames = torch.where(degenerate[..., None, None], disc_frame, frames)
+            normal, residual = weighted_jet_fit(rel, weights, frames)
+            enough = effective_count(weights) >= MIN_JET_NEIGHBOURS
+            normal = torch.where(enough.unsqueeze(-1), normal, frames[..., 0])
+            residual = torch.where(enough, residual, torch.full_like(residual, torch.inf))
+        else:
+            normal, evals, _ = weighted_plane_fit(rel, weights)
+            residual = torch.sqrt(evals[..., 0] / (evals[..., 1] + evals[..., 2]).clamp_min(tiny))
+        sign = torch.where((normal * guide).sum(-1) < 0, -1.0, 1.0).to(normal.dtype)
+        normal = normal * sign.unsqueeze(-1)
+        degenerate = degenerate | ~torch.isfinite(normal).all(-1)
+        normal = torch.where(degenerate.unsqueeze(-1), guide, normal)
+        return normal, residual, degenerate
+
+
+def _disc(rel: Tensor) -> Tensor:
+    """A well-conditioned stand-in neighbourhood shaped like ``rel`` (..., k, 3): the origin
+    and a sunflower spiral of points on the unit disc in the z = 0 plane."""
+    k = rel.shape[-2]
+    index = torch.arange(k, dtype=rel.dtype, device=rel.device)
+    radius = torch.sqrt(index / max(k - 1, 1))
+    angle = index * 2.399963229728653  # the golden angle
+    disc = torch.stack([radius * torch.cos(angle), radius * torch.sin(angle),
+                        torch.zeros_like(radius)], dim=-1)
+    return disc.expand(rel.shape)
