@@ -506,8 +506,8 @@ def test_no_default_model_says_how_to_get_one(ball, tmp_path, monkeypatch):
 
 
 def test_shipped_models_load_by_name(tmp_path, monkeypatch):
-    """``checkpoint="default"`` is the shipped file; a file of that name in the working
-    folder wins (a path is never shadowed); an unknown bare name lists what ships."""
+    """``checkpoint="default"`` is the shipped file, even with a file of that name in the
+    working folder (``./default`` names that file); an unknown bare name lists what ships."""
     from normalstitch.inference import (
         DEFAULT_CHECKPOINT,
         pretrained_names,
@@ -523,9 +523,9 @@ def test_shipped_models_load_by_name(tmp_path, monkeypatch):
         assert torch.equal(a, b), k
     monkeypatch.chdir(tmp_path)
     (tmp_path / "default").write_bytes(b"not a checkpoint")
-    assert resolve_checkpoint("default") == Path("default")
+    assert resolve_checkpoint("default") == DEFAULT_CHECKPOINT
     with pytest.raises(CheckpointError, match="could not be read"):
-        load_model("default")
+        load_model("./default")
     with pytest.raises(CheckpointError, match=r"neither a file nor a shipped model \(shipped: .*default"):
         load_model("no-such-model")
     # something that looks like a path is reported as a missing file, not as a name

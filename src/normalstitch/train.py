@@ -100,7 +100,7 @@ def _continue_csv_history(trainer: L.Trainer, resume: str) -> None:
     csv_loggers = [lg for lg in trainer.loggers if isinstance(lg, ResumableCSVLogger)]
     if not csv_loggers:
         return
-    step = int(torch.load(resume, map_location="cpu", weights_only=False)["global_step"])
+    step = int(torch.load(resume, map_location="cpu", weights_only=True)["global_step"])
     for lg in csv_loggers:
         dropped = lg.truncate_from(step)
         if dropped:

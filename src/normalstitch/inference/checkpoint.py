@@ -11,6 +11,7 @@ architecture.
 
 from __future__ import annotations
 
+import pickle
 import re
 from pathlib import Path
 
@@ -57,9 +58,10 @@ def pretrained_names() -> list[str]:
 
 
 def resolve_checkpoint(checkpoint: str | Path | None) -> Path:
-    """The file a ``checkpoint`` argument means: ``None`` the shipped default; an existing
-    path itself; a bare name (``"fast"``) that is no file here the shipped model of that
-    name; anything else the path as given (:func:`read_checkpoint` reports it missing).
+    """The file a ``checkpoint`` argument means: ``None`` the shipped default; a bare name
+    (``"fast"``, a ``str`` without separator or suffix) the shipped model of that name, or
+    a file of that name where none ships; anything else (``"./fast"``, a ``Path``) the path
+    as given (:func:`read_checkpoint` reports it missing).
 
     Raises:
         NoDefaultModelError: ``None`` and no default model ships.
@@ -68,11 +70,15 @@ def resolve_checkpoint(checkpoint: str | Path | None) -> Path:
     if checkpoint is None:
         return default_checkpoint()
     path = Path(checkpoint)
-    if path.exists() or not _SHIPPED_NAME.fullmatch(str(checkpoint)):
-        return path
+    if not isinstance(checkpoint, str) or not _SHIPPED_NAME.fullmatch(checkpoint):
+        return path  # a path (``./fast``, ``runs/last.ckpt``, a Path object): the file
+    # a bare name means the shipped model first: a same-named file that happens to lie in
+    # the working folder must not be loaded in its place (``./fast`` loads that file)
     shipped = PRETRAINED_DIR / f"{checkpoint}.ckpt"
     if shipped.is_file():
         return shipped
+    if path.exists():
+        return path
     raise CheckpointError(
         f"Checkpoint {str(checkpoint)!r} is neither a file nor a shipped model (shipped: "
         f"{', '.join(pretrained_names()) or 'none'}); pass the .ckpt file of a run.")
@@ -108,7 +114,21 @@ def read_checkpoint(path: Path) -> dict:
     if not path.is_file():
         raise CheckpointError(f"Checkpoint {path} does not exist (pass the .ckpt file of a run).")
     try:
-        raw = torch.load(path, map_location="cpu", weights_only=False)
+        # weights_only: tensors and plain containers only. A full unpickler would run any
+        # code a crafted file carries; every checkpoint normalstitch writes loads this way.
+        raw = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        if "Unsupported global" not in str(exc):  # random bytes: a damaged file
+            raise CheckpointError(
+                f"Checkpoint {path} could not be read (the file is corrupt or truncated: "
+                f"{str(exc).splitlines()[-1][:200]}) — use another checkpoint (e.g. last.ckpt)."
+            ) from exc
+        raise CheckpointError(
+            f"Checkpoint {path} holds objects other than tensors and plain containers, "
+            "which normalstitch does not unpickle (that could run code the file carries): "
+            f"{_unsupported_global(exc)}. Use a checkpoint written by normalstitch.train or "
+            "normalstitch.export."
+        ) from exc
     except Exception as exc:  # torch raises many types for damaged files
         raise CheckpointError(
             f"Checkpoint {path} could not be read ({type(exc).__name__}: {exc}); "
@@ -117,6 +137,13 @@ def read_checkpoint(path: Path) -> dict:
     if not isinstance(raw, dict) or "state_dict" not in raw:
         raise CheckpointError(f"{path} is not a Lightning checkpoint (no 'state_dict').")
     return raw
+
+
+def _unsupported_global(exc: Exception) -> str:
+    """The 'Unsupported global: ...' line of torch's weights-only refusal."""
+    lines = [line.strip() for line in str(exc).splitlines() if "Unsupported global" in line]
+    # keep "Unsupported global: GLOBAL x.y", not torch's advice to allow-list it
+    return lines[0].split(" was not an allowed global")[0] if lines else type(exc).__name__
 
 
 def model_from_checkpoint(raw: dict, path: Path):

@@ -39,11 +39,36 @@ def _plain(cfg: Any) -> Any:
     return cfg
 
 
+#: The classes a ``net`` / ``loss`` config may name: checkpoints carry these configs, so
+#: ``_target_`` is looked up here instead of being imported and called (a crafted
+#: checkpoint could otherwise name any callable, e.g. ``shutil.rmtree``).
+BUILDABLE: dict[str, type[nn.Module]] = {
+    "normalstitch.models.patch_net.PatchNet": PatchNet,
+    "normalstitch.models.loss.PatchNormalLoss": PatchNormalLoss,
+}
+
+
 def _build(cfg: dict[str, Any], default: type[nn.Module]) -> nn.Module:
-    """Instantiates a ``_target_`` config, or ``default(**cfg)`` when it names none."""
-    if "_target_" in cfg:
-        return hydra.utils.instantiate(cfg)
-    return default(**cfg)
+    """``default(**cfg)``, or the allow-listed class its ``_target_`` names (:data:`BUILDABLE`).
+
+    Raises:
+        ValueError: a ``_target_`` outside :data:`BUILDABLE`, or Hydra keys (``_partial_``,
+            ``_args_``, ...) that would change what is called.
+    """
+    kwargs = dict(cfg)
+    target = kwargs.pop("_target_", None)
+    cls = default
+    if target is not None:
+        if target not in BUILDABLE:
+            raise ValueError(
+                f"_target_ {target!r} is not one of the classes normalstitch builds "
+                f"({', '.join(sorted(BUILDABLE))})")
+        cls = BUILDABLE[target]
+    kwargs.pop("_recursive_", None)
+    special = sorted(key for key in kwargs if key.startswith("_") and key.endswith("_"))
+    if special:
+        raise ValueError(f"{cls.__name__} config: unsupported keys {special}")
+    return cls(**kwargs)
 
 
 class NormalStitchModule(L.LightningModule):
