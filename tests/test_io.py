@@ -144,8 +144,10 @@ def test_npz_with_offset_round_trip(tmp_path: Path) -> None:
     offset = np.array([637000.25, 850000.5, 400.125])
     write_point_cloud(tmp_path / "a.npz", points, normals, offset=offset)
     cloud = read_point_cloud(tmp_path / "a.npz")
-    np.testing.assert_array_equal(cloud.points, points)
-    np.testing.assert_array_equal(cloud.offset, offset)
+    # the absolute coordinates written (float64: float32 cannot hold them) come back exactly
+    np.testing.assert_array_equal(cloud.absolute_points(), points.astype(np.float64) + offset)
+    np.testing.assert_allclose(cloud.points.astype(np.float64) + cloud.offset,
+                               points.astype(np.float64) + offset, rtol=0, atol=1e-6)
 
 
 # ---------------------------------------------------------------- precision and offsets
@@ -628,16 +630,18 @@ def test_geo_referenced_clouds_survive_every_writer(tmp_path: Path, suffix: str)
     np.testing.assert_allclose(back.normals, normals, atol=1e-6)
 
 
-def test_ordinary_clouds_stay_float32_on_disk(tmp_path: Path) -> None:
-    from normalstitch.io.cloud import needs_float64
+def test_float32_on_disk_exactly_where_it_holds_the_coordinates(tmp_path: Path) -> None:
+    from normalstitch.io.cloud import float32_exact
 
-    pts = np.random.default_rng(0).uniform(-1, 1, (50, 3))  # float64 array, unit-scale cloud
-    assert not needs_float64(pts) and not needs_float64(pts.astype(np.float32))
-    assert needs_float64(_utm_cloud()[0])
-    write_point_cloud(tmp_path / "a.ply", pts)
+    pts = np.random.default_rng(0).uniform(-1, 1, (50, 3))  # float64 values float32 cannot hold
+    assert float32_exact(pts.astype(np.float32)) and not float32_exact(pts)
+    write_point_cloud(tmp_path / "a.ply", pts.astype(np.float32))
     assert PlyData.read(str(tmp_path / "a.ply"))["vertex"]["x"].dtype == np.float32
-    write_point_cloud(tmp_path / "a.npy", pts)
+    write_point_cloud(tmp_path / "a.npy", pts.astype(np.float32))
     assert np.load(tmp_path / "a.npy").dtype == np.float32
+    # float64 input is kept bit for bit (before: cast to float32, moved by up to 6e-8)
+    write_point_cloud(tmp_path / "b.npy", pts.astype(np.float32), source=pts)
+    assert np.array_equal(np.load(tmp_path / "b.npy"), pts)
     write_point_cloud(tmp_path / "b.ply", _utm_cloud()[0])
     assert PlyData.read(str(tmp_path / "b.ply"))["vertex"]["x"].dtype == np.float64
 

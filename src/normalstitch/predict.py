@@ -62,11 +62,11 @@ def predict_file(cfg: DictConfig) -> dict:
         bar.close()
     if orient.mode != "none":
         # absolute coordinates: a viewpoint is given in the file's frame
-        normals = orient_normals(cloud.points.astype(np.float64) + cloud.offset, normals, orient)
+        normals = orient_normals(cloud.absolute_points(), normals, orient)
     # the offset goes to the writer, which restores absolute coordinates itself (or, for
     # .npz, stores it beside float32 points) so that geo-referenced clouds keep their detail
     write_point_cloud(
-        dst, cloud.points, normals, offset=cloud.offset,
+        dst, cloud.points, normals, offset=cloud.offset, source=cloud.source,
         like=cloud if cfg.get("keep_attributes", True) else None,
         fields={"confidence": report.confidence} if with_confidence else None,
     )

@@ -63,9 +63,11 @@ def read_npz(path: str | os.PathLike) -> PointCloud:
             "Store one (N, 3) normal per point.",
         )
     pts, offset = to_float32_points(points)
+    source = points
     if stored_offset is not None:
         offset = offset + np.asarray(stored_offset, dtype=np.float64).reshape(3)
-    return PointCloud(points=pts, normals=normals, path=str(path), offset=offset)
+        source = points + np.asarray(stored_offset, dtype=np.float64).reshape(3)
+    return PointCloud(points=pts, normals=normals, path=str(path), offset=offset, source=source)
 
 
 def write_npy(path: str | os.PathLike, points: np.ndarray, normals: np.ndarray | None,
@@ -90,13 +92,17 @@ def write_npz(
     offset: np.ndarray | None = None,
     fields: dict[str, np.ndarray] | None = None,
 ) -> None:
-    """Writes ``points`` (float32), ``normals`` and a non-zero ``offset`` (float64), atomically.
+    """Writes ``points`` (float32, or float64 as given), ``normals`` and a non-zero ``offset``
+    (float64), atomically.
 
     ``fields`` (name -> (N,) or (N, C), e.g. another format's attributes or a confidence)
     are stored under their own names, in their own dtypes; a name that is one of
     :data:`NPZ_RESERVED_KEYS` is stored as ``<name>_field``.
     """
-    arrays: dict[str, np.ndarray] = {"points": np.asarray(points, dtype=np.float32)}
+    points = np.asarray(points)
+    # float64 points are kept (the writer passes them only when float32 would move them)
+    arrays: dict[str, np.ndarray] = {
+        "points": points if points.dtype == np.float64 else points.astype(np.float32)}
     if normals is not None:
         arrays["normals"] = np.asarray(normals, dtype=np.float32)
     if offset is not None and np.any(offset != 0):
@@ -136,4 +142,5 @@ def _split(path: Path, array: np.ndarray, name: str) -> PointCloud:
         raise io_error(path, "the file contains no points", "Give a non-empty file.")
     points, offset = to_float32_points(array[:, :3])
     normals = array[:, 3:6] if array.shape[1] == 6 else None
-    return PointCloud(points=points, normals=normals, path=str(path), offset=offset)
+    return PointCloud(points=points, normals=normals, path=str(path), offset=offset,
+                      source=array[:, :3])

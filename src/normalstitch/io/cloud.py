@@ -82,8 +82,10 @@ def field_columns(
 class PointCloud:
     """A point cloud as read from a file.
 
-    ``points + offset`` (computed in float64) gives the coordinates stored in the file.
-    ``offset`` is zero except for clouds whose absolute coordinates exceed
+    ``source`` holds the coordinates exactly as read (the file's values, float64 or the
+    file's own dtype), and writers put those back bit for bit; ``points`` are float32
+    relative to ``offset``, for the network, and ``points + offset`` (float64) equals
+    ``source`` only to float32 precision relative to the cloud's extent. ``offset`` is zero except for clouds whose absolute coordinates exceed
     :data:`LARGE_COORDINATE` and for LAS/LAZ files, which are always recentred on their
     bounding-box centre so that float32 keeps their centimetre detail.
 
@@ -100,6 +102,8 @@ class PointCloud:
         offset: (3,) float64 translation removed from the stored coordinates.
         record: the parsed file (:class:`FileRecord`) for LAS/LAZ, PCD and PLY inputs,
             so that writers keep what the input had; None for the other formats.
+        source: (N, 3) the coordinates as read (float64, or the file's integer/float
+            dtype), or None for a cloud built from float32 points alone.
     """
 
     points: np.ndarray
@@ -109,6 +113,7 @@ class PointCloud:
     eval_idx: np.ndarray | None = None
     offset: np.ndarray = field(default_factory=lambda: np.zeros(3, dtype=np.float64))
     record: FileRecord | None = field(default=None, repr=False)
+    source: np.ndarray | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         """Checks shapes and coerces dtypes to the project's conventions."""
@@ -156,13 +161,24 @@ class PointCloud:
         self.offset = np.asarray(self.offset, dtype=np.float64).reshape(-1)
         if self.offset.shape != (3,):
             raise PointCloudError(f"{name}: offset must have shape (3,), got {self.offset.shape}")
+        if self.source is not None:
+            self.source = np.asarray(self.source)
+            if self.source.shape != (n, 3) or not (
+                    np.issubdtype(self.source.dtype, np.floating)
+                    or np.issubdtype(self.source.dtype, np.integer)):
+                raise PointCloudError(
+                    f"{name}: source must be a real (N, 3) array like the points ({n} rows), "
+                    f"got shape {self.source.shape}, dtype {self.source.dtype}")
 
     def __len__(self) -> int:
         """Number of points ``N``."""
         return int(self.points.shape[0])
 
     def absolute_points(self) -> np.ndarray:
-        """(N, 3) float64 coordinates as stored in the file (``points + offset``)."""
+        """(N, 3) float64 coordinates as stored in the file (``source``; ``points + offset``
+        for a cloud without one)."""
+        if self.source is not None:
+            return self.source.astype(np.float64, copy=False)
         return self.points.astype(np.float64) + self.offset
 
 
@@ -217,35 +233,26 @@ def drop_non_finite(cloud: PointCloud) -> tuple[PointCloud, np.ndarray]:
         curvatures=None if cloud.curvatures is None else cloud.curvatures[kept],
         eval_idx=eval_idx,
         offset=cloud.offset.copy(),
+        source=None if cloud.source is None else cloud.source[kept],
     )
     return cleaned, kept
 
 
-def needs_float64(points: np.ndarray) -> bool:
-    """True when float32 cannot hold these coordinates to the cloud's own precision.
+def float32_exact(points: np.ndarray) -> bool:
+    """Whether float32 holds these coordinates bit for bit (NaN/inf rows aside).
 
-    A writer casting geo-referenced coordinates (UTM northings of 5e6: float32 spacing 0.5)
-    to float32 silently moves points by up to 0.25 m and merges distinct ones. The test:
-    the float32 round-trip error of the finite rows against float32 resolution *relative to
-    the cloud's extent* (what :func:`to_float32_points` keeps by recentring). Ordinary
-    clouds, float64 arrays of them included, stay float32; far-from-origin ones need float64.
+    Writers store float32 only then, so that no coordinate moves on output.
 
     Args:
-        points: (N, 3) absolute coordinates.
-
-    Returns:
-        Whether a writer should store the coordinates as float64.
+        points: (N, 3) absolute coordinates, any real dtype.
     """
-    pts = np.asarray(points, dtype=np.float64)
-    good = pts[np.isfinite(pts).all(axis=1)]
-    if good.size == 0:
-        return False
-    extent = float((good.max(axis=0) - good.min(axis=0)).max())
-    scale = extent if extent > 0 else float(np.abs(good).max())
-    error = float(np.abs(good.astype(np.float32).astype(np.float64) - good).max())
-    # 4x float32's relative spacing: a cloud whose every coordinate is float32 already, or
-    # is centred on its extent, never trips it
-    return error > scale * 2.0**-22
+    pts = np.asarray(points)
+    if pts.dtype == np.float32:
+        return True
+    pts = pts.astype(np.float64, copy=False)
+    finite = np.isfinite(pts)
+    cast = pts[finite].astype(np.float32).astype(np.float64)
+    return bool(np.array_equal(cast, pts[finite]))
 
 
 def to_float32_points(

@@ -14,7 +14,7 @@ from normalstitch.io.cloud import (
     FileRecord,
     PointCloud,
     finite_mask,
-    needs_float64,
+    float32_exact,
     to_float32_points,
 )
 from normalstitch.io.errors import io_error
@@ -149,15 +149,20 @@ def write_point_cloud(
     offset: np.ndarray | None = None,
     like: PointCloud | None = None,
     fields: dict[str, np.ndarray] | None = None,
+    source: np.ndarray | None = None,
 ) -> None:
     """Writes a point cloud atomically (a crash never leaves a partial file), by suffix.
 
     ``.ply`` (binary little-endian), ``.xyz``/``.txt`` (3 or 6 ``%.6f`` columns),
     ``.npy`` ((N, 3|6)), ``.npz`` (``points``, ``normals``, ``offset``), ``.pcd``
     (binary, PCL ``normal_x`` fields), ``.las``/``.laz`` (``nx ny nz`` extra dims).
-    Coordinates are float32 unless float32 would move points (:func:`needs_float64`, e.g.
-    UTM coordinates); then ``.ply``/``.pcd``/``.npy`` store them as float64 (PLY
-    ``double``, PCD ``F 8``, ``<f8``). Normals are float32.
+    **Coordinates are written exactly as read**: ``source`` (or ``like.source``, the cloud's
+    coordinates as its reader parsed them) goes out bit for bit: float32 where float32
+    holds every value exactly (:func:`float32_exact`), float64 otherwise (PLY ``double``,
+    PCD ``F 8``, ``<f8``, ``.npz`` ``points``); text with the fewest digits that read back
+    to the same float64 (``%.6f``, else ``%.9g``, else ``%.17g``); LAS on an integer grid
+    that holds them exactly where one fits (:func:`~normalstitch.io.las.write_las`).
+    Without a source, ``points + offset`` (float64) is what is written. Normals are float32.
 
     **Keeping what the input had** (``like=cloud``, the cloud as read):
 
@@ -183,6 +188,8 @@ def write_point_cloud(
             ``points``), whose ``record`` is kept; None for a new file.
         fields: name -> (N,) or (N, C) per-point values to store beside the normals (e.g.
             ``{"confidence": c}``), or None.
+        source: (N, 3) the exact absolute coordinates to write (e.g. ``cloud.source``);
+            None: ``like.source`` when ``like`` has one, else ``points + offset``.
 
     Raises:
         PointCloudError: unknown suffix, arrays of the wrong shape, or ``like`` with
@@ -221,10 +228,22 @@ def write_point_cloud(
             return
         fields = {**record.attributes(), **fields}
     off = np.zeros(3) if offset is None else np.asarray(offset, dtype=np.float64).reshape(3)
+    if source is None and like is not None and like.source is not None:
+        source = like.source
+    if source is not None:
+        source = np.asarray(source)
+        if source.shape != points.shape:
+            raise io_error(path, f"source has shape {source.shape} but points have "
+                                 f"{points.shape}", "Pass the cloud's own coordinates.")
+        absolute = source.astype(np.float64, copy=False)
+    else:
+        absolute = points.astype(np.float64) + off
+    double = not float32_exact(absolute)
     if suffix == ".npz":
-        write_npz(path, points, normals, off, fields)
+        # absolute coordinates in the narrowest exact dtype, no offset: they read back as is
+        write_npz(path, absolute.astype(np.float64 if double else np.float32), normals,
+                  None, fields)
         return
-    absolute = points.astype(np.float64) + off
     if suffix in (".las", ".laz"):
         # LAS stores coordinates as scaled integers: NaN/inf have no representation
         check_output_path(path, absolute)
@@ -233,16 +252,36 @@ def write_point_cloud(
     if suffix in (".ply", ".pcd"):
         # float32 unless that would move points (geo-referenced coordinates: float64)
         writer = {".ply": write_ply, ".pcd": write_pcd}[suffix]
-        writer(path, absolute, normals, double=needs_float64(absolute), fields=fields)
+        writer(path, absolute, normals, double=double, fields=fields)
         return
     if fields:
         log.warning("%s: %s holds only coordinates and normals; left out: %s",
                     path, suffix, ", ".join(fields))
     if suffix == ".npy":
-        write_npy(path, absolute, normals, double=needs_float64(absolute))
+        write_npy(path, absolute, normals, double=double)
     else:
         table = absolute if normals is None else np.concatenate([absolute, normals], axis=1)
-        write_text_matrix(path, table, fmt="%.6f")
+        fmt = [exact_text_format(absolute[:, c]) for c in range(3)]
+        write_text_matrix(path, table, fmt=fmt + ["%.6f"] * (table.shape[1] - 3))
+
+
+#: Text formats of a coordinate column, shortest first: the first that reads back exactly.
+_TEXT_FORMATS = ("%.6f", "%.9g", "%.17g")
+
+
+def exact_text_format(values: np.ndarray) -> str:
+    """The shortest of ``%.6f``, ``%.9g``, ``%.17g`` whose text parses back to exactly these
+    float64 values (``%.17g`` always does); NaN/inf are written as ``nan``/``inf``.
+
+    Args:
+        values: (N,) float64 coordinates of one column.
+    """
+    values = np.asarray(values, dtype=np.float64)
+    finite = values[np.isfinite(values)]
+    for fmt in _TEXT_FORMATS[:-1]:
+        if np.array_equal(np.char.mod(fmt, finite).astype(np.float64), finite):
+            return fmt
+    return _TEXT_FORMATS[-1]
 
 
 def _checked_fields(path: Path, fields: dict[str, np.ndarray] | None,
@@ -294,7 +333,8 @@ def _read_text(path: Path) -> PointCloud:
     table = read_text_matrix(path, (3, 6), what="points")
     points, offset = to_float32_points(table[:, :3])
     normals = table[:, 3:6] if table.shape[1] == 6 else None
-    return PointCloud(points=points, normals=normals, path=str(path), offset=offset)
+    return PointCloud(points=points, normals=normals, path=str(path), offset=offset,
+                      source=table[:, :3])
 
 
 def _read_mesh_as_cloud(path: Path) -> PointCloud:
@@ -302,7 +342,8 @@ def _read_mesh_as_cloud(path: Path) -> PointCloud:
     if vertices.shape[0] == 0:
         raise io_error(path, "the file contains no vertices", "Give a non-empty file.")
     points, offset = to_float32_points(vertices)
-    return PointCloud(points=points, normals=None, path=str(path), offset=offset)
+    return PointCloud(points=points, normals=None, path=str(path), offset=offset,
+                      source=vertices)
 
 
 _READERS: dict[str, Callable[[Path], PointCloud]] = {

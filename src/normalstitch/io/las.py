@@ -50,7 +50,7 @@ def read_las(path: str | os.PathLike) -> PointCloud:
         raise io_error(path, "the file contains no points", "Give a non-empty file.")
     points, offset = to_float32_points(points64, recenter=True)
     return PointCloud(points=points, normals=normals, path=str(path), offset=offset,
-                      record=FileRecord("las", las))
+                      record=FileRecord("las", las), source=points64)
 
 
 def las_attributes(las) -> dict[str, np.ndarray]:
@@ -105,8 +105,9 @@ def write_las(path: str | os.PathLike, points64: np.ndarray, normals: np.ndarray
               fields: dict[str, np.ndarray] | None = None) -> None:
     """Writes a new LAS/LAZ (point format 0) with float32 ``nx ny nz`` extra dims, atomically.
 
-    The integer grid is anchored at the bounding-box minimum with the finest power-of-ten
-    scale (at most 1e-6) that keeps the extent inside int32.
+    LAS stores coordinates as int32 ``X`` with ``x = X * scale + offset``; the grid comes
+    from :func:`las_grid`: exact where the coordinates have a decimal resolution that fits,
+    never coarser than the points' own detail (refused instead).
 
     Args:
         path: destination ``.las`` or ``.laz``.
@@ -119,12 +120,10 @@ def write_las(path: str | os.PathLike, points64: np.ndarray, normals: np.ndarray
     """
     import laspy
 
-    lo, hi = points64.min(axis=0), points64.max(axis=0)
-    extent = float(np.max(hi - lo))
-    scale = max(1e-6, 10.0 ** np.ceil(np.log10(max(extent, 1e-12) / 2.0e9)))
+    scales, offsets = las_grid(points64, path)
     header = laspy.LasHeader(point_format=0, version="1.4")
-    header.offsets = lo
-    header.scales = np.full(3, scale)
+    header.offsets = offsets
+    header.scales = scales
     standard = {d.name: d for d in header.point_format.dimensions}
     columns = {}
     for name, values in field_columns(normals, fields, _NORMAL_DIMS).items():
@@ -142,6 +141,86 @@ def write_las(path: str | os.PathLike, points64: np.ndarray, normals: np.ndarray
         las[name] = values
     with atomic_path(path) as tmp:
         las.write(str(tmp))
+
+
+#: LAS integer coordinates are int32; a margin keeps rounding at the edges inside.
+_INT32_STEPS = 2**31 - 2
+#: decimal resolutions tried for an exact grid: 1 m .. 1 nm
+_DECIMALS = range(0, 10)
+#: without an exact grid, the coarsest scale accepted, relative to the robust extent
+#: (1st-99th percentile) of the points: float32's relative detail
+_RELATIVE_DETAIL = 2.0**-24
+
+
+def las_grid(points64: np.ndarray, path: str | os.PathLike = "<LAS>") -> tuple[np.ndarray, np.ndarray]:
+    """Per-axis ``(scales, offsets)`` of a LAS integer grid for these coordinates.
+
+    Per axis, the coarsest decimal scale ``10**-d`` (d = 0..9) on which every coordinate
+    lies, with a round offset, so that ``X * scale + offset`` gives back every value to
+    float64 rounding (checked; the stored integers are the coordinates' exact decimals). Where no decimal grid is exact or fits in
+    int32, the finest scale that fits is used if it keeps float32's relative detail of the
+    points' robust extent (1st-99th percentile, so a lone outlier cannot hide the bulk);
+    otherwise the write is refused, naming the extent: one outlier at 1e10 in a 10 m cloud
+    would otherwise put 3,000 points on 5 positions.
+
+    Args:
+        points64: (N, 3) finite float64 coordinates.
+        path: named in errors.
+
+    Returns:
+        (3,) float64 scales and (3,) float64 offsets.
+
+    Raises:
+        PointCloudError: no int32 grid keeps the points' detail.
+    """
+    scales, offsets = np.empty(3), np.empty(3)
+    for axis in range(3):
+        values = np.asarray(points64[:, axis], dtype=np.float64)
+        lo, hi = float(values.min()), float(values.max())
+        exact = _exact_grid(values, lo, hi)
+        if exact is not None:
+            scales[axis], offsets[axis] = exact
+            continue
+        scale = max(hi - lo, 1e-300) / _INT32_STEPS
+        bulk = np.percentile(values, [1, 99]) if values.size > 100 else np.array([lo, hi])
+        wanted = max(float(bulk[1] - bulk[0]), abs(float(np.median(values))) * 2.0**-30,
+                     1e-300) * _RELATIVE_DETAIL
+        if scale > wanted:
+            raise io_error(
+                path,
+                f"LAS stores int32 coordinates: axis {'xyz'[axis]} spans {hi - lo:.6g} "
+                f"(from {lo:.6g} to {hi:.6g}) while most points lie within "
+                f"{float(bulk[1] - bulk[0]):.6g}, so its finest grid ({scale:.3g}) would "
+                "merge points",
+                "Remove the outliers, or write .ply/.npy/.pcd (float64).",
+            )
+        scales[axis], offsets[axis] = scale, lo
+    return scales, offsets
+
+
+def _exact_grid(values: np.ndarray, lo: float, hi: float) -> tuple[float, float] | None:
+    """(scale, offset) of the coarsest decimal grid that holds ``values``, or None.
+
+    A grid holds them when ``X * scale + offset`` with integer ``X`` gives every value back
+    to within float64 rounding (4 ulps: the product and sum of LAS's reconstruction round
+    twice, so decimal data comes back as the same decimal, not always the same bits).
+    """
+    tolerance = 4 * np.spacing(max(abs(lo), abs(hi), 1e-300))
+    for decimals in _DECIMALS:
+        scale = 10.0**-decimals
+        if (hi - lo) / scale > _INT32_STEPS - 2:
+            return None  # finer grids fit even less
+        # offset 0 where the values fit int32 around it, else the midpoint on a coarse grid
+        coarse = 10.0 ** np.floor(np.log10(max(hi - lo, scale)))
+        candidates = [0.0] if max(abs(lo), abs(hi)) / scale < _INT32_STEPS else []
+        candidates.append(float(np.round(0.5 * (lo + hi) / coarse) * coarse))
+        for offset in candidates:
+            ints = np.round((values - offset) / scale)
+            if np.abs(ints).max() >= _INT32_STEPS:
+                continue
+            if np.abs(ints * scale + offset - values).max() <= tolerance:
+                return scale, offset
+    return None
 
 
 def _fits(values: np.ndarray, dimension) -> bool:

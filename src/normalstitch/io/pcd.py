@@ -64,7 +64,7 @@ def read_pcd(path: str | os.PathLike) -> PointCloud:
         )
     points, offset = to_float32_points(points64)
     return PointCloud(points=points, normals=normals, path=str(path), offset=offset,
-                      record=FileRecord("pcd", pcd))
+                      record=FileRecord("pcd", pcd), source=points64)
 
 
 def pcd_attributes(pcd) -> dict[str, np.ndarray]:

@@ -36,7 +36,8 @@ def read_pcpnet_shape(root: str | os.PathLike, name: str) -> PointCloud:
             f"PCPNet shape {name!r} not found in {str(root)!r}",
             "Check the dataset folder and the shape name (no suffix).",
         )
-    points, offset = to_float32_points(read_text_matrix(xyz, (3,), what="points"))
+    coordinates = read_text_matrix(xyz, (3,), what="points")
+    points, offset = to_float32_points(coordinates)
     n = points.shape[0]
 
     def side(suffix: str, cols: int, dtype: type, what: str) -> np.ndarray | None:
@@ -67,6 +68,7 @@ def read_pcpnet_shape(root: str | os.PathLike, name: str) -> PointCloud:
             )
     return PointCloud(
         points=points,
+        source=coordinates,
         normals=normals,
         path=str(xyz),
         curvatures=curv,

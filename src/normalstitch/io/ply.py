@@ -63,7 +63,7 @@ def read_ply_cloud(path: str | os.PathLike) -> PointCloud:
         )
     points, offset = to_float32_points(points64)
     return PointCloud(points=points, normals=normals, path=str(path), offset=offset,
-                      record=FileRecord("ply", ply))
+                      record=FileRecord("ply", ply), source=points64)
 
 
 def ply_attributes(ply: PlyData) -> dict[str, np.ndarray]:

@@ -106,13 +106,14 @@ def read_text_matrix_naive(
     return np.asarray(rows, dtype=dtype)
 
 
-def write_text_matrix(path: str | os.PathLike, table: np.ndarray, fmt: str = "%.6f") -> None:
+def write_text_matrix(path: str | os.PathLike, table: np.ndarray,
+                      fmt: str | list[str] = "%.6f") -> None:
     """Writes a 2-D table atomically, one row a line, columns separated by a space.
 
     Args:
         path: destination.
         table: (R, C) array.
-        fmt: ``printf`` format of one value.
+        fmt: ``printf`` format of one value, or one per column.
     """
     with atomic_write(path, "w") as handle:
         np.savetxt(handle, table, fmt=fmt, delimiter=" ")
