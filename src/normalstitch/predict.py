@@ -27,7 +27,6 @@ def predict_file(cfg: DictConfig) -> dict:
     Returns:
         A summary dict (points, dropped, patches, overlap, ms per point, output path).
     """
-    import numpy as np
 
     from normalstitch.geometry.orient import OrientOptions, orient_normals
     from normalstitch.inference import NormalEstimator, load_model
