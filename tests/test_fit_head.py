@@ -38,13 +38,29 @@ def test_the_untrained_head_is_the_guided_refinement_inside_the_patch(mode, orde
     d = ((cap[:, None, :] - cap[None, :, :]) ** 2).sum(-1)
     nbr = np.argsort(d, axis=1, kind="stable")[:, :16]
     ref, _ = guided_fit(cap, cap[nbr], guide[0].numpy(), guide[0].numpy()[nbr], 0.05, order)
-    got = out["normal"][0].detach().numpy()
+    got = out["candidate"][0].detach().numpy()
     assert not out["fallback"].any()
     np.testing.assert_allclose(got, ref, atol=2e-4)
     # and the fit is much better than the noisy guide on this clean sphere
     err = np.degrees(np.arccos(np.clip((got * cap).sum(1), -1, 1))).mean()
     guide_err = np.degrees(np.arccos(np.clip((guide[0].numpy() * cap).sum(1), -1, 1))).mean()
     assert err < guide_err / 3
+
+
+def test_the_gate_starts_as_the_jet_gate_clean_surfaces_fit_noisy_ones_keep_the_network():
+    head = FitHead(feat_dim=8, mode="jet", k=16)
+    gates = []
+    for noise in (0.0, 0.03):
+        points, _, guide = _sphere_patch(256, noise=noise)
+        out = head(points, torch.randn(1, 256, 8), guide)
+        gates.append(float(out["gate"].mean()))
+        blend = torch.nn.functional.normalize(
+            out["gate"][..., None] * out["candidate"] + (1 - out["gate"][..., None]) * guide, dim=-1)
+        torch.testing.assert_close(out["normal"], blend)
+    assert gates[0] > 0.99 and gates[1] < 0.1
+    ungated = FitHead(feat_dim=8, mode="jet", k=16, gate_threshold=None)
+    out = ungated(points, torch.randn(1, 256, 8), guide)
+    assert "gate" not in out and torch.equal(out["normal"], out["candidate"])
 
 
 def test_degenerate_neighbourhoods_keep_the_guide_and_stay_finite_with_finite_gradients():
@@ -59,7 +75,8 @@ def test_degenerate_neighbourhoods_keep_the_guide_and_stay_finite_with_finite_gr
     feat = torch.randn(2, 20, 4, requires_grad=True)
     out = head(line, feat, guide)
     assert out["fallback"].all()
-    assert torch.equal(out["normal"], guide)
+    assert torch.equal(out["candidate"], guide)
+    torch.testing.assert_close(out["normal"], guide)
     out["normal"].sum().backward()
     assert all(torch.isfinite(p.grad).all() for p in head.parameters() if p.grad is not None)
     assert torch.isfinite(feat.grad).all()
@@ -69,7 +86,7 @@ def test_heavy_learned_corrections_cannot_underflow_the_weights():
     points, _, guide = _sphere_patch(64)
     head = FitHead(feat_dim=4, mode="jet", k=16)
     feat = torch.randn(1, 64, 4)
-    untrained = head(points, feat, guide)["normal"]
+    untrained = head(points, feat, guide)["candidate"]
     with torch.no_grad():  # a correction of -500 on every edge: exp() of it is 0 in float32
         for p in head.parameters():
             p.zero_()
@@ -77,7 +94,7 @@ def test_heavy_learned_corrections_cannot_underflow_the_weights():
         head.correction.weight.fill_(-5.0)
     out = head(points, feat, guide)
     assert not out["fallback"].any()
-    torch.testing.assert_close(out["normal"], untrained)
+    torch.testing.assert_close(out["candidate"], untrained)
 
 
 def _tiny_net(**kw):

@@ -167,10 +167,18 @@ def test_a_damaged_last_checkpoint_falls_back_or_names_the_file(tmp_path, caplog
     with caplog.at_level("WARNING"):
         assert _resume_path(cfg, trainer) == str(ckpt_dir / "epoch001.ckpt")
     assert "instead of the damaged" in caplog.text and "last.ckpt" in caplog.text
+    # the damaged file is moved aside, so the next resume does not warn again
+    assert not (ckpt_dir / "last.ckpt").exists() and (ckpt_dir / "last.ckpt.damaged").is_file()
+    caplog.clear()
+    with caplog.at_level("WARNING"):  # a crash before the next save: the same fallback
+        assert _resume_path(cfg, trainer) == str(ckpt_dir / "epoch001.ckpt")
+    assert "damaged" not in caplog.text
+    (ckpt_dir / "last.ckpt").write_bytes(b"garbage")
     for name in ["epoch000.ckpt", "epoch001.ckpt"]:
         (ckpt_dir / name).write_bytes(b"")
     with pytest.raises(CheckpointError, match=r"last\.ckpt is damaged .* delete .*last\.ckpt"):
         _resume_path(cfg, trainer)
+    assert (ckpt_dir / "last.ckpt").is_file()  # with nothing to resume from, nothing moves
 
 
 def test_checkpoints_are_written_beside_their_target_and_renamed(tmp_path, monkeypatch):

@@ -18,6 +18,9 @@ model_checkpoint:
   every_n_epochs: null  # null: after every validation; 1: also checkpoint each epoch (resume)
   filename: "epoch{epoch:03d}-rmse{val/rmse_avg:.2f}"
   auto_insert_metric_name: false
+  # one last.ckpt, always the newest: with the counter on, a copied or moved run folder
+  # resumed into last-v1.ckpt, last-v2.ckpt, ... and every later resume read the stale one
+  enable_version_counter: false
 
 progress_bar:
   _target_: lightning.pytorch.callbacks.TQDMProgressBar

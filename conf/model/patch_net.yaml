@@ -41,6 +41,7 @@ net:
   fit_iterations: 1          # re-weighted fits in a row, each guided by the last one's normals
   fit_tau: 0.05              # temperature of the hand-set weights the head corrects
   fit_hidden: 32             # width of the head's edge-weight MLP
+  fit_gate_threshold: 0.08   # the head's gate starts as refine's jet gate at this level (null: no gate)
   freeze_backbone: false     # train only the fit head (the network before it in eval, no autograd)
 
 loss:

@@ -49,21 +49,50 @@ REFINE_KEYS = {"mode": str, "neighbours": int, "tau": float, "threshold": float,
                "gate": str, "gate_quantile": float, "iterations": int, "chunk_size": int}
 
 
+def _parse_value(item: str, key: str, parser: type, value: str) -> Any:
+    try:
+        return parser(value)
+    except ValueError:
+        raise SystemExit(f"export: --set {item!r}: {key} must be {parser.__name__}, "
+                         f"got {value!r}") from None
+
+
 def _parse_sets(items: list[str]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for item in items:
         key, sep, value = item.partition("=")
         field = key.removeprefix("refine.")
         if key.startswith("refine.") and sep and field in REFINE_KEYS:
-            out.setdefault("refine", {})[field] = REFINE_KEYS[field](value)
+            out.setdefault("refine", {})[field] = _parse_value(item, key, REFINE_KEYS[field], value)
             continue
         if not sep or key not in INFERENCE_KEYS:
             raise SystemExit(
                 f"export: --set takes KEY=VALUE with KEY one of {sorted(INFERENCE_KEYS)} or "
                 f"refine.<{'|'.join(REFINE_KEYS)}>, got {item!r}"
             )
-        out[key] = None if value.lower() in ("null", "none") else INFERENCE_KEYS[key](value)
+        out[key] = (None if value.lower() in ("null", "none")
+                    else _parse_value(item, key, INFERENCE_KEYS[key], value))
     return out
+
+
+#: Suffixes an exported checkpoint may have (anything else, e.g. ``.yaml``, is a mistake).
+CHECKPOINT_SUFFIXES = (".ckpt", ".pt", ".pth")
+
+
+def check_destination(src: Path, dst: Path) -> None:
+    """Refuses a destination that is the source itself (stripping a training checkpoint in
+    place would make its run unresumable) or that has no checkpoint suffix.
+
+    Raises:
+        SystemExit: with the reason.
+    """
+    if dst.suffix.lower() not in CHECKPOINT_SUFFIXES:
+        raise SystemExit(f"export: the output {str(dst)!r} must end in one of "
+                         f"{', '.join(CHECKPOINT_SUFFIXES)} (got {dst.suffix or 'no suffix'!r}); "
+                         "did the arguments shift? usage: export SRC DST [--provenance P.yaml]")
+    if dst.exists() and src.exists() and dst.resolve() == src.resolve():
+        raise SystemExit(f"export: the output {str(dst)!r} is the source checkpoint itself; "
+                         "exporting strips the optimiser state a resume needs. Name another file.")
 
 
 def _merge_inference(saved: dict[str, Any], sets: dict[str, Any]) -> dict[str, Any]:
@@ -76,10 +105,10 @@ def _merge_inference(saved: dict[str, Any], sets: dict[str, Any]) -> dict[str, A
     from normalstitch.stitching.refine import RefineOptions
 
     merged = {**saved, **{k: v for k, v in sets.items() if k != "refine"}}
-    if "refine" in sets:
-        base = asdict(RefineOptions.from_config(saved.get("refine")))
-        merged["refine"] = asdict(RefineOptions(**{**base, **sets["refine"]}))
     try:
+        if "refine" in sets:
+            base = asdict(RefineOptions.from_config(saved.get("refine")))
+            merged["refine"] = asdict(RefineOptions(**{**base, **sets["refine"]}))
         return check_inference_settings(merged)
     except ValueError as exc:  # the checkpoint would be unusable: refuse to write it
         raise SystemExit(f"export: {exc}") from None
@@ -92,6 +121,7 @@ def export_checkpoint(src: Path, dst: Path, inference: dict[str, Any] | None = N
         CheckpointError: ``src`` is not a loadable normalstitch checkpoint, or the exported
             file does not reproduce the network's outputs.
     """
+    check_destination(Path(src), Path(dst))
     # read once; the same checks users get from load_model
     raw = read_checkpoint(Path(src))
     model = model_from_checkpoint(raw, Path(src)).eval()
@@ -127,6 +157,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--provenance", type=Path, default=None,
                     help="YAML file copied beside the output as <dst>.yaml")
     args = ap.parse_args(argv)
+    check_destination(args.src, args.dst)
+    sets = _parse_sets(args.set)
     if args.provenance is not None:
         # before writing anything: a missing or unparsable provenance must not leave a
         # checkpoint shipped without it
@@ -137,7 +169,7 @@ def main(argv: list[str] | None = None) -> None:
         except Exception as exc:  # yaml raises several types
             raise SystemExit(f"export: --provenance {args.provenance} is not valid YAML "
                              f"({type(exc).__name__}: {exc})") from None
-    slim = export_checkpoint(args.src, args.dst, _parse_sets(args.set))
+    slim = export_checkpoint(args.src, args.dst, sets)
     if args.provenance is not None:
         with atomic_path(args.dst.with_suffix(".yaml")) as tmp:
             shutil.copyfile(args.provenance, tmp)

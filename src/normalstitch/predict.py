@@ -31,12 +31,17 @@ def predict_file(cfg: DictConfig) -> dict:
     from normalstitch.geometry.orient import OrientOptions, orient_normals
     from normalstitch.inference import NormalEstimator, load_model
     from normalstitch.io import check_output_path, read_point_cloud, write_point_cloud
+    from normalstitch.io.formats import check_field_names
 
     src, dst = Path(cfg.input), Path(cfg.output)
     check_output_path(dst)  # a bad output fails now, not after the inference
     orient = OrientOptions.from_config(to_plain(cfg.get("orient")))
     cloud = read_point_cloud(src)
     check_output_path(dst, cloud.points)  # NaN rows bound for LAS, before the work
+    keep = bool(cfg.get("keep_attributes", True))
+    carried = (list(cloud.record.attributes()) if keep and cloud.record is not None
+               and cloud.record.format != "las" else [])
+    check_field_names(dst, carried + (["confidence"] if cfg.get("confidence") else []))
     model = load_model(cfg.ckpt, device=cfg.device or "cpu")
     estimator = NormalEstimator(
         model, patch_size=cfg.patch_size, overlap=cfg.overlap, num_patches=cfg.num_patches,

@@ -6,6 +6,7 @@ import json
 import logging
 import math
 from pathlib import Path
+from typing import Any
 
 import hydra
 import lightning as L
@@ -34,6 +35,7 @@ def train(cfg: DictConfig) -> dict[str, float]:
         lg.log_hyperparams(OmegaConf.to_container(cfg, resolve=True))
     resume = _resume_path(cfg, trainer)
     if resume is not None:
+        check_resume_settings(model, resume)
         _continue_csv_history(trainer, resume)
     if cfg.get("init_from") and resume is None:
         # A resumed run already holds its own (later) weights; init_from only seeds a new run.
@@ -91,6 +93,44 @@ def init_weights(model, path: str | Path) -> None:
              " (the fit head from its initialisation)" if result.missing_keys else "")
 
 
+def _flat(tree: Any, prefix: str = "") -> dict[str, Any]:
+    if isinstance(tree, dict):
+        out: dict[str, Any] = {}
+        for key, value in tree.items():
+            out.update(_flat(value, f"{prefix}{key}."))
+        return out
+    return {prefix[:-1]: tree}
+
+
+def check_resume_settings(model, resume: str | Path) -> None:
+    """Refuses a resume whose network, loss or optimiser settings differ from the checkpoint's.
+
+    A resumed run restores the checkpoint's weights and optimiser state, so a changed
+    architecture cannot load and a changed optimiser setting (``lr=...``) would be silently
+    overwritten by the saved state. The message names each changed key and what to do.
+
+    Raises:
+        ValueError: the changed keys, old -> new.
+    """
+    import torch
+
+    saved = (torch.load(resume, map_location="cpu", weights_only=True)
+             .get("hyper_parameters") or {})
+    for node, what in (("net", "architecture"), ("loss", "loss"), ("optimizer", "optimiser")):
+        if node not in saved:
+            continue
+        old, new = _flat(saved[node]), _flat(dict(model.hparams[node] or {}))
+        changed = [f"model.{node}.{key}: {old.get(key)!r} -> {new.get(key)!r}"
+                   # keys both know: an option newer than the checkpoint is not a change
+                   for key in sorted(set(old) & set(new)) if old[key] != new[key]]
+        if changed:
+            raise ValueError(
+                f"Resuming {resume} with a changed {what} ({'; '.join(changed)}): a resumed run "
+                "continues with the checkpoint's settings and state, so this change would be "
+                "lost (or cannot load). Drop the override to resume, or start a new run from "
+                f"its weights: init_from={resume} hydra.run.dir=<a new folder>.")
+
+
 def _continue_csv_history(trainer: L.Trainer, resume: str) -> None:
     """Drops the CSV rows the interrupted run logged after the checkpoint it resumes from."""
     import torch
@@ -123,28 +163,49 @@ def _resume_path(cfg: DictConfig, trainer: L.Trainer) -> str | None:
     if cb is None or cb.dirpath is None:
         return None
     last = Path(cb.dirpath) / f"{cb.CHECKPOINT_NAME_LAST}{cb.FILE_EXTENSION}"
-    if not last.is_file():
+    # a last.ckpt moved aside as damaged by an earlier resume still means "resume"
+    set_aside = any(last.parent.glob(f"{last.name}.damaged*"))
+    if not last.is_file() and not set_aside:
         return None
     from normalstitch.inference import CheckpointError, read_checkpoint
 
     others = sorted((p for p in last.parent.glob(f"*{cb.FILE_EXTENSION}") if p != last),
                     key=lambda p: p.stat().st_mtime, reverse=True)
     damage = None
-    for candidate in [last, *others]:
+    damaged: list[Path] = []
+    for candidate in [last, *others] if last.is_file() else others:
         try:
             read_checkpoint(candidate)
         except CheckpointError as exc:
             damage = damage or exc
+            damaged.append(candidate)
             log.warning("Cannot resume from %s: %s", candidate, exc)
             continue
-        if candidate != last:
+        if damage is not None:
             log.warning("Resuming from %s instead of the damaged %s (%s)", candidate, last, damage)
+        elif candidate != last:  # last.ckpt was set aside as damaged by an earlier resume
+            log.info("Resuming from %s (no last.ckpt since it was set aside as damaged)", candidate)
+        # out of the way (kept for inspection, no longer a checkpoint by its suffix), so the
+        # warning is not repeated at every later resume
+        for bad in damaged:
+            aside = _free_name(bad.with_name(bad.name + ".damaged"))
+            bad.rename(aside)
+            log.warning("Renamed the damaged %s to %s", bad, aside.name)
         log.info("Resuming from %s", candidate)
         return str(candidate)
     raise CheckpointError(
         f"{last} is damaged ({damage}) and no other checkpoint in {last.parent} is readable: "
         f"delete {last} to start this run afresh, or pass ckpt_path=null / another run directory."
     )
+
+
+def _free_name(path: Path) -> Path:
+    """``path``, or ``path.1``, ``path.2``, ... : the first that does not exist."""
+    candidate, n = path, 0
+    while candidate.exists():
+        n += 1
+        candidate = path.with_name(f"{path.name}.{n}")
+    return candidate
 
 
 def print_summary(metrics: dict[str, float], monitor: str) -> None:

@@ -307,12 +307,19 @@ class MeshSource(_GeneratedSource):
 
         def sample(n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
             # loaded on the first cache miss only, so a warm cache never parses the mesh
-            if not loaded:
-                from normalstitch.io import read_mesh
+            try:
+                if not loaded:
+                    from normalstitch.io import read_mesh
 
-                vertices, faces = read_mesh(path)
-                loaded["v"], loaded["f"] = normalize_mesh(vertices, faces), faces
-            points, normals, _ = sample_mesh(loaded["v"], loaded["f"], n, rng)
+                    vertices, faces = read_mesh(path)
+                    if not np.isfinite(vertices[np.unique(faces)]).all():
+                        raise ValueError("a face uses a vertex with a NaN/inf coordinate")
+                    loaded["v"], loaded["f"] = normalize_mesh(vertices, faces), faces
+                points, normals, _ = sample_mesh(loaded["v"], loaded["f"], n, rng)
+            except ValueError as exc:  # name the file: a folder holds dozens of meshes
+                raise ValueError(f"MeshSource: mesh {str(path)!r} cannot be sampled: {exc}. "
+                                 "Repair or remove it from the folder (or list the others "
+                                 "in names=).") from exc
             return points, normals
 
         return sample

@@ -77,6 +77,10 @@ class OrientOptions:
         if isinstance(cfg, str):
             return cls(mode=cfg)
         values = dict(cfg)
+        unknown = sorted(set(values) - set(cls.__dataclass_fields__))
+        if unknown:
+            raise ValueError(f"orient: unknown keys {unknown}; known: "
+                             f"{sorted(cls.__dataclass_fields__)}")
         for key in ("direction", "viewpoint"):
             if values.get(key) is not None:
                 values[key] = tuple(float(v) for v in values[key])

@@ -212,10 +212,18 @@ class NormalEstimator:
         """
         options = OrientOptions.from_config(orient)  # a bad mode fails before the work
         if isinstance(points, (list, tuple)):
+            if points and all(np.ndim(p) == 1 and len(p) == 3 for p in points):
+                raise ValueError(
+                    "estimate() got a list of 3-number rows, which reads as a list of clouds "
+                    "of one point each; pass one cloud as an array: np.asarray(points) "
+                    "(a list of clouds is a list of (N, 3) arrays).")
             return [self.estimate(p, orient, return_confidence, progress) for p in points]
         if is_open3d_cloud(points):
             return self._estimate_open3d(points, options, return_confidence, progress)
         if getattr(points, "ndim", None) == 3:
+            if points.shape[0] == 0:
+                raise ValueError(f"estimate() got an empty batch of clouds, shape "
+                                 f"{tuple(points.shape)}; pass (B, N, 3) with B >= 1.")
             results = [self.estimate(p, orient, return_confidence, progress) for p in points]
             stack = torch.stack if isinstance(points, torch.Tensor) else np.stack
             if return_confidence:

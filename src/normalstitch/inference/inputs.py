@@ -52,10 +52,18 @@ def validate_cloud(points: np.ndarray, patch_size: int) -> tuple[np.ndarray, np.
         finite_mask: (N,) bool, which input rows are kept.
     """
     if isinstance(points, torch.Tensor):
+        if points.is_meta:
+            raise ValueError("points is a tensor on the 'meta' device, which holds no values; "
+                             "build it on 'cpu' or 'cuda' (or call .to_empty() and fill it).")
+        if points.is_complex():
+            raise ValueError(f"points must be real coordinates, got complex dtype {points.dtype}.")
         # numpy has no bfloat16/float16 view of a tensor: widen those (exact) first
         t = points.detach().cpu()
         points = (t.float() if t.is_floating_point() and t.dtype != torch.float64 else t).numpy()
     arr = rows_of_three("points", points)
+    if np.iscomplexobj(arr):
+        # a cast would silently drop the imaginary part
+        raise ValueError(f"points must be real coordinates, got complex dtype {arr.dtype}.")
     if not np.issubdtype(arr.dtype, np.number):
         raise ValueError(f"points must be numeric, got dtype {arr.dtype}.")
     arr = arr.astype(np.float64, copy=False)

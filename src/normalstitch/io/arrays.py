@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+import logging
 import os
 from pathlib import Path
 
 import numpy as np
 
-from normalstitch.io.cloud import PointCloud, to_float32_points
+from normalstitch.io.cloud import FileRecord, PointCloud, to_float32_points
 from normalstitch.io.errors import io_error, library_error
 from normalstitch.utils.atomic import atomic_write
 from normalstitch.utils.checks import rows_of_three_problem
+
+log = logging.getLogger(__name__)
 
 
 def read_npy(path: str | os.PathLike) -> PointCloud:
@@ -45,6 +48,7 @@ def read_npz(path: str | os.PathLike) -> PointCloud:
         points = _numeric(path, archive["points"], "points")
         normals = _numeric(path, archive["normals"], "normals") if "normals" in keys else None
         stored_offset = archive["offset"] if "offset" in keys else None
+        others = {key: archive[key] for key in keys if key not in NPZ_RESERVED_KEYS}
     finally:
         archive.close()
     problem = rows_of_three_problem(points, "'points'")
@@ -62,12 +66,29 @@ def read_npz(path: str | os.PathLike) -> PointCloud:
             f"'normals' has shape {normals.shape} but 'points' has {points.shape}",
             "Store one (N, 3) normal per point.",
         )
+    if stored_offset is not None and np.asarray(stored_offset).size != 3:
+        raise io_error(path, f"'offset' has shape {np.asarray(stored_offset).shape}, expected (3,)",
+                       "Store one (x, y, z) translation, or none.")
+    if stored_offset is not None and not np.issubdtype(np.asarray(stored_offset).dtype, np.number):
+        raise io_error(path, f"'offset' has non-numeric dtype {np.asarray(stored_offset).dtype}",
+                       "Store a float array.")
     pts, offset = to_float32_points(points)
     source = points
     if stored_offset is not None:
         offset = offset + np.asarray(stored_offset, dtype=np.float64).reshape(3)
         source = points + np.asarray(stored_offset, dtype=np.float64).reshape(3)
-    return PointCloud(points=pts, normals=normals, path=str(path), offset=offset, source=source)
+    # every other per-point array (colors, intensity, ...) rides along as attributes
+    per_point = {key: value for key, value in others.items()
+                 if value.ndim in (1, 2) and value.shape[0] == points.shape[0]
+                 and (np.issubdtype(value.dtype, np.number) or value.dtype == np.bool_)}
+    left = sorted(set(others) - set(per_point))
+    if left:
+        log.warning("%s: arrays %s are not one numeric row per point; not carried to the output",
+                    path, ", ".join(left))
+    record = FileRecord("columns", {k.removesuffix("_field"): v for k, v in per_point.items()}) \
+        if per_point else None
+    return PointCloud(points=pts, normals=normals, path=str(path), offset=offset, source=source,
+                      record=record)
 
 
 def write_npy(path: str | os.PathLike, points: np.ndarray, normals: np.ndarray | None,

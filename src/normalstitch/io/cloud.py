@@ -30,9 +30,11 @@ class FileRecord:
     as read); to another format it carries the per-point :meth:`attributes` over.
 
     Attributes:
-        format: ``"las"`` (``.las``/``.laz``), ``"pcd"`` or ``"ply"``.
+        format: ``"las"`` (``.las``/``.laz``), ``"pcd"``, ``"ply"``, or ``"columns"``
+            (the extra arrays of an ``.npz``, the non-normal columns 4-6 of a text file).
         data: the library's object: ``laspy.LasData``, ``pypcd4.PointCloud`` or
-            ``plyfile.PlyData``. Its rows are the cloud's rows, in order.
+            ``plyfile.PlyData``; for ``"columns"`` a dict name -> (N,) or (N, C) array.
+            Its rows are the cloud's rows, in order.
     """
 
     format: str
@@ -47,6 +49,30 @@ class FileRecord:
         from normalstitch.io.formats import record_attributes  # the format modules own it
 
         return record_attributes(self)
+
+
+def retyped_fields(existing: dict[str, np.dtype], columns: dict[str, np.ndarray],
+                   where: str) -> list[str]:
+    """The names of ``columns`` whose existing field cannot hold their values: float
+    values (normals, a confidence) bound for an integer field, which would store 0 or +-1.
+    Writers give those fields the values' type instead, and say so (logged here).
+
+    Args:
+        existing: the file's field name -> dtype.
+        columns: name -> values about to be written.
+        where: the file, for the message.
+    """
+    retyped = [name for name, values in columns.items()
+               if name in existing and np.dtype(existing[name]).kind != "f"
+               and np.asarray(values).dtype.kind == "f"]
+    if retyped:
+        import logging
+
+        logging.getLogger(__name__).warning(
+            "%s: fields %s were %s and are written as float32 now (their old integer values "
+            "are replaced)", where, ", ".join(retyped),
+            ", ".join(str(np.dtype(existing[n])) for n in retyped))
+    return retyped
 
 
 def field_columns(

@@ -23,6 +23,7 @@ from normalstitch.io.mesh import read_mesh_vertices
 from normalstitch.io.pcd import pcd_attributes, read_pcd, write_pcd, write_pcd_like
 from normalstitch.io.ply import ply_attributes, read_ply_cloud, write_ply, write_ply_like
 from normalstitch.io.text import read_text_matrix, write_text_matrix
+from normalstitch.utils.atomic import replaceable_target
 from normalstitch.utils.checks import rows_of_three_problem
 
 log = logging.getLogger(__name__)
@@ -92,6 +93,10 @@ def read_point_cloud(path: str | os.PathLike) -> PointCloud:
     return reader(path)
 
 
+#: Longest file name (bytes) of the usual file systems (ext4, xfs, APFS, NTFS).
+_NAME_MAX = 255
+
+
 def check_output_path(path: str | os.PathLike, points: np.ndarray | None = None) -> Path:
     """Checks, before any work, that :func:`write_point_cloud` can write ``path``.
 
@@ -129,6 +134,13 @@ def check_output_path(path: str | os.PathLike, points: np.ndarray | None = None)
     if not os.access(ancestor, os.W_OK | os.X_OK):
         raise io_error(path, f"the folder {str(ancestor)!r} is not writable",
                        "Choose a folder you can write, or fix its permissions.")
+    if len(os.fsencode(path.name)) > _NAME_MAX:
+        raise io_error(path, f"the file name is {len(os.fsencode(path.name))} bytes long, over "
+                             f"the {_NAME_MAX}-byte limit of file names", "Choose a shorter name.")
+    try:
+        replaceable_target(path)
+    except PermissionError as exc:
+        raise io_error(path, str(exc), "Make it writable or choose another output.") from None
     if points is not None and suffix in (".las", ".laz"):
         bad = ~finite_mask(np.asarray(points))
         if bad.any():
@@ -139,6 +151,27 @@ def check_output_path(path: str | os.PathLike, points: np.ndarray | None = None)
                 "Drop them first with drop_non_finite, or write .ply/.npy/.pcd.",
             )
     return path
+
+
+#: Longest name of a LAS extra dimension (its EXTRA_BYTES record holds 32 bytes).
+LAS_NAME_BYTES = 32
+
+
+def check_field_names(path: str | os.PathLike, names: list[str]) -> None:
+    """Refuses per-point field names the output format cannot store (LAS: 32 bytes), so
+    ``predict`` can say so right after reading the input instead of after the work.
+
+    Raises:
+        PointCloudError: naming the fields.
+    """
+    path = Path(path)
+    if path.suffix.lower() not in (".las", ".laz"):
+        return
+    long = [name for name in names if len(name.encode()) > LAS_NAME_BYTES]
+    if long:
+        raise io_error(path, f"LAS extra-dimension names are at most {LAS_NAME_BYTES} bytes; "
+                             f"too long: {', '.join(repr(n) for n in long)}",
+                       "Write another format (.ply/.npz/.pcd), or keep_attributes=false.")
 
 
 def write_point_cloud(
@@ -215,6 +248,9 @@ def write_point_cloud(
             )
     fields = _checked_fields(path, fields, points.shape[0])
     record = like.record if like is not None else None
+    planned = list(fields) + (list(record.attributes()) if record is not None
+                              and suffix not in _RECORD_SUFFIXES[record.format] else [])
+    check_field_names(path, planned)
     if record is not None:
         if _record_rows(record) != points.shape[0]:
             raise io_error(
@@ -301,7 +337,7 @@ def _checked_fields(path: Path, fields: dict[str, np.ndarray] | None,
 
 
 #: Output suffixes of each record format: writing to one of them keeps the whole record.
-_RECORD_SUFFIXES = {"las": (".las", ".laz"), "pcd": (".pcd",), "ply": (".ply",)}
+_RECORD_SUFFIXES = {"las": (".las", ".laz"), "pcd": (".pcd",), "ply": (".ply",), "columns": ()}
 
 
 def record_attributes(record: FileRecord) -> dict[str, np.ndarray]:
@@ -314,6 +350,8 @@ def record_attributes(record: FileRecord) -> dict[str, np.ndarray]:
         name -> (N,) or (N, C) array in the file's dtypes (LAS: every point record field;
         PCD: every field, PCL's packed ``rgb`` as stored; PLY: scalar vertex properties).
     """
+    if record.format == "columns":  # .npz extra arrays, text columns: kept as read
+        return dict(record.data)
     extract = {"las": las_attributes, "pcd": pcd_attributes, "ply": ply_attributes}
     if record.format not in extract:
         raise ValueError(f"unknown record format {record.format!r}")
@@ -326,15 +364,38 @@ def _record_rows(record: FileRecord) -> int:
         return len(record.data.points)
     if record.format == "pcd":
         return int(record.data.pc_data.shape[0])
+    if record.format == "columns":
+        return int(len(next(iter(record.data.values()))))
     return int(record.data["vertex"].count)
+
+
+#: Tolerance of "these three columns are unit vectors" (text normals are often %.6f).
+_UNIT_TOLERANCE = 1e-3
 
 
 def _read_text(path: Path) -> PointCloud:
     table = read_text_matrix(path, (3, 6), what="points")
     points, offset = to_float32_points(table[:, :3])
-    normals = table[:, 3:6] if table.shape[1] == 6 else None
+    normals, record = None, None
+    if table.shape[1] == 6:
+        rest = table[:, 3:6]
+        finite = np.isfinite(rest).all(axis=1)
+        lengths = np.linalg.norm(rest[finite], axis=1)
+        if finite.any() and np.all(np.abs(lengths - 1.0) <= _UNIT_TOLERANCE):
+            normals = rest
+        else:
+            # x y z r g b (or any three values): attributes, not normals
+            whole = finite.all() and np.array_equal(rest, np.round(rest))
+            if whole and rest.min() >= 0 and rest.max() <= 255:
+                columns = {name: rest[:, i].astype(np.uint8)
+                           for i, name in enumerate(("red", "green", "blue"))}
+            else:
+                columns = {f"column_{i + 4}": rest[:, i] for i in range(3)}
+            record = FileRecord("columns", columns)
+            log.warning("%s: columns 4-6 are not unit vectors, so they are read as the "
+                        "attributes %s, not as normals", path, ", ".join(columns))
     return PointCloud(points=points, normals=normals, path=str(path), offset=offset,
-                      source=table[:, :3])
+                      source=table[:, :3], record=record)
 
 
 def _read_mesh_as_cloud(path: Path) -> PointCloud:

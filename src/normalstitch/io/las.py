@@ -12,6 +12,7 @@ from normalstitch.io.cloud import (
     FileRecord,
     PointCloud,
     field_columns,
+    retyped_fields,
     to_float32_points,
 )
 from normalstitch.io.errors import io_error, library_error
@@ -48,9 +49,35 @@ def read_las(path: str | os.PathLike) -> PointCloud:
         raise library_error(path, "LAS/LAZ file", err) from err
     if points64.shape[0] == 0:
         raise io_error(path, "the file contains no points", "Give a non-empty file.")
+    _check_counts(path, las)
     points, offset = to_float32_points(points64, recenter=True)
     return PointCloud(points=points, normals=normals, path=str(path), offset=offset,
                       record=FileRecord("las", las), source=points64)
+
+
+def _check_counts(path: Path, las) -> None:
+    """Refuses a header whose point count disagrees with the points the file holds: laspy
+    reads the declared count (printing a note for a truncated file), so a header that says
+    too few would drop points silently, and one that says too many means a truncated file.
+
+    Raises:
+        PointCloudError: naming both counts.
+    """
+    declared, read = int(las.header.point_count), len(las.points)
+    if read < declared:
+        raise io_error(path, f"the header declares {declared} points but only {read} could be "
+                             "read (truncated file?)", "Re-export or re-copy the file.")
+    if path.suffix.lower() != ".las":
+        return  # LAZ: the chunked body has no fixed row size to compare against
+    row = int(las.header.point_format.size)
+    end = int(las.header.offset_to_point_data) + declared * row
+    evlr_start = int(getattr(las.header, "start_of_first_evlr", 0) or 0)
+    stop = evlr_start if evlr_start >= end else path.stat().st_size
+    extra = stop - end
+    if row and extra >= row and extra % row == 0:
+        raise io_error(path, f"the header declares {declared} points but the file holds "
+                             f"{declared + extra // row}",
+                       "Fix the point count in the header (e.g. re-save it with laspy or PDAL).")
 
 
 def las_attributes(las) -> dict[str, np.ndarray]:
@@ -89,6 +116,10 @@ def write_las_like(path: str | os.PathLike, las, normals: np.ndarray | None,
     columns = field_columns(normals, fields, _NORMAL_DIMS)
     out = laspy.LasData(header=copy.deepcopy(las.header), points=las.points.copy())
     out.evlrs = copy.deepcopy(getattr(las, "evlrs", None))
+    extra = set(out.point_format.extra_dimension_names)
+    retyped = retyped_fields({name: out[name].dtype for name in extra}, columns, str(path))
+    if retyped:
+        out.remove_extra_dims(retyped)  # re-added below with the values' float type
     have = set(out.point_format.dimension_names)
     new = [laspy.ExtraBytesParams(name=name, type=_las_extra_type(values.dtype))
            for name, values in columns.items() if name not in have]

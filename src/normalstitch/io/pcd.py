@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import os
 from pathlib import Path
 
@@ -12,13 +13,57 @@ from normalstitch.io.cloud import (
     FileRecord,
     PointCloud,
     field_columns,
+    retyped_fields,
     to_float32_points,
 )
 from normalstitch.io.errors import io_error, library_error
 from normalstitch.utils.atomic import atomic_path
 
 # PCL's field names for normals
+log = logging.getLogger(__name__)
+
 _NORMAL_FIELDS = ("normal_x", "normal_y", "normal_z")
+
+
+def _check_counts(path: Path, meta) -> None:
+    """Refuses a header whose POINTS disagrees with WIDTH x HEIGHT, or that declares fewer
+    points than a binary body holds (pypcd4 reads the declared rows and ignores the rest, so
+    the loss would be silent).
+
+    Raises:
+        PointCloudError: naming both counts.
+    """
+    declared = int(meta.points)
+    if int(meta.width) * int(meta.height) != declared:
+        raise io_error(path, f"WIDTH x HEIGHT = {meta.width} x {meta.height} = "
+                             f"{int(meta.width) * int(meta.height)} but POINTS is {declared}",
+                       "Fix the header so that WIDTH x HEIGHT equals POINTS.")
+    with open(path, "rb") as handle:
+        raw = handle.read()
+    at = raw.find(b"\nDATA ")
+    if at < 0:
+        return
+    line_end = raw.index(b"\n", at + 1) if raw.find(b"\n", at + 1) >= 0 else len(raw)
+    encoding = raw[at + 6:line_end].strip().decode("ascii", "replace").lower()
+    if encoding not in ("binary", "binary_compressed"):
+        return  # ascii: rows are counted against the header by the reader below
+    row = sum(int(size) * int(count) for size, count in zip(meta.size, meta.count))
+    body = line_end + 1
+    if encoding == "binary":
+        extra = len(raw) - body - declared * row
+    else:
+        # binary_compressed: uint32 compressed size, uint32 uncompressed size, LZF data
+        uncompressed = int(np.frombuffer(raw[body + 4:body + 8], dtype="<u4")[0]) \
+            if len(raw) >= body + 8 else 0
+        extra = uncompressed - declared * row
+    if row and extra >= row and extra % row == 0:
+        raise io_error(path, f"the header declares {declared} points but the {encoding} data "
+                             f"holds {declared + extra // row}",
+                       "Fix POINTS (and WIDTH/HEIGHT) in the header.")
+    if extra > 0:
+        # not whole rows: padding some writers leave (e.g. biwi_face.pcd: 3,918 bytes)
+        log.warning("%s: %d bytes after the %d declared points are not whole rows; ignored",
+                    path, extra, declared)
 
 
 def read_pcd(path: str | os.PathLike) -> PointCloud:
@@ -46,6 +91,7 @@ def read_pcd(path: str | os.PathLike) -> PointCloud:
         raise io_error(
             path, f"PCD has no x/y/z fields (fields: {fields})", "Give a PCD with x, y, z fields."
         )
+    _check_counts(path, pcd.metadata)
     points64 = pcd.numpy(("x", "y", "z")).astype(np.float64)
     normals = None
     if set(_NORMAL_FIELDS) <= set(fields):
@@ -93,7 +139,8 @@ def write_pcd_like(path: str | os.PathLike, pcd, normals: np.ndarray | None,
 
     Every field keeps its bytes (packed ``rgb``, NaN pixels), ``WIDTH``/``HEIGHT`` of an
     organised cloud, ``VIEWPOINT``, ``VERSION`` and the data encoding (``binary_compressed``
-    stays compressed). Fields the file already has are overwritten in their own type;
+    stays compressed). Fields the file already has are overwritten in their own type (integer ones
+    given float values, e.g. ``normal_x`` as ``I 1``, become ``F 4``, with a warning);
     new ones are appended as ``F 4`` (float) or their integer type. ``pcd`` is not modified.
 
     Args:
@@ -108,6 +155,10 @@ def write_pcd_like(path: str | os.PathLike, pcd, normals: np.ndarray | None,
     columns = field_columns(normals, fields, _NORMAL_FIELDS)
     names, sizes = list(meta.fields), list(meta.size)
     types, counts = list(meta.type), list(meta.count)
+    existing = {name: pcd.pc_data.dtype[name] for name in pcd.pc_data.dtype.names}
+    for name in retyped_fields(existing, columns, str(path)):
+        i = names.index(name)
+        types[i], sizes[i] = _pcd_type(columns[name].dtype)
     for name, values in columns.items():
         if name not in names:
             code, size = _pcd_type(values.dtype)

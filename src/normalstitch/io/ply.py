@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import os
 from pathlib import Path
 
@@ -13,10 +14,13 @@ from normalstitch.io.cloud import (
     FileRecord,
     PointCloud,
     field_columns,
+    retyped_fields,
     to_float32_points,
 )
 from normalstitch.io.errors import io_error, library_error
 from normalstitch.utils.atomic import atomic_write
+
+log = logging.getLogger(__name__)
 
 
 def load_ply(path: str | os.PathLike) -> PlyData:
@@ -32,9 +36,65 @@ def load_ply(path: str | os.PathLike) -> PlyData:
     if not path.is_file():
         raise io_error(path, "file not found", "Check the path.")
     try:
-        return PlyData.read(str(path), mmap=False)
+        ply = PlyData.read(str(path), mmap=False)
     except Exception as err:  # plyfile raises PlyParseError, ValueError, EOFError, ...
         raise library_error(path, "PLY file", err) from err
+    _check_counts(path, ply)
+    return ply
+
+
+def _check_counts(path: Path, ply: PlyData) -> None:
+    """Refuses data beyond what the header's element counts declare.
+
+    plyfile reads exactly the declared rows and ignores the rest, so a header that
+    understates its vertex count would drop points silently (and an in-place run would make
+    the loss permanent). Binary: the body's size against the bytes the read rows take;
+    ASCII: the data lines against the declared rows.
+
+    Raises:
+        PointCloudError: naming the declared count and what the file holds.
+    """
+    with open(path, "rb") as handle:
+        head = handle.read(1 << 16)
+    end = head.find(b"end_header")
+    if end < 0:
+        return  # plyfile parsed it; nothing to compare against
+    body_start = head.index(b"\n", end) + 1
+    size = path.stat().st_size
+    declared = {el.name: el.count for el in ply.elements}
+    vertices = declared.get("vertex", 0)
+    if ply.text:
+        with open(path, "rb") as handle:
+            handle.seek(body_start)
+            lines = sum(1 for line in handle if line.strip())
+        rows = sum(declared.values())
+        if lines > rows:
+            raise io_error(path, f"the header declares {vertices} vertices ({rows} rows in all) "
+                                 f"but the file holds {lines} data lines",
+                           "Fix the element count in the header (or re-export the file).")
+        return
+    used = 0
+    for el in ply.elements:
+        data = el.data
+        for prop in el.properties:
+            column = data[prop.name]
+            if isinstance(prop, PlyListProperty):
+                lengths = np.fromiter((len(row) for row in column), dtype=np.int64, count=len(column))
+                used += len(column) * np.dtype(prop.len_dtype).itemsize
+                used += int(lengths.sum()) * np.dtype(prop.val_dtype).itemsize
+            else:
+                used += len(column) * np.dtype(prop.val_dtype).itemsize
+    extra = size - body_start - used
+    row_bytes = sum(np.dtype(p.val_dtype).itemsize for p in ply["vertex"].properties
+                    if not isinstance(p, PlyListProperty)) if "vertex" in declared else 0
+    if extra > 0 and row_bytes and extra % row_bytes == 0:
+        raise io_error(path, f"the header declares {vertices} vertices but the file holds "
+                             f"{extra} bytes beyond the declared data ({extra // row_bytes} "
+                             "more vertex rows)",
+                       "Fix the element count in the header (or re-export the file).")
+    if extra > 0:  # not whole rows: trailing padding (a newline some writers add)
+        log.warning("%s: %d bytes after the declared elements are not whole rows; ignored",
+                    path, extra)
 
 
 def read_ply_cloud(path: str | os.PathLike) -> PointCloud:
@@ -70,6 +130,10 @@ def ply_attributes(ply: PlyData) -> dict[str, np.ndarray]:
     """The scalar vertex properties of a PLY except coordinates and normals (e.g. red,
     green, blue, quality), in the file's dtypes; list properties are skipped."""
     vertex = ply["vertex"]
+    lists = [p.name for p in vertex.properties if isinstance(p, PlyListProperty)]
+    if lists:
+        log.warning("PLY list properties %s hold several values per vertex, which the output "
+                    "format cannot store per point: left out", ", ".join(lists))
     return {
         p.name: np.asarray(vertex[p.name])
         for p in vertex.properties
@@ -84,7 +148,9 @@ def write_ply_like(path: str | os.PathLike, ply: PlyData, normals: np.ndarray | 
     Every vertex property keeps its values and type (float64 coordinates stay double),
     every other element (faces, edges, ...) is written as read, and so are the comments,
     ``obj_info``, text/binary format and byte order. Properties the file has already are
-    overwritten in their own type; new ones are appended. ``ply`` is not modified.
+    overwritten in their own type, except integer ones given float values (``nx`` as
+    ``char``), which become float (with a warning); new ones are appended. ``ply`` is not
+    modified.
 
     Args:
         path: destination ``.ply``.
@@ -94,7 +160,11 @@ def write_ply_like(path: str | os.PathLike, ply: PlyData, normals: np.ndarray | 
     """
     vertex = ply["vertex"]
     columns = field_columns(normals, fields, ("nx", "ny", "nz"))
-    dtype = vertex.data.dtype.descr + [
+    existing = {name: vertex.data.dtype[name] for name in vertex.data.dtype.names}
+    retyped = set(retyped_fields(existing, columns, str(path)))
+    descr = [(name, _ply_dtype(columns[name].dtype)) if name in retyped else (name, *rest)
+             for name, *rest in vertex.data.dtype.descr]
+    dtype = descr + [
         (name, _ply_dtype(values.dtype)) for name, values in columns.items()
         if name not in vertex.data.dtype.names
     ]

@@ -12,10 +12,14 @@ a weighted plane or jet (:mod:`normalstitch.geometry.fitting`) through the weigh
 neighbours gives the point's normal. ``iterations`` fits run in a row, each guided by the
 previous one's normals (IterNet-style re-weighting), starting from the network's own.
 
-The last layer of the correction is initialised to zero, so the untrained head *is* the
-guided refinement inside the patch (``refine=jet``/``plane`` with the network's normals as
-guide); training can only move from there. Neighbourhoods whose fit is degenerate (weights
-on fewer than three points, collinear points, a non-finite result) keep the guide normal.
+The last layer of the correction is initialised to zero, so the untrained head's fit
+*is* the guided refinement inside the patch (``refine=jet``/``plane`` with the network's
+normals as guide); training can only move from there. A fit follows noise, so a gate
+blends it with the network's normal, ``n = normalise(g n_fit + (1 - g) n_net)``: ``g`` starts
+as a smooth version of the shipped refinement's jet gate (the 0.25 quantile of the
+neighbours' jet residuals against 0.08, a sigmoid of their log ratio) and learns a term
+from the features. Neighbourhoods whose fit is degenerate (weights on fewer than three
+points, collinear points, a non-finite result) keep the guide normal.
 """
 
 from __future__ import annotations
@@ -57,7 +61,8 @@ class FitHead(nn.Module):
     """
 
     def __init__(self, feat_dim: int, mode: str = "jet", k: int = 16, iterations: int = 1,
-                 tau: float = 0.05, hidden: int = 32):
+                 tau: float = 0.05, hidden: int = 32, gate_threshold: float | None = 0.08,
+                 gate_quantile: float = 0.25):
         super().__init__()
         if mode not in FIT_HEADS or mode == "none":
             raise ValueError(f"FitHead: mode must be 'plane' or 'jet', got {mode!r}")
@@ -82,6 +87,21 @@ class FitHead(nn.Module):
         # no bias: a constant added to all log-weights of a neighbourhood changes no fit
         self.correction = nn.Linear(hidden, 1, bias=False)
         nn.init.zeros_(self.correction.weight)
+        # The gate: how much of the fit replaces the network's normal. Initialised as a
+        # smooth version of the shipped refinement's jet gate (fit where the neighbours'
+        # jet residuals say the surface is clean), plus a learned term on the features.
+        self.gate_threshold = None if gate_threshold is None else float(gate_threshold)
+        if self.gate_threshold is not None:
+            if not self.gate_threshold > 0:
+                raise ValueError(f"FitHead: fit_gate_threshold must be > 0, got {gate_threshold!r}")
+            if not 0.0 <= float(gate_quantile) <= 1.0:
+                raise ValueError(f"FitHead: fit_gate_quantile must be in [0, 1], got {gate_quantile!r}")
+            self.gate_quantile = float(gate_quantile)
+            self.gate_scale = nn.Parameter(torch.tensor(4.0))
+            self.gate_features = nn.Sequential(nn.Linear(feat_dim, hidden), nn.LeakyReLU(0.2),
+                                               nn.Linear(hidden, 1))
+            nn.init.zeros_(self.gate_features[2].weight)
+            nn.init.zeros_(self.gate_features[2].bias)
 
     def forward(self, points: Tensor, feat: Tensor, guide: Tensor) -> dict[str, Tensor]:
         """Fits every patch point's neighbourhood.
@@ -92,10 +112,12 @@ class FitHead(nn.Module):
             guide: (B, K, 3) unit normals to start from (the network's), in ``points``' frame.
 
         Returns:
-            ``normal (B, K, 3)``: unit fitted normals, signed to agree with ``guide``;
-            ``residual (B, K)``: the last fit's relative RMS residual (jet), or its
-            off-plane ratio ``sqrt(l0 / (l1 + l2))`` (plane); ``fallback (B, K)`` bool:
-            where the fit was degenerate and ``guide`` was kept.
+            ``candidate (B, K, 3)``: unit fitted normals, signed to agree with ``guide``;
+            ``normal (B, K, 3)``: the head's output, the gated blend of ``candidate`` and
+            ``guide`` (``candidate`` without a gate); ``gate (B, K)``: the blend's share of
+            the fit (with a gate); ``residual (B, K)``: the last fit's relative RMS residual
+            (jet), or its off-plane ratio ``sqrt(l0 / (l1 + l2))`` (plane); ``fallback
+            (B, K)`` bool: where the fit was degenerate and ``guide`` was kept.
         """
         work = points.float() if points.dtype not in (torch.float32, torch.float64) else points
         guide = guide.to(work.dtype)
@@ -121,7 +143,29 @@ class FitHead(nn.Module):
             # that no learned correction can underflow all of them
             weights = torch.exp(log_w - log_w.amax(-1, keepdim=True).detach())
             current, residual, fallback = self._fit(rel, weights, current)
-        return {"normal": current, "residual": residual, "fallback": fallback}
+        out = {"candidate": current, "normal": current, "residual": residual,
+               "fallback": fallback}
+        if self.gate_threshold is not None:
+            gate = self._gate(residual, idx, feat.to(work.dtype))
+            blend = gate.unsqueeze(-1) * current + (1.0 - gate.unsqueeze(-1)) * guide
+            out["normal"] = torch.nn.functional.normalize(blend, dim=-1, eps=1e-12)
+            out["gate"] = gate
+        return out
+
+    def _gate(self, residual: Tensor, idx: Tensor, feat: Tensor) -> Tensor:
+        """(B, K) share of the fit in the output: ``sigmoid(s (log t - log q) + g(f))`` with
+        ``q`` the ``gate_quantile`` of the jet residuals over the point's neighbours (the
+        shipped gate's statistic; inf where a jet was underdetermined), ``t`` the threshold
+        and ``g`` a learned term on the point's features (zero when untrained)."""
+        k = idx.shape[-1]
+        rank = int(self.gate_quantile * (k - 1))
+        around = gather_rows(residual.unsqueeze(-1), idx).squeeze(-1)  # (B, K, k)
+        quantile = around.kthvalue(rank + 1, dim=-1).values.detach()
+        tiny = torch.finfo(residual.dtype).tiny
+        log_ratio = (torch.log(torch.tensor(self.gate_threshold, dtype=residual.dtype))
+                     - torch.log(quantile.clamp(min=tiny, max=1e30)))
+        logit = self.gate_scale * log_ratio + self.gate_features(feat).squeeze(-1)
+        return torch.sigmoid(logit)
 
     def _fit(self, rel: Tensor, weights: Tensor, guide: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """One weighted fit per point: (B, K, k, 3), (B, K, k), (B, K, 3) guides ->

@@ -154,6 +154,15 @@ class NormalStitchModule(L.LightningModule):
         self._check_batch(batch, ("points", "normals"))
         out = self.net(batch["points"])
         loss = self.criterion(out, batch["normals"], batch["points"])
+        if not bool(torch.isfinite(loss)):
+            # stop here: an optimiser step on a NaN loss makes every weight NaN, and the run
+            # would go on to fail in validation with "scores contain NaN values"
+            lrs = [group["lr"] for group in self.optimizers().optimizer.param_groups] \
+                if self._trainer is not None else []
+            raise FloatingPointError(
+                f"training diverged: the loss is {float(loss)} at epoch {self.current_epoch}, "
+                f"step {self.global_step} (learning rate {lrs}); lower model.optimizer.lr or "
+                "resume from an earlier checkpoint")
         size = batch["points"].shape[0]
         self.log("train/loss", loss, prog_bar=True, batch_size=size)
         self.train_metrics.update(

@@ -100,6 +100,8 @@ class PatchNet(nn.Module):
         fit_iterations: fits in a row, each guided by the previous one's normals.
         fit_tau: temperature of the hand-set agreement weights the head corrects.
         fit_hidden: width of the head's edge-weight MLP.
+        fit_gate_threshold: the jet-residual level where the head's gate starts at one half
+            (None: no gate, the fit replaces the network's normal everywhere).
         freeze_backbone: train only the fit head: everything before it runs in eval mode
             without autograd and its parameters do not train.
     """
@@ -132,6 +134,7 @@ class PatchNet(nn.Module):
         fit_iterations: int = 1,
         fit_tau: float = 0.05,
         fit_hidden: int = 32,
+        fit_gate_threshold: float | None = 0.08,
         freeze_backbone: bool = False,
     ):
         super().__init__()
@@ -179,7 +182,7 @@ class PatchNet(nn.Module):
         )
         self.fit_head = (
             FitHead(feat_dim, mode=fit_head, k=fit_k, iterations=fit_iterations, tau=fit_tau,
-                    hidden=fit_hidden)
+                    hidden=fit_hidden, gate_threshold=fit_gate_threshold)
             if fit_head != "none"
             else None
         )
@@ -212,7 +215,8 @@ class PatchNet(nn.Module):
             Dict with ``normal (B, K, 3)``, ``weight (B, K)``, ``experts (B, E, K, 3)``,
             ``expert_weights (B, K, E)``, ``rotation (B, 3, 3)``; all float32. With a fit
             head also ``net_normal (B, K, 3)`` (the experts' choice), ``fit_normal``
-            (= ``normal``), ``fit_residual (B, K)`` and ``fit_fallback (B, K)`` bool.
+            (= ``normal``: the gated blend), ``fit_candidate (B, K, 3)`` (the fit itself),
+            ``fit_gate (B, K)``, ``fit_residual (B, K)`` and ``fit_fallback (B, K)`` bool.
         """
         if self.validate_input if validate is None else validate:
             check_points(points)
@@ -228,6 +232,9 @@ class PatchNet(nn.Module):
         out["net_normal"] = out["normal"]
         out["normal"] = out["fit_normal"] = fit["normal"].to(out["net_normal"].dtype)
         out["fit_residual"], out["fit_fallback"] = fit["residual"], fit["fallback"]
+        out["fit_candidate"] = fit["candidate"]
+        if "gate" in fit:
+            out["fit_gate"] = fit["gate"]
         return out
 
     def _network(self, points: Tensor, qst_points: int | None | str

@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import torch
 from torch import Tensor
 
 from normalstitch.stitching._checks import as_tensor
+
+#: Smallest distance weight (float32 keeps it and its products with expert weights normal).
+WEIGHT_FLOOR = 1e-30
 
 
 def distance_weights(local_points: Any, sigma: float) -> Tensor:
@@ -23,7 +27,7 @@ def distance_weights(local_points: Any, sigma: float) -> Tensor:
         sigma: standard deviation of the Gaussian, > 0.
 
     Returns:
-        (M, K) float32 weights in (0, 1] on the input's device.
+        (M, K) float32 weights in [:data:`WEIGHT_FLOOR`, 1] on the input's device.
 
     Raises:
         ValueError: if ``local_points`` is not (M, K, 3) or ``sigma`` is not positive.
@@ -36,7 +40,10 @@ def distance_weights(local_points: Any, sigma: float) -> Tensor:
     pts = pts.float()
     centroid = pts.mean(dim=1, keepdim=True)
     sq = (pts - centroid).square().sum(dim=-1)
-    return torch.exp(-sq / (2.0 * float(sigma) ** 2))
+    # Held at WEIGHT_FLOOR: with a small sigma (0.03: exp(-555) at the patch radius) the
+    # Gaussian underflows float32 to 0, and a point whose every candidate weighs 0 has no
+    # normal at all. At the floor its candidates count equally (and by expert weight).
+    return torch.exp(-sq / (2.0 * float(sigma) ** 2)).clamp_min(WEIGHT_FLOOR)
 
 
 def distance_weights_naive(local_points: Any, sigma: float) -> Tensor:
@@ -48,5 +55,5 @@ def distance_weights_naive(local_points: Any, sigma: float) -> Tensor:
         c = [sum(float(pts[i, j, d]) for j in range(k)) / k for d in range(3)]
         for j in range(k):
             sq = sum((float(pts[i, j, d]) - c[d]) ** 2 for d in range(3))
-            out[i, j] = torch.exp(torch.tensor(-sq / (2.0 * sigma**2), dtype=torch.float64))
+            out[i, j] = max(math.exp(-sq / (2.0 * sigma**2)), WEIGHT_FLOOR)
     return out.float()

@@ -20,12 +20,47 @@ def _default_mode() -> int:
     return 0o666 & ~umask
 
 
+#: Characters of the final name kept in the temporary name: a name near the 255-byte
+#: limit plus the temporary prefix and suffix would otherwise fail only after the work.
+_TMP_NAME_CHARS = 64
+
+
+def replaceable_target(path: str | os.PathLike) -> tuple[Path, int]:
+    """The file an atomic write of ``path`` replaces, and the mode the new file gets.
+
+    A symlink is written through: its target is replaced and the link stays. An existing
+    file keeps its permissions (a private 0600 output stays private); a new one gets what
+    ``open()`` would give.
+
+    Raises:
+        PermissionError: the existing file is write-protected (no write permission bit, or
+            not writable by this user): replacing it would override that protection.
+    """
+    final = Path(path)
+    if final.is_symlink():
+        final = Path(os.path.realpath(final))
+    if final.exists() and not final.is_dir():
+        mode = final.stat().st_mode & 0o7777
+        if not mode & 0o222 or not os.access(final, os.W_OK):
+            raise PermissionError(
+                f"{final} is write-protected (mode {mode:04o}); not replacing it. Make it "
+                "writable (chmod u+w) or choose another output.")
+        return final, mode
+    return final, _default_mode()
+
+
+def _temporary(final: Path, suffix: str, stem: bool = False) -> tuple[int, str]:
+    name = final.stem if stem else final.name
+    return tempfile.mkstemp(prefix=f".{name[:_TMP_NAME_CHARS]}.", suffix=suffix, dir=final.parent)
+
+
 @contextlib.contextmanager
 def atomic_write(path: str | os.PathLike, mode: str = "wb") -> Iterator:
     """Opens a temporary file beside ``path`` and renames it over ``path`` on success.
 
     A crash or exception leaves no half-written ``path`` behind (the temporary file is
-    removed), so an output that exists is always complete.
+    removed), so an output that exists is always complete. An existing file keeps its
+    mode, a symlink its link (:func:`replaceable_target`).
 
     Args:
         path: final destination.
@@ -34,10 +69,10 @@ def atomic_write(path: str | os.PathLike, mode: str = "wb") -> Iterator:
     Yields:
         The open temporary file object.
     """
-    path = Path(path)
+    path, file_mode = replaceable_target(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.chmod(tmp, _default_mode())
+    fd, tmp = _temporary(path, ".tmp")
+    os.chmod(tmp, file_mode)
     try:
         with os.fdopen(fd, mode) as handle:
             yield handle
@@ -58,11 +93,11 @@ def atomic_path(path: str | os.PathLike) -> contextlib.AbstractContextManager[Pa
 
     @contextlib.contextmanager
     def _ctx() -> Iterator[Path]:
-        final = Path(path)
+        final, file_mode = replaceable_target(path)
         final.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{final.stem}.", suffix=final.suffix, dir=final.parent)
+        fd, tmp = _temporary(final, final.suffix, stem=True)
         os.close(fd)
-        os.chmod(tmp, _default_mode())
+        os.chmod(tmp, file_mode)
         try:
             yield Path(tmp)
             os.replace(tmp, final)
