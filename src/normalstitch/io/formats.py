@@ -116,6 +116,9 @@ def check_output_path(path: str | os.PathLike, points: np.ndarray | None = None)
             file, the folder cannot be created or written, or NaN rows bound for LAS.
     """
     path = Path(path)
+    if len(os.fsencode(path.name)) > _NAME_MAX:  # before any stat() of it, which would fail
+        raise io_error(path, f"the file name is {len(os.fsencode(path.name))} bytes long, over "
+                             f"the {_NAME_MAX}-byte limit of file names", "Choose a shorter name.")
     if path.is_dir():
         raise io_error(path, "is a directory, not an output file", "Name a file in it, e.g. out.ply.")
     suffix = path.suffix.lower()
@@ -134,13 +137,10 @@ def check_output_path(path: str | os.PathLike, points: np.ndarray | None = None)
     if not os.access(ancestor, os.W_OK | os.X_OK):
         raise io_error(path, f"the folder {str(ancestor)!r} is not writable",
                        "Choose a folder you can write, or fix its permissions.")
-    if len(os.fsencode(path.name)) > _NAME_MAX:
-        raise io_error(path, f"the file name is {len(os.fsencode(path.name))} bytes long, over "
-                             f"the {_NAME_MAX}-byte limit of file names", "Choose a shorter name.")
     try:
         replaceable_target(path)
     except PermissionError as exc:
-        raise io_error(path, str(exc), "Make it writable or choose another output.") from None
+        raise io_error(path, str(exc), "Make it writable (chmod u+w) or choose another output.") from None
     if points is not None and suffix in (".las", ".laz"):
         bad = ~finite_mask(np.asarray(points))
         if bad.any():

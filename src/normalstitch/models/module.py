@@ -160,7 +160,7 @@ class NormalStitchModule(L.LightningModule):
             lrs = [group["lr"] for group in self.optimizers().optimizer.param_groups] \
                 if self._trainer is not None else []
             raise FloatingPointError(
-                f"training diverged: the loss is {float(loss)} at epoch {self.current_epoch}, "
+                f"training diverged: the loss is {float(loss.detach())} at epoch {self.current_epoch}, "
                 f"step {self.global_step} (learning rate {lrs}); lower model.optimizer.lr or "
                 "resume from an earlier checkpoint")
         size = batch["points"].shape[0]

@@ -43,8 +43,7 @@ def replaceable_target(path: str | os.PathLike) -> tuple[Path, int]:
         mode = final.stat().st_mode & 0o7777
         if not mode & 0o222 or not os.access(final, os.W_OK):
             raise PermissionError(
-                f"{final} is write-protected (mode {mode:04o}); not replacing it. Make it "
-                "writable (chmod u+w) or choose another output.")
+                f"{final} is write-protected (mode {mode:04o}); not replacing it")
         return final, mode
     return final, _default_mode()
 
