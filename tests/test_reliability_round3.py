@@ -228,7 +228,7 @@ def test_a_degenerate_mesh_in_a_folder_is_named(tmp_path):
     source = MeshSource(root=tmp_path, categories=["none"], num_points=100, eval_points=10,
                         cache_dir=tmp_path / "cache")
     with pytest.raises(ValueError, match=r"bad\.off"):
-        source.shapes()[0].points
+        _ = source.shapes()[0].points  # sampled lazily, on first access
 
 
 # ----------------------------------------------------------------- 14: names checked early
