@@ -40,7 +40,7 @@ def parse_option(name: str) -> dict:
     subsample and overlap: what a user of that checkpoint gets). ``rN`` sets the overlap
     (``r6``, ``r4.5``). Stitching parts: ``select`` / ``mean`` set the strategy,
     ``norefine`` / ``plane`` / ``jet`` / ``auto`` the guided refinement (unset: the
-    checkpoint's).
+    checkpoint's); ``head`` / ``nohead`` run or skip a fit head (unset: the checkpoint's).
     """
     parts = name.split("+")
     out: dict = {} if "saved" in parts else {"precision": "32", "qst_points": 0}
@@ -57,9 +57,11 @@ def parse_option(name: str) -> dict:
             out["strategy"] = part
         elif part in ("norefine", "plane", "jet", "auto"):
             out["refine"] = "none" if part == "norefine" else part
+        elif part in ("head", "nohead"):
+            out["fit_head"] = part == "head"
         else:
             raise SystemExit(f"unknown option part {part!r} in {name!r} (plain, saved, bf16, "
-                             "qstN, rN, select, mean, norefine, plane, jet, auto)")
+                             "qstN, rN, select, mean, norefine, plane, jet, auto, head, nohead)")
     return out
 
 

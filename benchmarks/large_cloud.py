@@ -50,7 +50,7 @@ def _model():
     return hydra.utils.instantiate(cfg.model)
 
 
-def _fake_predict(points, qst_points=None):
+def _fake_predict(points, qst_points=None, fit_head=True):
     """Constant normals and unit weights for (B, K, 3) patches: a network that costs ~0."""
     import torch
 

@@ -34,6 +34,7 @@ device: null
 seed: 0
 qst_points: null      # QST subsample per patch (0 = all K; null: the checkpoint's)
 precision: null       # "32" | bf16 | auto (null: the checkpoint's)
+fit_head: null        # false: a fit-head checkpoint stitches its network's own normals (null: the checkpoint's)
 # Parallel or split evaluation: `shard=0/2` scores shapes 0, 2, 4, ... (run `shard=1/2` beside
 # it), then `merge=[DIR_A,DIR_B]` writes the tables of both runs into this run's directory.
 shard: null

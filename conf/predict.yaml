@@ -25,6 +25,7 @@ seed: 0
 qst_points: null      # QST subsample per patch (0 = all K; null: the checkpoint's)
 patch_mode: null      # euclidean | geodesic (null: the checkpoint's)
 precision: null       # "32" | bf16 | auto (null: the checkpoint's)
+fit_head: null        # false: a fit-head checkpoint stitches its network's own normals (null: the checkpoint's)
 progress: true         # a bar with the planned patch count and an ETA
 keep_attributes: true  # the output keeps the input's fields (LAS records and VLRs, PCD rgb
                        # and organisation, PLY properties and faces); false: a plain file

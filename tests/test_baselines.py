@@ -13,7 +13,6 @@ from normalstitch.baselines import (
     make_baselines,
     pca_normals_naive,
 )
-from normalstitch.baselines.jet import _batched_lstsq
 
 
 def unoriented_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -111,11 +110,15 @@ def test_pca_matches_naive_and_query_subset():
     np.testing.assert_array_equal(sub, full[q])
 
 
-def test_singular_fit_falls_back_to_pseudo_inverse():
-    design = np.ones((2, 5, 3))  # three identical columns: singular normal equations
-    z = np.full((2, 5), 2.0)
-    coef = _batched_lstsq(design, z)
-    np.testing.assert_allclose(np.einsum("ckm,cm->ck", design, coef), z)
+def test_a_singular_jet_neighbourhood_stays_finite():
+    """Points of a neighbourhood on one line make the jet's normal equations singular; the
+    baseline's ridge keeps them solvable (before: a pseudo-inverse fallback)."""
+    line = np.zeros((40, 3))
+    line[:, 0] = np.linspace(0, 1, 40)
+    line[20:, 1] = 0.5  # two parallel lines: every 12-neighbourhood near an end is collinear
+    normals = JetNormals(12).predict(line)
+    assert np.isfinite(normals).all()
+    np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0, atol=1e-6)
 
 
 def test_names_and_factory():

@@ -93,3 +93,8 @@ def test_large_cloud_runs_a_checkpoint_with_its_own_settings(tiny_ckpt):
     assert given["overlap"] == pytest.approx(5.0, abs=0.05)
     untrained = large_cloud.run_one(3000, _large_cloud_args(fake_net=True))
     assert (untrained["patch_size"], untrained["overlap"]) == (256, pytest.approx(12, abs=0.1))
+
+
+def test_the_fit_head_parts():
+    assert parse_option("saved+nohead") == {"fit_head": False}
+    assert parse_option("saved+head+norefine") == {"fit_head": True, "refine": "none"}

@@ -167,3 +167,28 @@ def test_tiny_train_and_stitch_with_the_fit_head(compose_cfg):
     pts = unit_sphere_points(600)
     normals = estimate_normals(pts, checkpoint=ckpt)
     assert normals.shape == (600, 3) and np.isfinite(normals).all()
+
+
+def test_the_head_can_be_switched_off_at_inference_for_the_ablation():
+    """``fit_head=False`` (predict/evaluate ``fit_head=false``) stitches the same weights'
+    network normals: the ``fit_head=none`` row without a second checkpoint."""
+    torch.manual_seed(0)
+    net = _tiny_net(fit_head="jet", fit_k=12).eval()
+    points = torch.randn(2, 32, 3)
+    with torch.no_grad():
+        on, off = net(points), net(points, fit_head=False)
+    assert "fit_normal" in on and "fit_normal" not in off
+    torch.testing.assert_close(off["normal"], on["net_normal"])
+
+
+def test_the_flops_benchmark_measures_the_head_as_a_difference(tmp_path):
+    from tests.conftest import load_script, train_tiny
+
+    train_tiny(tmp_path, "model.net.fit_head=jet", "model.net.fit_k=12")
+    bench = load_script("benchmarks/network_flops.py")
+    rows = bench.measure(str(tmp_path / "checkpoints" / "last.ckpt"), batch=2, repeats=1)
+    on, off = rows
+    assert on["fit_head"] is True and off["fit_head"] is False
+    # the head adds matrix products (its edge MLP and the 6x6 normal equations)
+    assert on["mflops_per_patch_point"] > off["mflops_per_patch_point"] > 0
+    assert on["mflops_per_cloud_point"] == pytest.approx(on["mflops_per_patch_point"] * on["overlap"])

@@ -63,3 +63,4 @@ inference:
   refine: ${stitch.refine}
   qst_points: null           # QST subsample at inference (null/0: all K); docs/stitching.md
   precision: "32"            # "32" | bf16 (autocast) | auto (bf16 where native) at inference
+  fit_head: true             # a network with a fit head stitches the head's normals (false: its own)

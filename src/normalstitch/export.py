@@ -31,6 +31,14 @@ from normalstitch.inference import (
 )
 from normalstitch.utils.atomic import atomic_path
 
+
+def boolean(value: str) -> bool:
+    """``true``/``false`` (any case) as a bool."""
+    if value.lower() not in ("true", "false"):
+        raise ValueError(value)
+    return value.lower() == "true"
+
+
 #: Inference defaults ``--set`` may change, with their parsers.
 INFERENCE_KEYS = {
     "patch_size": int,
@@ -41,6 +49,7 @@ INFERENCE_KEYS = {
     "precision": str,
     "batch_size": int,
     "patch_mode": str,
+    "fit_head": boolean,
 }
 
 
@@ -49,7 +58,7 @@ REFINE_KEYS = {"mode": str, "neighbours": int, "tau": float, "threshold": float,
                "gate": str, "gate_quantile": float, "iterations": int, "chunk_size": int}
 
 
-def _parse_value(item: str, key: str, parser: type, value: str) -> Any:
+def _parse_value(item: str, key: str, parser: Any, value: str) -> Any:
     try:
         return parser(value)
     except ValueError:

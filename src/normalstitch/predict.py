@@ -47,6 +47,7 @@ def predict_file(cfg: DictConfig) -> dict:
         model, patch_size=cfg.patch_size, overlap=cfg.overlap, num_patches=cfg.num_patches,
         batch_size=cfg.batch_size, sigma=cfg.sigma, strategy=cfg.strategy, device=cfg.device,
         seed=cfg.seed, qst_points=cfg.get("qst_points"), precision=cfg.get("precision"),
+        fit_head=cfg.get("fit_head"),
         patch_mode=cfg.get("patch_mode"),
         refine=to_plain(cfg.get("refine")),
     )

@@ -101,7 +101,8 @@ def neighbourhood_chunks(
 
 
 def covariance_frames(nbrs: np.ndarray) -> np.ndarray:
-    """Eigenvectors of each neighbourhood's covariance, ascending eigenvalue.
+    """Eigenvectors of each neighbourhood's covariance, ascending eigenvalue (the unweighted
+    plane fit of :func:`normalstitch.geometry.fitting.weighted_plane_fit`).
 
     Args:
         nbrs: (C, k, 3) neighbour coordinates.
@@ -109,6 +110,9 @@ def covariance_frames(nbrs: np.ndarray) -> np.ndarray:
     Returns:
         (C, 3, 3) with column ``j`` the eigenvector of the ``j``-th smallest eigenvalue.
     """
-    centred = nbrs - nbrs.mean(axis=1, keepdims=True)
-    cov = np.einsum("cki,ckj->cij", centred, centred) / nbrs.shape[1]
-    return np.linalg.eigh(cov)[1]
+    import torch
+
+    from normalstitch.geometry.fitting import weighted_plane_fit
+
+    rel = torch.from_numpy(np.ascontiguousarray(nbrs))
+    return weighted_plane_fit(rel, torch.ones(rel.shape[:-1], dtype=rel.dtype))[2].numpy()

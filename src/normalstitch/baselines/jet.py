@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+import torch
 
 from normalstitch.baselines._common import (
     Baseline,
@@ -13,33 +14,11 @@ from normalstitch.baselines._common import (
     neighbourhood_chunks,
     resolve_k,
 )
+from normalstitch.geometry.fitting import monomial_exponents, weighted_jet_fit
 
-
-def monomial_exponents(order: int) -> list[tuple[int, int]]:
-    """Exponents ``(i, j)`` of ``x^i y^j`` with ``i + j <= order``: 1, x, y, x^2, xy, y^2, ...
-
-    The linear terms are always at positions 1 (x) and 2 (y).
-    """
-    return [(d - j, j) for d in range(order + 1) for j in range(d + 1)]
-
-
-def local_heights(nbrs: np.ndarray, origin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Neighbourhoods in their PCA frame, scaled to unit radius for conditioning.
-
-    Args:
-        nbrs: (C, k, 3) neighbour coordinates.
-        origin: (C, 3) the query points (the jet is fitted at them).
-
-    Returns:
-        ``local (C, k, 3)`` coordinates ``(x, y, z)`` with ``z`` along the least-variance
-        axis, divided by the largest ``|(x, y)|`` (one factor for all three, so slopes keep
-        their value), and ``frames (C, 3, 3)`` whose columns are the x, y, z axes.
-    """
-    frames = covariance_frames(nbrs)[:, :, ::-1]  # largest variance first, normal last
-    local = np.einsum("cki,cij->ckj", nbrs - origin[:, None, :], frames)
-    radius = np.sqrt((local[:, :, :2] ** 2).sum(-1)).max(axis=1)
-    radius = np.where(radius > 0, radius, 1.0)
-    return local / radius[:, None, None], frames
+#: Relative ridge of the baseline's normal equations (float64): it changes no normal of a
+#: regular neighbourhood and keeps singular ones solvable.
+_RIDGE = 1e-12
 
 
 class JetNormals(Baseline):
@@ -84,31 +63,15 @@ class JetNormals(Baseline):
         """
         pts, q = check_inputs(points, query_idx, self.k, self.name)
         out = np.empty((len(q), 3), dtype=np.float32)
-        ex = np.array(self.exponents)
-        for sl, nbrs in neighbourhood_chunks(pts, q, self.k, per_query=len(ex) + 6):
-            local, frames = local_heights(nbrs, pts[q[sl]])
-            x, y, z = local[..., 0:1], local[..., 1:2], local[..., 2]
-            design = x ** ex[:, 0] * y ** ex[:, 1]  # (C, k, M)
-            coef = _batched_lstsq(design, z)
-            n_local = np.stack([-coef[:, 1], -coef[:, 2], np.ones(len(coef))], axis=-1)
-            n = np.einsum("cij,cj->ci", frames, n_local)
-            out[sl] = n / np.linalg.norm(n, axis=-1, keepdims=True)
+        for sl, nbrs in neighbourhood_chunks(pts, q, self.k, per_query=len(self.exponents) + 6):
+            rel = torch.from_numpy(nbrs - pts[q[sl]][:, None, :])
+            ones = torch.ones(rel.shape[:-1], dtype=rel.dtype)
+            frames = torch.from_numpy(covariance_frames(nbrs))  # columns: normal, minor, major
+            # float64 and a ridge far below rounding: a plain least-squares jet, solvable
+            # also for degenerate (e.g. collinear) neighbourhoods
+            normal, _ = weighted_jet_fit(rel, ones, frames, order=self.order, ridge=_RIDGE)
+            out[sl] = normal.numpy()
         return out
-
-
-def _batched_lstsq(design: np.ndarray, z: np.ndarray) -> np.ndarray:
-    """Least-squares coefficients for a batch: (C, k, M), (C, k) -> (C, M).
-
-    Normal equations are fast and well conditioned here (coordinates scaled to the unit
-    disc); a degenerate neighbourhood (e.g. collinear points) makes them singular, and
-    then the whole chunk falls back to the pseudo-inverse.
-    """
-    gram = np.einsum("ckm,ckn->cmn", design, design)
-    rhs = np.einsum("ckm,ck->cm", design, z)
-    try:
-        return np.linalg.solve(gram, rhs[..., None])[..., 0]
-    except np.linalg.LinAlgError:
-        return np.einsum("cmk,ck->cm", np.linalg.pinv(design), z)
 
 
 def jet_normals_naive(points: Any, k: int, order: int = 2, query_idx: Any = None) -> np.ndarray:

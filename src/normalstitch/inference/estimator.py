@@ -102,6 +102,9 @@ class NormalEstimator:
         patch_mode: ``"euclidean"`` (K nearest neighbours, the paper) or ``"geodesic"``
             (K closest along a kNN graph, so patches keep to one sheet of thin parts);
             default from the checkpoint (euclidean).
+        fit_head: for a network with a fit head (``model.net.fit_head``), False stitches
+            the network's own normals instead of the head's (the ablation); default from the
+            checkpoint (True). No effect on a network without one.
     """
 
     def __init__(
@@ -119,6 +122,7 @@ class NormalEstimator:
         precision: str | None = None,
         refine: str | dict | RefineOptions | None = None,
         patch_mode: str | None = None,
+        fit_head: bool | None = None,
     ) -> None:
         saved = check_inference_settings(
             dict(getattr(model.hparams, "inference", None) or {}),
@@ -126,7 +130,8 @@ class NormalEstimator:
         given = check_inference_settings(
             {"patch_size": patch_size, "overlap": overlap, "num_patches": num_patches,
              "batch_size": batch_size, "sigma": sigma, "strategy": strategy,
-             "qst_points": qst_points, "precision": precision, "patch_mode": patch_mode},
+             "qst_points": qst_points, "precision": precision, "patch_mode": patch_mode,
+             "fit_head": fit_head},
             "NormalEstimator: ")
         # None = "the checkpoint's"; a checkpoint made by normalstitch.train saves every
         # key but batch_size (which is not a property of the model)
@@ -153,13 +158,16 @@ class NormalEstimator:
         self.refine = resolve_refine(refine, saved.get("refine"))
         #: how patch members are gathered; checkpoints older than the option: euclidean
         self.patch_mode = settings.get("patch_mode") or "euclidean"
+        #: a network with a fit head stitches the head's normals unless this is False
+        self.fit_head = settings.get("fit_head") is not False
 
     def _predict_patches(self, local: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The network on (B, K, 3) normalised patches with this estimator's QST subsample
         and precision; returns float32 (B, K, 3) normals and (B, K) expert weights."""
         with torch.autocast(self.device.type, dtype=torch.bfloat16,
                             enabled=self.precision == "bf16"):
-            normals, weights = self.model.predict_patches(local, qst_points=self.qst_points)
+            normals, weights = self.model.predict_patches(local, qst_points=self.qst_points,
+                                                          fit_head=self.fit_head)
         # bf16 outputs are re-normalised in float32, so callers always get unit normals
         normals = torch.nn.functional.normalize(normals.float(), dim=-1)
         return normals, weights.float()

@@ -32,7 +32,7 @@ def check_inference_settings(settings: dict[str, Any], where: str = "") -> dict[
 
     Args:
         settings: any of ``patch_size``, ``overlap``, ``num_patches``, ``batch_size``,
-            ``sigma``, ``strategy``, ``precision``, ``qst_points``, ``patch_mode`` (``refine`` is checked by
+            ``sigma``, ``strategy``, ``precision``, ``qst_points``, ``patch_mode``, ``fit_head`` (``refine`` is checked by
             :class:`RefineOptions`).
         where: prefix for messages, e.g. ``"checkpoint x.ckpt: "``.
 
@@ -60,6 +60,8 @@ def check_inference_settings(settings: dict[str, Any], where: str = "") -> dict[
             check_patch_mode(out["patch_mode"])
         if out.get("precision") is not None and str(out["precision"]) not in PRECISIONS:
             raise ValueError(f"precision must be one of {PRECISIONS}, got {out['precision']!r}")
+        if out.get("fit_head") is not None and not isinstance(out["fit_head"], bool):
+            raise ValueError(f"fit_head must be true or false, got {out['fit_head']!r}")
     except ValueError as exc:
         raise ValueError(f"{where}{exc}") from None
     return out

@@ -116,14 +116,15 @@ class NormalStitchModule(L.LightningModule):
     def forward(self, points: Tensor) -> dict[str, Tensor]:
         return self.net(points)
 
-    def predict_patches(self, points: Tensor, qst_points: int | None | str = "configured"
-                        ) -> tuple[Tensor, Tensor]:
+    def predict_patches(self, points: Tensor, qst_points: int | None | str = "configured",
+                        fit_head: bool = True) -> tuple[Tensor, Tensor]:
         """Inference on a batch of normalised patches (eval mode, no autograd).
 
         Args:
             points: (B, K, 3) normalised patch coordinates on the module's device.
             qst_points: the QST's point subsample (None: all K; ``"configured"``: the
                 network's own setting).
+            fit_head: run the network's fit head, if it has one (False: its own normals).
 
         Returns:
             ``(normals, weights)``: (B, K, 3) unit normals and (B, K) expert weights.
@@ -134,7 +135,7 @@ class NormalStitchModule(L.LightningModule):
             with torch.inference_mode():
                 # the inference driver validates the whole cloud once; a per-batch
                 # finiteness check would only add a device sync per chunk
-                out = self.net(points, validate=False, qst_points=qst_points)
+                out = self.net(points, validate=False, qst_points=qst_points, fit_head=fit_head)
         finally:
             self.train(was_training)
         return out["normal"], out["weight"]

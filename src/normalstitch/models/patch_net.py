@@ -202,7 +202,8 @@ class PatchNet(nn.Module):
         return self
 
     def forward(self, points: Tensor, validate: bool | None = None,
-                qst_points: int | None | str = "configured") -> dict[str, Tensor]:
+                qst_points: int | None | str = "configured",
+                fit_head: bool = True) -> dict[str, Tensor]:
         """Predicts per-point normals of every patch.
 
         Args:
@@ -210,6 +211,8 @@ class PatchNet(nn.Module):
             validate: check the input for this call (None: ``validate_input``).
             qst_points: the QST's point subsample for this call (None: all K points;
                 ``"configured"``: the QST's own ``num_points``).
+            fit_head: run the fit head (when there is one); False returns the network's
+                own output (the ablation ``fit_head=none`` on the same weights).
 
         Returns:
             Dict with ``normal (B, K, 3)``, ``weight (B, K)``, ``experts (B, E, K, 3)``,
@@ -225,7 +228,7 @@ class PatchNet(nn.Module):
                 out, feat = self._network(points, qst_points)
         else:
             out, feat = self._network(points, qst_points)
-        if self.fit_head is None:
+        if self.fit_head is None or not fit_head:
             return out
         with torch.autocast(device_type=points.device.type, enabled=False):
             fit = self.fit_head(at_least_float32(points), feat, out["normal"])

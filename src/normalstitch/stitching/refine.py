@@ -26,9 +26,9 @@ weighted fit says the surface is clean, by one of two statistics (``gate``):
 
 A point is refined where its statistic is below ``threshold``.
 
-Everything is vectorised over chunks of points (one cKDTree query per chunk, batched 3x3
-eigen-decompositions and 6x6 solves), so memory is O(N + chunk * k) and a 10-million-point
-cloud streams through. :func:`guided_fit_naive` is the per-point reference used by the tests.
+Everything is vectorised over chunks of points (one cKDTree query per chunk, the batched
+fits of :mod:`normalstitch.geometry.fitting`), so memory is O(N + chunk * k) and a
+10-million-point cloud streams through. :func:`guided_fit_naive` is the per-point reference used by the tests.
 """
 
 from __future__ import annotations
@@ -37,8 +37,15 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
+import torch
 from scipy.spatial import cKDTree
 
+from normalstitch.geometry.fitting import (
+    JET_RIDGE,
+    effective_count,
+    weighted_jet_fit,
+    weighted_plane_fit,
+)
 from normalstitch.utils.checks import rows_of_three
 
 __all__ = [
@@ -64,7 +71,7 @@ REFINE_GATES = ("plane", "jet")
 _MIN_JET_NEIGHBOURS = 8.0
 # Ridge of the jet's normal equations, relative to their trace: keeps exactly degenerate
 # neighbourhoods solvable in float32 (those fall back to the plane by the rule above).
-_RIDGE = 1e-6
+_RIDGE = JET_RIDGE
 
 
 @dataclass(frozen=True)
@@ -209,67 +216,23 @@ def guided_fit(
     rel /= np.maximum(radius, tiny)[:, None, None]
     guide = np.asarray(normals_i, np.float32)
     w = _weights(guide, np.asarray(neighbour_normals, np.float32), tau).astype(np.float32)
-    wsum = w.sum(axis=1)
-    # batched matmuls, not three-operand einsums (those are several times slower here)
-    centroid = np.matmul(w[:, None, :], rel)[:, 0] / wsum[:, None]
-    centred = rel - centroid[:, None, :]
-    cov = np.matmul((centred * w[..., None]).transpose(0, 2, 1), centred) / wsum[:, None, None]
-    evals, evecs = np.linalg.eigh(cov)  # ascending eigenvalues
-    evals = np.maximum(evals, 0.0)
+    rel_t, w_t = torch.from_numpy(rel), torch.from_numpy(w)
+    plane, evals, frames = (t.numpy() for t in weighted_plane_fit(rel_t, w_t))
     statistic = np.sqrt(evals[:, 0] / np.maximum(evals[:, 1] + evals[:, 2], tiny))
-    normal = evecs[:, :, 0]
+    normal = plane
     if order == 2 or gate == "jet":
-        jet, residual = _jet_normals(rel, w, evecs, normal)
+        jet, residual = weighted_jet_fit(rel_t, w_t, torch.from_numpy(frames), ridge=_RIDGE)
+        jet, residual = jet.numpy(), residual.numpy()
+        n_eff = effective_count(w_t).numpy()
+        # underdetermined jets keep the plane (and never pass the jet gate)
+        good = (n_eff >= _MIN_JET_NEIGHBOURS) & np.isfinite(jet).all(axis=1)
         if order == 2:
-            normal = jet
+            normal = np.where(good[:, None], jet, plane)
         if gate == "jet":
-            statistic = residual
+            statistic = np.where(good, residual, np.inf).astype(np.float32)
     sign = np.sign((normal * guide).sum(axis=1))
     sign[sign == 0] = 1.0
     return normal * sign[:, None], statistic
-
-
-def _jet_normals(rel: np.ndarray, w: np.ndarray, frames: np.ndarray, plane: np.ndarray
-                 ) -> tuple[np.ndarray, np.ndarray]:
-    """Second-order weighted jet normals at the neighbourhoods' origins (the points).
-
-    Args:
-        rel: (C, k, 3) neighbours relative to their point (unit RMS radius); w: (C, k)
-        weights; frames: (C, 3, 3) plane-fit eigenvectors (columns: normal, minor, major
-        axis); plane: (C, 3) the plane normals (the fallback).
-
-    Returns:
-        normals: (C, 3) jet normals (``plane`` where the jet is underdetermined).
-        residual: (C,) the jet's weighted RMS residual in units of the weighted RMS in-plane
-            radius (inf where the jet is underdetermined).
-    """
-    tiny = np.finfo(np.float32).tiny
-    local = np.matmul(rel, frames)  # (C, k, 3): (z, y, x) columns
-    # Rescale to unit weighted in-plane radius so the normal equations are well conditioned.
-    wsum = w.sum(axis=1)
-    scale = np.sqrt((w * (local[..., 1] ** 2 + local[..., 2] ** 2)).sum(axis=1) / wsum)
-    local /= np.maximum(scale, tiny)[:, None, None]
-    z, y, x = local[..., 0], local[..., 1], local[..., 2]
-    design = np.empty(local.shape[:2] + (6,), dtype=np.float32)
-    design[..., 0] = 1.0
-    design[..., 1], design[..., 2] = x, y
-    design[..., 3], design[..., 4], design[..., 5] = x * x, x * y, y * y
-    weighted = (design * w[..., None]).transpose(0, 2, 1)  # (C, 6, k)
-    gram = np.matmul(weighted, design)
-    rhs = np.matmul(weighted, z[..., None])
-    # A small ridge keeps exactly degenerate neighbourhoods solvable; they fall back below.
-    gram += (_RIDGE * np.trace(gram, axis1=1, axis2=2))[:, None, None] * np.eye(6, dtype=np.float32)
-    coef = np.linalg.solve(gram, rhs)[..., 0]
-    misfit = z - np.matmul(design, coef[..., None])[..., 0]
-    residual = np.sqrt((w * misfit * misfit).sum(axis=1) / np.maximum(wsum, tiny))
-    a, b = coef[:, 1], coef[:, 2]
-    # normal of z = f(x, y) at the origin, (z, y, x) components, back to world coordinates
-    local_normal = np.stack([np.ones_like(a), -b, -a], axis=-1)
-    jet = np.matmul(frames, local_normal[..., None])[..., 0]
-    jet /= np.linalg.norm(jet, axis=1, keepdims=True)
-    n_eff = wsum**2 / np.maximum((w * w).sum(axis=1), tiny)
-    good = (n_eff >= _MIN_JET_NEIGHBOURS) & np.isfinite(jet).all(axis=1)
-    return np.where(good[:, None], jet, plane), np.where(good, residual, np.inf)
 
 
 def guided_fit_naive(
