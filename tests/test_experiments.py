@@ -29,12 +29,14 @@ EXPERIMENTS = sorted(p.stem for p in (CONF_DIR / "experiment").glob("*.yaml"))
 # default_model states the shipped model's full sizes instead of a row of sizes.yaml, so it
 # is composed and run by its own tests (at tiny sizes) rather than the grid tests
 # the shipped-model presets train on real meshes at full size; they have tests of their own
-GRID_EXPERIMENTS = [e for e in EXPERIMENTS if not e.startswith("default_model")
+#: presets of trained models (real meshes at full size, tests of their own)
+MODEL_PRESETS = ("default_model", "fit_head")
+GRID_EXPERIMENTS = [e for e in EXPERIMENTS if not e.startswith(MODEL_PRESETS)
                     and (e == "sizes" or "  - sizes"
                          in (CONF_DIR / "experiment" / f"{e}.yaml").read_text())]
 #: presets at the scale's own sizes (no row of sizes.yaml): composed and run separately
 OWN_SIZE_EXPERIMENTS = [e for e in EXPERIMENTS
-                        if not e.startswith("default_model") and e not in GRID_EXPERIMENTS]
+                        if not e.startswith(MODEL_PRESETS) and e not in GRID_EXPERIMENTS]
 SCALES = ("cpu", "paper", "tiny")
 # Runs use conftest's TINY overrides (scale=tiny: experiment/sizes.yaml has a `tiny` column).
 
@@ -269,6 +271,29 @@ def test_default_model_v5_preset_monitors_at_the_benchmarks_density(compose_cfg)
     refine = RefineOptions.from_config(cfg.data.val_scored_refine)
     assert refine == RefineOptions.from_config(cfg.callbacks.stitch_eval.refine)
     assert refine.support_rings == 2
+
+
+def test_fit_head_preset_trains_only_a_head_on_the_shipped_network(compose_cfg):
+    """fit_head: v3's weights frozen, a jet head, no expert term, the shipped inference
+    settings, and the sampled 100k monitor on two monitor meshes."""
+    import hydra
+    import torch
+
+    from normalstitch.inference import DEFAULT_CHECKPOINT
+
+    need_meshes_train()
+    cfg = compose_cfg("+experiment=fit_head")
+    assert Path(cfg.init_from).resolve() == DEFAULT_CHECKPOINT.resolve()
+    assert cfg.model.net.fit_head == "jet" and cfg.model.net.freeze_backbone
+    assert cfg.model.loss.expert_weight == 0.0
+    shipped = torch.load(DEFAULT_CHECKPOINT, weights_only=True)["hyper_parameters"]
+    for key in ("precision", "sigma", "strategy", "overlap", "patch_size"):
+        assert cfg.model.inference[key] == shipped["inference"][key], key
+    assert dict(cfg.model.inference.refine) == shipped["inference"]["refine"]
+    for key, value in shipped["net"].items():
+        assert cfg.model.net[key] == value, key  # the architecture init_from loads
+    monitor = hydra.utils.instantiate(cfg.data.val_source)
+    assert [p.stem for p in monitor.files] == ["cow", "homer"] and cfg.data.val_scored_points == 32
 
 
 def test_default_model_preset_fast_dev_run(compose_cfg):

@@ -112,9 +112,10 @@ class FitHead(nn.Module):
             guide: (B, K, 3) unit normals to start from (the network's), in ``points``' frame.
 
         Returns:
-            ``candidate (B, K, 3)``: unit fitted normals, signed to agree with ``guide``;
-            ``normal (B, K, 3)``: the head's output, the gated blend of ``candidate`` and
-            ``guide`` (``candidate`` without a gate); ``gate (B, K)``: the blend's share of
+            ``candidate (B, K, 3)``: the last fit's unit normals, signed to agree with its
+            guide; ``normal (B, K, 3)``: the head's output, the gated blend of ``candidate``
+            and its guide (``guide`` itself for one iteration; ``candidate`` without a
+            gate); each iteration's blend guides the next; ``gate (B, K)``: the blend's share of
             the fit (with a gate); ``residual (B, K)``: the last fit's relative RMS residual
             (jet), or its off-plane ratio ``sqrt(l0 / (l1 + l2))`` (plane); ``fallback
             (B, K)`` bool: where the fit was degenerate and ``guide`` was kept.
@@ -130,6 +131,7 @@ class FitHead(nn.Module):
         proj_i = self.point_i(feat.to(work.dtype))
         proj_j = gather_rows(self.point_j(feat.to(work.dtype)), idx)  # (B, K, k, H)
         distance = rel.square().sum(-1).sqrt()
+        feat = feat.to(work.dtype)
         current = guide
         for _ in range(self.iterations):
             guide_j = gather_rows(current, idx)
@@ -142,14 +144,17 @@ class FitHead(nn.Module):
             # a fit is invariant to a common factor of its weights: shift by the maximum so
             # that no learned correction can underflow all of them
             weights = torch.exp(log_w - log_w.amax(-1, keepdim=True).detach())
-            current, residual, fallback = self._fit(rel, weights, current)
-        out = {"candidate": current, "normal": current, "residual": residual,
-               "fallback": fallback}
-        if self.gate_threshold is not None:
-            gate = self._gate(residual, idx, feat.to(work.dtype))
-            blend = gate.unsqueeze(-1) * current + (1.0 - gate.unsqueeze(-1)) * guide
-            out["normal"] = torch.nn.functional.normalize(blend, dim=-1, eps=1e-12)
-            out["gate"] = gate
+            candidate, residual, fallback = self._fit(rel, weights, current)
+            out = {"candidate": candidate, "normal": candidate, "residual": residual,
+                   "fallback": fallback}
+            if self.gate_threshold is not None:
+                # the gated blend guides the next fit: where the fit follows noise the next
+                # weights come from the network's normals again, not from the noisy fit
+                gate = self._gate(residual, idx, feat)
+                blend = gate.unsqueeze(-1) * candidate + (1.0 - gate.unsqueeze(-1)) * current
+                out["normal"] = torch.nn.functional.normalize(blend, dim=-1, eps=1e-12)
+                out["gate"] = gate
+            current = out["normal"]
         return out
 
     def _gate(self, residual: Tensor, idx: Tensor, feat: Tensor) -> Tensor:
@@ -197,6 +202,9 @@ class FitHead(nn.Module):
         normal = normal * sign.unsqueeze(-1)
         degenerate = degenerate | ~torch.isfinite(normal).all(-1)
         normal = torch.where(degenerate.unsqueeze(-1), guide, normal)
+        # the stand-in's residual (0) is no noise level: a degenerate row must neither pass
+        # the gate nor lower its neighbours' residual quantile
+        residual = torch.where(degenerate, torch.full_like(residual, torch.inf), residual)
         return normal, residual, degenerate
 
 
