@@ -430,7 +430,7 @@ def test_export_slims_checkpoint_and_sets_inference_defaults(tiny_ckpt, tmp_path
     assert block["refine"]["neighbours"] == load_model(tiny_ckpt).hparams.inference[
         "refine"]["neighbours"]
     before = out.read_bytes()
-    with pytest.raises(ValueError, match="refine.mode"):
+    with pytest.raises(SystemExit, match="refine.mode"):  # one line, no traceback
         export_main([str(tiny_ckpt), str(out), "--set", "refine.mode=spline"])
     with pytest.raises(SystemExit, match="strategy"):
         export_main([str(tiny_ckpt), str(out), "--set", "strategy=vote"])

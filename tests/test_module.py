@@ -146,7 +146,8 @@ def test_each_variant_instantiates_from_config(variant: str, experts: int, atten
     assert model.hparams.inference == {"patch_size": 32, "overlap": 12.0,
                                        "sigma": stitch["sigma"], "strategy": stitch["strategy"],
                                        "refine": stitch["refine"], "qst_points": None,
-                                       "precision": "32", "patch_mode": "euclidean"}
+                                       "precision": "32", "patch_mode": "euclidean",
+                                       "fit_head": True}
     assert isinstance(model.hparams.inference["refine"], dict)
 
 
