@@ -45,6 +45,16 @@ def test_the_configs_ship_inside_the_package_from_one_source():
         assert 'config_path="conf"' in source, module
 
 
+def test_the_config_tree_is_an_importable_package():
+    """Hydra finds an installed package's configs as the module ``normalstitch.conf``
+    (``pkg://``): without an ``__init__.py`` the console scripts stopped with
+    MissingConfigException outside a clone."""
+    import importlib.util
+
+    assert (ROOT / "conf" / "__init__.py").is_file()
+    assert importlib.util.find_spec("normalstitch.conf") is not None
+
+
 @pytest.mark.slow
 def test_the_installed_wheel_runs_outside_a_clone(tmp_path):
     """Build the wheel, install it (no editable link) into a fresh venv that borrows only
@@ -91,3 +101,24 @@ def test_the_installed_wheel_runs_outside_a_clone(tmp_path):
     cfg = subprocess.run([str(python), "-m", "normalstitch.train", "--cfg", "job"], cwd=work,
                          env=env, capture_output=True, text=True, timeout=600)
     assert cfg.returncode == 0 and "patch_size" in cfg.stdout, cfg.stderr[-3000:]
+    # every console script as installed (its entry point from the wheel's metadata), from
+    # an empty folder: --help, and predict's documented example
+    scripts = _project()["project"]["scripts"]
+    empty = tmp_path / "empty"
+    empty.mkdir()
+
+    def console(name: str, *args: str) -> subprocess.CompletedProcess:
+        launcher = ("import sys; from importlib.metadata import entry_points; "
+                    f"sys.argv = {[name, *args]!r}; "
+                    f"sys.exit(entry_points(group='console_scripts')[{name!r}].load()())")
+        return subprocess.run([str(python), "-c", launcher], cwd=empty, env=env,
+                              capture_output=True, text=True, timeout=600)
+
+    for name in scripts:
+        proc = console(name, "--help")
+        assert proc.returncode == 0, (name, proc.stderr[-2000:])
+        assert "usage" in proc.stdout.lower() or "powered by hydra" in proc.stdout.lower(), name
+    proc = console("normalstitch-predict", f"input={work / 'in.xyz'}", "output=out.ply",
+                   "progress=false")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert (empty / "out.ply").is_file()
