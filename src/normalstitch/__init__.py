@@ -1,27 +1,25 @@
-"""normalstitch: point-cloud normal estimation by patch stitching (Zhou et al.)."""
+"""normalstitch: point-cloud normal estimation by patch stitching (Zhou et al.).
 
-from normalstitch.utils.config import register_resolvers
+The API in one import: :func:`estimate_normals`, :class:`NormalEstimator`,
+:func:`load_model`, :func:`read_point_cloud`, :func:`write_point_cloud`.
+"""
+
+import os as _os
+
+# OpenMP threads that wait for each other spin by default; on a machine whose cores are
+# busy with other work they then burn the cores they wait for (the demo took 51.8 s of
+# wall time and 60 s of CPU beside one other CPU-bound process, 35.5 s and 31 s with a
+# passive wait). Read by the OpenMP runtime when torch loads it: set before importing torch.
+_os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+from normalstitch.utils.config import register_resolvers  # noqa: E402
 
 register_resolvers()
 
+from normalstitch.inference import NormalEstimator, estimate_normals, load_model  # noqa: E402
+from normalstitch.io import read_point_cloud, write_point_cloud  # noqa: E402
+
 __version__ = "0.1.0"
 
-
-def estimate_normals(*args, **kwargs):  # noqa: D103 - documented in normalstitch.inference
-    from normalstitch.inference import estimate_normals as _estimate_normals
-
-    return _estimate_normals(*args, **kwargs)
-
-
-estimate_normals.__doc__ = "See :func:`normalstitch.inference.estimate_normals`."
-
-def __getattr__(name: str):
-    """``normalstitch.NormalEstimator`` / ``load_model`` without importing torch up front."""
-    if name in ("NormalEstimator", "load_model"):
-        from normalstitch import inference
-
-        return getattr(inference, name)
-    raise AttributeError(f"module 'normalstitch' has no attribute {name!r}")
-
-
-__all__ = ["NormalEstimator", "estimate_normals", "load_model", "__version__"]
+__all__ = ["NormalEstimator", "__version__", "estimate_normals", "load_model", "read_point_cloud",
+           "write_point_cloud"]

@@ -81,8 +81,9 @@ def estimate_normals(
 
     Args:
         points: the cloud(s): an (N, 3) numpy array or torch tensor (any float dtype, any
-            device, any unit), a (B, N, 3) batch, a list of clouds, or an Open3D
-            ``PointCloud``. Rows containing NaN/inf are skipped and get NaN normals, so
+            device, any unit), a (B, N, 3) batch, a list of clouds, an Open3D
+            ``PointCloud``, or this package's :class:`~normalstitch.io.PointCloud` (what
+            ``read_point_cloud`` returns). Rows containing NaN/inf are skipped and get NaN normals, so
             the result stays aligned with the input.
         checkpoint: a ``.ckpt`` from ``normalstitch.train``, or the name of a model shipped
             with the package (``"default"``, ``"fast"``: ``pretrained_names()``); ``None``
@@ -111,7 +112,9 @@ def estimate_normals(
     Returns:
         Normals in the input's kind: (N, 3) float32 numpy for numpy, a float32 tensor on
         the input's device for a tensor, (B, N, 3) for a batch, a list for a list, a copy
-        of an Open3D cloud with its normals set. With ``return_confidence``: ``(normals,
+        of an Open3D cloud with its normals set, a copy of a ``PointCloud`` with
+        ``normals`` set (coordinates, offset and attributes kept: ``write_point_cloud(path,
+        out.points, out.normals, like=out)`` writes it with every field). With ``return_confidence``: ``(normals,
         confidence)``, confidence (N,) / (B, N) / a list (for Open3D: a numpy array).
     """
     model = load_model(checkpoint, device=device or input_device(points) or default_device())

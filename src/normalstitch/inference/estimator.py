@@ -17,6 +17,7 @@ import torch
 
 from normalstitch.geometry.duplicates import unique_rows
 from normalstitch.geometry.knn import build_tree
+from normalstitch.io.cloud import PointCloud
 from normalstitch.geometry.orient import OrientOptions, orient_normals
 from normalstitch.geometry.patches import (
     inference_patch_count,
@@ -228,6 +229,8 @@ class NormalEstimator:
             return [self.estimate(p, orient, return_confidence, progress) for p in points]
         if is_open3d_cloud(points):
             return self._estimate_open3d(points, options, return_confidence, progress)
+        if isinstance(points, PointCloud):
+            return self._estimate_cloud(points, options, return_confidence, progress)
         if getattr(points, "ndim", None) == 3:
             if points.shape[0] == 0:
                 raise ValueError(f"estimate() got an empty batch of clouds, shape "
@@ -287,6 +290,21 @@ class NormalEstimator:
                                                    return_confidence)
         out = copy.deepcopy(cloud)
         out.normals = o3d.utility.Vector3dVector(normals.astype(np.float64))
+        return (out, confidence) if return_confidence else out
+
+    def _estimate_cloud(self, cloud: PointCloud, options: OrientOptions, return_confidence: bool,
+                        progress: bool) -> Any:
+        """A :class:`~normalstitch.io.PointCloud` (e.g. from ``read_point_cloud``) -> a copy
+        with ``normals`` set, its coordinates, offset and file record (attributes) kept, so
+        ``write_point_cloud(path, out.points, out.normals, like=out)`` writes it back."""
+        import dataclasses
+
+        # orientation works in the file's own frame (a viewpoint is given in it)
+        normals, confidence = self._estimate_array(cloud.points, OrientOptions(), progress,
+                                                   return_confidence)
+        if options.mode != "none":
+            normals = orient_normals(cloud.absolute_points(), normals, options)
+        out = dataclasses.replace(cloud, normals=normals)
         return (out, confidence) if return_confidence else out
 
     @torch.inference_mode()

@@ -1,0 +1,54 @@
+"""The first hour of a new user (issue 33): the top-level API, the project's own cloud
+object as input, and thread settings that keep a busy machine usable."""
+
+from __future__ import annotations
+
+import inspect
+import os
+import subprocess
+import sys
+
+import numpy as np
+
+import normalstitch
+from normalstitch.io import read_point_cloud, write_point_cloud
+from tests.conftest import unit_sphere_points
+
+
+def test_the_top_level_api_has_real_signatures_and_names():
+    public = {"NormalEstimator", "estimate_normals", "load_model", "read_point_cloud",
+              "write_point_cloud"}
+    assert public <= set(dir(normalstitch)) and public <= set(normalstitch.__all__)
+    params = inspect.signature(normalstitch.estimate_normals).parameters
+    assert "checkpoint" in params and "orient" in params  # not (*args, **kwargs)
+    assert "Estimates unit normals" in normalstitch.estimate_normals.__doc__
+
+
+def test_estimate_takes_the_projects_own_cloud_and_keeps_its_attributes(tiny_ckpt, tmp_path):
+    from normalstitch import NormalEstimator, load_model
+
+    pts = unit_sphere_points(400)
+    write_point_cloud(tmp_path / "a.ply", pts, fields={"intensity": np.arange(400, dtype=np.uint16)})
+    cloud = read_point_cloud(tmp_path / "a.ply")
+    out = NormalEstimator(load_model(tiny_ckpt)).estimate(cloud, orient="up")
+    assert out is not cloud and cloud.normals is None
+    assert out.normals.shape == (400, 3) and np.isfinite(out.normals).all()
+    assert (out.normals[:, 2] >= 0).all()  # oriented in the file's frame
+    write_point_cloud(tmp_path / "b.ply", out.points, out.normals, like=out)
+    back = read_point_cloud(tmp_path / "b.ply")
+    assert np.array_equal(back.record.attributes()["intensity"], np.arange(400))
+    np.testing.assert_allclose(back.normals, out.normals, atol=1e-6)
+
+
+def test_importing_normalstitch_makes_openmp_threads_wait_passively():
+    """Spinning OpenMP waits doubled the demo's CPU time beside one busy process (60 s
+    against 31 s for one epoch); the policy must be set before torch loads the runtime."""
+    env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
+    code = "import normalstitch, os, torch; print(os.environ['OMP_WAIT_POLICY'])"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         timeout=120, check=True)
+    assert out.stdout.strip() == "PASSIVE"
+    env["OMP_WAIT_POLICY"] = "ACTIVE"  # a user's own choice wins
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         timeout=120, check=True)
+    assert out.stdout.strip() == "ACTIVE"
