@@ -17,7 +17,6 @@ import torch
 
 from normalstitch.geometry.duplicates import unique_rows
 from normalstitch.geometry.knn import build_tree
-from normalstitch.io.cloud import PointCloud
 from normalstitch.geometry.orient import OrientOptions, orient_normals
 from normalstitch.geometry.patches import (
     inference_patch_count,
@@ -32,6 +31,7 @@ from normalstitch.inference.settings import (
     resolve_precision,
     resolve_refine,
 )
+from normalstitch.io.cloud import PointCloud
 from normalstitch.predictor import Column
 from normalstitch.stitching import PatchStitcher
 from normalstitch.stitching.refine import RefineOptions
