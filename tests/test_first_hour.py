@@ -52,3 +52,17 @@ def test_importing_normalstitch_makes_openmp_threads_wait_passively():
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                          timeout=120, check=True)
     assert out.stdout.strip() == "ACTIVE"
+
+
+def test_a_missing_input_is_one_clear_line_not_a_traceback(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "normalstitch.predict", "input=missing.xyz",
+                           "output=out.ply"], cwd=tmp_path, capture_output=True, text=True,
+                          timeout=300, env={k: v for k, v in os.environ.items()
+                                            if k != "HYDRA_FULL_ERROR"})
+    assert proc.returncode == 1
+    assert "Traceback" not in proc.stderr
+    assert "normalstitch-predict: error: 'missing.xyz': file not found" in proc.stderr
+    debug = subprocess.run([sys.executable, "-m", "normalstitch.predict", "input=missing.xyz",
+                            "output=out.ply"], cwd=tmp_path, capture_output=True, text=True,
+                           timeout=300, env={**os.environ, "HYDRA_FULL_ERROR": "1"})
+    assert debug.returncode != 0 and "Traceback" in debug.stderr

@@ -75,6 +75,10 @@ def test_cli_entry_point_runs_in_subprocess(tmp_path):
     assert "val/rmse_avg" in proc.stdout
     assert (tmp_path / "run" / "csv" / "metrics.csv").is_file()
     assert (tmp_path / "run" / ".hydra" / "config.yaml").is_file()
+    # the run's log holds Lightning's records and the summary (it used to stay empty)
+    text = (tmp_path / "run" / "train.log").read_text()
+    assert "GPU available" in text and "val/rmse_avg" in text
+    assert proc.stdout.count("GPU available") + proc.stderr.count("GPU available") == 1
 
 
 def test_init_from_loads_weights_and_rejects_other_architectures(compose_cfg, tiny_ckpt,

@@ -24,6 +24,7 @@ import numpy as np
 from omegaconf import DictConfig
 
 from normalstitch.utils.atomic import atomic_write
+from normalstitch.utils.cli import user_errors
 from normalstitch.utils.config import register_resolvers, to_plain
 from normalstitch.utils.markdown import markdown_table
 
@@ -355,6 +356,7 @@ def _render_expert_weights(estimator, shapes, render_dir: Path) -> None:
 
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="evaluate")
+@user_errors("normalstitch-evaluate")
 def main(cfg: DictConfig) -> None:
     """Hydra app: evaluates, or with ``merge=[DIR, ...]`` merges finished (sharded) runs."""
     if cfg.get("merge"):

@@ -10,6 +10,7 @@ import hydra
 from omegaconf import DictConfig
 from tqdm import tqdm
 
+from normalstitch.utils.cli import user_errors
 from normalstitch.utils.config import register_resolvers, to_plain
 
 register_resolvers()
@@ -100,6 +101,7 @@ def _terminate(signum: int, frame) -> None:
 
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="predict")
+@user_errors("normalstitch-predict")
 def main(cfg: DictConfig) -> None:
     """Hydra app. ``kill`` (SIGTERM) and a closed terminal (SIGHUP) unwind like Ctrl-C: no
     temporary ``.<name>.*`` file stays beside the output. Only SIGKILL, which no process

@@ -217,11 +217,13 @@ def print_summary(metrics: dict[str, float], monitor: str) -> None:
     )
     if not rows:
         return
-    print("\nStitched validation (unoriented angle RMSE, degrees):")
-    for key in rows:
-        print(f"  {key:<28s} {metrics[key]:8.3f}")
+    lines = ["", "Stitched validation (unoriented angle RMSE, degrees):"]
+    lines += [f"  {key:<28s} {metrics[key]:8.3f}" for key in rows]
     if monitor in metrics:
-        print(f"{monitor} = {metrics[monitor]:.3f}")
+        lines.append(f"{monitor} = {metrics[monitor]:.3f}")
+    print("\n".join(lines))
+    # and into the run's log file (print reaches the console only)
+    log.info("%s", "\n".join(lines[1:]))
 
 
 def write_run_summary(cfg: DictConfig, status: str, metrics: dict[str, float]) -> Path:
@@ -272,7 +274,19 @@ def run(cfg: DictConfig) -> float | None:
 @hydra.main(version_base="1.3", config_path="conf", config_name="train")
 def main(cfg: DictConfig) -> float | None:
     """Hydra app; returns the monitored metric so sweepers can optimise it."""
+    route_lightning_logs()
     return run(cfg)
+
+
+def route_lightning_logs() -> None:
+    """Sends Lightning's log records through the root logger, whose handlers Hydra set up:
+    the console and the run's ``<task_name>.log``. Lightning gives its loggers their own
+    console handler and ``propagate=False``, so the run's log file stayed empty."""
+    for name in ("lightning.pytorch", "lightning.fabric", "lightning"):
+        logger = logging.getLogger(name)
+        if logging.getLogger().handlers:  # under Hydra: the root has console + file
+            logger.handlers.clear()
+            logger.propagate = True
 
 
 if __name__ == "__main__":
