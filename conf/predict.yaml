@@ -13,7 +13,7 @@ patch_size: null      # null: the checkpoint's
 overlap: null         # null: the checkpoint's
 num_patches: null     # M directly, overrides overlap
 batch_size: 64        # patches per network call (memory bound)
-sigma: null
+sigma: null           # distance-weight bandwidth, relative to the patch radius (null: the checkpoint's)
 strategy: null        # select | mean (null: the checkpoint's)
 refine: null          # none | plane | jet | auto, or {mode: auto, threshold: 0.1, ...}
                       # (null: the checkpoint's; docs/stitching.md "Guided refinement")
@@ -21,7 +21,7 @@ orient: none          # none | up | mst, or {mode: viewpoint, viewpoint: [x, y, 
                       # position, file coordinates; default the origin), {mode: direction,
                       # direction: [0, 0, 1]}; mst: {mode: mst, neighbours: 10}
 device: null          # null: cuda if available, else cpu
-seed: 0
+seed: 0               # seeds the farthest-point sampling of the patch centres
 qst_points: null      # QST subsample per patch (0 = all K; null: the checkpoint's)
 patch_mode: null      # euclidean | geodesic (null: the checkpoint's)
 precision: null       # "32" | bf16 | auto (null: the checkpoint's)

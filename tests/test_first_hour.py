@@ -66,3 +66,21 @@ def test_a_missing_input_is_one_clear_line_not_a_traceback(tmp_path):
                             "output=out.ply"], cwd=tmp_path, capture_output=True, text=True,
                            timeout=300, env={**os.environ, "HYDRA_FULL_ERROR": "1"})
     assert debug.returncode != 0 and "Traceback" in debug.stderr
+
+
+def test_predict_help_explains_every_option_with_examples():
+    from omegaconf import OmegaConf
+
+    from tests.conftest import CONF_DIR
+
+    proc = subprocess.run([sys.executable, "-m", "normalstitch.predict", "--help"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0
+    keys = [k for k in OmegaConf.load(CONF_DIR / "predict.yaml") if k not in ("defaults", "hydra")]
+    lines = {line.split()[0]: line for line in proc.stdout.splitlines()
+             if line.startswith("  ") and line.split()}
+    for key in keys:
+        assert key in lines, key
+        assert len(lines[key].split("]", 1)[1].strip()) > 3, f"{key} has no explanation"
+    assert "examples:" in proc.stdout and "normalstitch-predict input=" in proc.stdout
+    assert "data/" not in proc.stdout  # not the training groups

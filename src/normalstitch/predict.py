@@ -117,5 +117,30 @@ def main(cfg: DictConfig) -> None:
     )
 
 
-if __name__ == "__main__":
+HELP_EXAMPLES = [
+    "normalstitch-predict input=scan.laz output=scan_normals.laz",
+    "normalstitch-predict input=scan.laz output=scan_normals.ply ckpt=fast orient=up",
+    "normalstitch-predict input=frame.pcd output=frame.ply confidence=true refine=none",
+]
+
+
+def cli() -> None:
+    """Console entry point: ``--help`` / ``-h`` explains every option (from
+    ``conf/predict.yaml``'s comments); anything else runs the Hydra app."""
+    import sys
+
+    if any(arg in ("--help", "-h") for arg in sys.argv[1:]):
+        from normalstitch.utils.cli import config_help
+
+        print(config_help(
+            "predict", "normalstitch-predict input=IN output=OUT [key=value ...]",
+            "Estimates the normals of a point-cloud file with a trained patch-stitching model "
+            "(the shipped default unless ckpt= names another) and writes them, with the "
+            "input's coordinates and fields, to the output file (format by suffix).",
+            HELP_EXAMPLES))
+        return
     main()
+
+
+if __name__ == "__main__":
+    cli()

@@ -37,3 +37,39 @@ def user_errors(tool: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]
         return run
 
     return wrap
+
+
+def config_help(config_name: str, usage: str, summary: str, examples: list[str]) -> str:
+    """A ``--help`` text made from a top-level config file and its comments.
+
+    Every top-level ``key: value  # comment`` of ``conf/<config_name>.yaml`` becomes one
+    option line (continuation comment lines are appended), so the explanations live in one
+    place, the config file, and ``--help`` cannot drift from it.
+
+    Args:
+        config_name: e.g. ``"predict"``.
+        usage: the usage line; summary: one paragraph; examples: command lines.
+    """
+    import re
+    from importlib.resources import files
+
+    text = files("normalstitch.conf").joinpath(f"{config_name}.yaml").read_text()
+    options: list[list[str]] = []
+    in_block = False
+    for line in text.splitlines():
+        top = re.match(r"^([a-z_]+):\s*(.*?)\s*(?:#\s?(.*))?$", line)
+        if top and top.group(1) not in ("defaults", "hydra"):
+            in_block = True
+            options.append([top.group(1), top.group(2) or "", top.group(3) or ""])
+        elif top or (line and not line.startswith(" ")):
+            in_block = False
+        elif in_block and options and re.match(r"^\s+#", line):
+            options[-1][2] += " " + line.strip().lstrip("#").strip()
+    width = max(len(key) for key, _, _ in options)
+    rows = [f"  {key:<{width}}  [{value or '-'}]  {comment}".rstrip()
+            for key, value, comment in options]
+    return "\n".join([f"usage: {usage}", "", summary, "",
+                      "options (key=value; the default in brackets, ??? = required):", *rows,
+                      "", "examples:", *[f"  {e}" for e in examples], "",
+                      "Hydra's own options: --hydra-help; the composed config: --cfg job.",
+                      "Quote values with spaces or non-ASCII characters: input='\"my scan.laz\"'."])
