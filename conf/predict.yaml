@@ -9,6 +9,7 @@ defaults:
 input: ???            # any format normalstitch.io reads (.xyz .txt .ply .off .obj .las .laz .pcd .npy .npz .pwn)
 output: ???           # .ply (x y z nx ny nz), .xyz/.txt (six columns), .npy, .npz, .pcd, .las/.laz
 ckpt: null            # null: the model shipped with the package; or a path, or a shipped name (fast)
+method: network       # network, or a classical baseline by name: jet_k18, pca_k30, jet_medium, ... (<pca|jet>_k<count> or _small/_medium/_large)
 patch_size: null      # null: the checkpoint's
 overlap: null         # null: the checkpoint's
 num_patches: null     # M directly, overrides overlap

@@ -9,10 +9,11 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 import normalstitch
 from normalstitch.io import read_point_cloud, write_point_cloud
-from tests.conftest import unit_sphere_points
+from tests.conftest import CONF_DIR, unit_sphere_points
 
 
 def test_the_top_level_api_has_real_signatures_and_names():
@@ -71,8 +72,6 @@ def test_a_missing_input_is_one_clear_line_not_a_traceback(tmp_path):
 def test_predict_help_explains_every_option_with_examples():
     from omegaconf import OmegaConf
 
-    from tests.conftest import CONF_DIR
-
     proc = subprocess.run([sys.executable, "-m", "normalstitch.predict", "--help"],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0
@@ -84,3 +83,28 @@ def test_predict_help_explains_every_option_with_examples():
         assert len(lines[key].split("]", 1)[1].strip()) > 3, f"{key} has no explanation"
     assert "examples:" in proc.stdout and "normalstitch-predict input=" in proc.stdout
     assert "data/" not in proc.stdout  # not the training groups
+
+
+def test_predict_runs_a_classical_baseline_by_name(tmp_path):
+    from omegaconf import OmegaConf
+
+    from normalstitch.predict import predict_file
+
+    pts = unit_sphere_points(2000)
+    pts[5] = np.nan
+    np.savetxt(tmp_path / "s.xyz", pts)
+    cfg = OmegaConf.load(CONF_DIR / "predict.yaml")
+    cfg = OmegaConf.merge(OmegaConf.masked_copy(cfg, [k for k in cfg if k not in ("defaults", "hydra")]),
+                          {"input": str(tmp_path / "s.xyz"), "output": str(tmp_path / "o.ply"),
+                           "method": "jet_k18", "progress": False})
+    summary = predict_file(cfg)
+    assert summary["method"] == "jet_k18" and summary["dropped_non_finite"] == 1
+    normals = read_point_cloud(tmp_path / "o.ply").normals
+    good = np.isfinite(pts).all(axis=1)
+    cos = np.abs((normals[good] * pts[good]).sum(axis=1))
+    assert np.degrees(np.arccos(np.clip(cos, 0, 1))).max() < 1.0
+    assert np.isnan(normals[5]).all()
+    with pytest.raises(ValueError, match="confidence=true needs the network"):
+        predict_file(OmegaConf.merge(cfg, {"confidence": True}))
+    with pytest.raises(ValueError, match="expected <method>_<scale>"):
+        predict_file(OmegaConf.merge(cfg, {"method": "svm"}))

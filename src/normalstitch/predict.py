@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import logging
 import signal
+import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import hydra
+import numpy as np
 from omegaconf import DictConfig
 from tqdm import tqdm
 
@@ -30,7 +33,6 @@ def predict_file(cfg: DictConfig) -> dict:
     """
 
     from normalstitch.geometry.orient import OrientOptions, orient_normals
-    from normalstitch.inference import NormalEstimator, load_model
     from normalstitch.io import check_output_path, read_point_cloud, write_point_cloud
     from normalstitch.io.formats import check_field_names
 
@@ -43,29 +45,21 @@ def predict_file(cfg: DictConfig) -> dict:
     carried = (list(cloud.record.attributes()) if keep and cloud.record is not None
                and cloud.record.format != "las" else [])
     check_field_names(dst, carried + (["confidence"] if cfg.get("confidence") else []))
-    model = load_model(cfg.ckpt, device=cfg.device or "cpu")
-    estimator = NormalEstimator(
-        model, patch_size=cfg.patch_size, overlap=cfg.overlap, num_patches=cfg.num_patches,
-        batch_size=cfg.batch_size, sigma=cfg.sigma, strategy=cfg.strategy, device=cfg.device,
-        seed=cfg.seed, qst_points=cfg.get("qst_points"), precision=cfg.get("precision"),
-        fit_head=cfg.get("fit_head"),
-        patch_mode=cfg.get("patch_mode"),
-        refine=to_plain(cfg.get("refine")),
-    )
-    # the total is the planned patch count, so the bar shows an ETA from the first chunk
-    bar = tqdm(desc=f"patches of {src.name}", unit="patch", disable=not cfg.progress)
-
-    def _progress(done: int, total: int) -> None:
-        bar.total = total
-        bar.update(done - bar.n)
-
+    method = str(cfg.get("method") or "network")
     with_confidence = bool(cfg.get("confidence", False))
-    try:
-        result = estimator.predict(cloud.points, progress=_progress,
-                                   return_confidence=with_confidence)
-        normals, report = result[0], result[-1]  # the confidence rides in the report
-    finally:
-        bar.close()
+    if method != "network":
+        from normalstitch.baselines import baseline_from_name, baseline_normals
+
+        baseline_from_name(method)  # a bad name fails before the work
+        if with_confidence:
+            raise ValueError(f"confidence=true needs the network (method=network), not {method}")
+        t0 = time.perf_counter()
+        normals = baseline_normals(method, cloud.points)
+        report = _BaselineReport(len(cloud), int((~np.isfinite(normals).all(axis=1)).sum()),
+                                 time.perf_counter() - t0)
+        refine_mode = "none"
+    else:
+        normals, report, refine_mode = _network_normals(cfg, cloud, src, with_confidence)
     if orient.mode != "none":
         # absolute coordinates: a viewpoint is given in the file's frame
         normals = orient_normals(cloud.absolute_points(), normals, orient)
@@ -82,7 +76,8 @@ def predict_file(cfg: DictConfig) -> dict:
         "patches": report.num_patches, "overlap": round(report.overlap, 2),
         "ms_per_point": round(report.ms_per_point, 4),
         "ms_per_usable_point": round(report.ms_per_usable_point, 4),
-        "refine": estimator.refine.mode, "refined_fraction": round(report.refined_fraction, 4),
+        "method": method, "refine": refine_mode,
+        "refined_fraction": round(report.refined_fraction, 4),
         "orient": orient.mode,
         "kept_attributes": bool(cfg.get("keep_attributes", True) and cloud.record is not None),
     }
@@ -93,6 +88,57 @@ def predict_file(cfg: DictConfig) -> dict:
             report.num_dropped, dst,
         )
     return summary
+
+
+def _network_normals(cfg: DictConfig, cloud, src: Path, with_confidence: bool):
+    """The network's normals of ``cloud`` and the inference report (predict's default)."""
+    from normalstitch.inference import NormalEstimator, load_model
+
+    model = load_model(cfg.ckpt, device=cfg.device or "cpu")
+    estimator = NormalEstimator(
+        model, patch_size=cfg.patch_size, overlap=cfg.overlap, num_patches=cfg.num_patches,
+        batch_size=cfg.batch_size, sigma=cfg.sigma, strategy=cfg.strategy, device=cfg.device,
+        seed=cfg.seed, qst_points=cfg.get("qst_points"), precision=cfg.get("precision"),
+        fit_head=cfg.get("fit_head"),
+        patch_mode=cfg.get("patch_mode"),
+        refine=to_plain(cfg.get("refine")),
+    )
+    # the total is the planned patch count, so the bar shows an ETA from the first chunk
+    bar = tqdm(desc=f"patches of {src.name}", unit="patch", disable=not cfg.progress)
+
+    def _progress(done: int, total: int) -> None:
+        bar.total = total
+        bar.update(done - bar.n)
+
+    try:
+        result = estimator.predict(cloud.points, progress=_progress,
+                                   return_confidence=with_confidence)
+        normals, report = result[0], result[-1]  # the confidence rides in the report
+    finally:
+        bar.close()
+    return normals, report, estimator.refine.mode
+
+
+@dataclass
+class _BaselineReport:
+    """What predict's summary reads from an inference report, for a baseline run."""
+
+    num_points: int
+    num_dropped: int
+    seconds: float
+    patch_size: int | None = None
+    num_patches: int | None = None
+    overlap: float = 0.0
+    refined_fraction: float = 0.0
+    confidence: None = None
+
+    @property
+    def ms_per_point(self) -> float:
+        return 1e3 * self.seconds / max(self.num_points, 1)
+
+    @property
+    def ms_per_usable_point(self) -> float:
+        return 1e3 * self.seconds / max(self.num_points - self.num_dropped, 1)
 
 
 def _terminate(signum: int, frame) -> None:
@@ -110,11 +156,10 @@ def main(cfg: DictConfig) -> None:
         if sig is not None:
             signal.signal(sig, _terminate)
     summary = predict_file(cfg)
-    print(
-        f"{summary['points']} normals -> {summary['output']} "
-        f"({summary['patches']} patches, r={summary['overlap']}, "
-        f"{summary['ms_per_point']} ms/point)"
-    )
+    how = (f"{summary['patches']} patches, r={summary['overlap']}" if summary["method"] == "network"
+           else summary["method"])
+    print(f"{summary['points']} normals -> {summary['output']} ({how}, "
+          f"{summary['ms_per_point']} ms/point)")
 
 
 HELP_EXAMPLES = [

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import numpy as np
+
 from normalstitch.baselines._common import SCALES
 from normalstitch.baselines.jet import JetNormals, jet_normals_naive
 from normalstitch.baselines.pca import PCANormals, pca_normals_naive
@@ -19,6 +21,7 @@ METHODS = {"pca": PCANormals, "jet": JetNormals}
 __all__ = [
     "METHODS",
     "SCALES",
+    "baseline_normals",
     "JetNormals",
     "PCANormals",
     "baseline_from_name",
@@ -45,6 +48,27 @@ def make_baselines(
     if unknown:
         raise ValueError(f"unknown baseline methods {unknown}; choose from {list(METHODS)}")
     return [METHODS[m](s) for m in methods for s in scales]
+
+
+def baseline_normals(name: str, points: np.ndarray) -> np.ndarray:
+    """Normals of a whole cloud by the baseline ``name`` (:func:`baseline_from_name`), with
+    NaN/inf rows kept in place as NaN normals (as the network path does).
+
+    Args:
+        name: e.g. ``"jet_k18"``, ``"pca_medium"``.
+        points: (N, 3) coordinates, any float dtype.
+
+    Returns:
+        (N, 3) float32 unit normals (sign arbitrary), NaN on non-finite rows.
+    """
+    baseline = baseline_from_name(name)
+    pts = np.asarray(points, dtype=np.float64)
+    finite = np.isfinite(pts).all(axis=1)
+    out = np.full(pts.shape, np.nan, dtype=np.float32)
+    good = pts[finite]
+    # centred: the fits are translation invariant, float64 keeps far-away clouds exact
+    out[finite] = baseline.predict(good - good.mean(axis=0))
+    return out
 
 
 def baseline_from_name(name: str) -> PCANormals | JetNormals:

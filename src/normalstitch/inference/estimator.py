@@ -350,7 +350,8 @@ class NormalEstimator:
                 f"Each {self.patch_size}-point patch covers {100 * self.patch_size / n:.0f} % "
                 f"of this {n}-point cloud; the model was trained on patches of about 0.3 % "
                 "of a cloud, so expect lower accuracy (docs/reliability.md, 'Small clouds': "
-                "a small-neighbourhood fit, e.g. the jet baseline, may do better here).",
+                "a small-neighbourhood fit may do better here: predict method=jet_k18, or "
+                "normalstitch.baselines.baseline_normals('jet_k18', points)).",
                 stacklevel=caller_stacklevel(),
             )
 
