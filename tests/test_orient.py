@@ -76,3 +76,25 @@ def test_direction_and_viewpoint_modes():
 def test_bad_orient_options_are_named(options, match):
     with pytest.raises(ValueError, match=match):
         OrientOptions.from_config(options)
+
+
+def test_mst_turns_open_terrain_up():
+    """An airborne-like tile has no inside: its MST component faces +z (the autzen tile came
+    out 94.7 % down by the centroid vote; 93.9 % up with this rule and PCA-30 normals)."""
+    from normalstitch.baselines import baseline_normals
+    from normalstitch.geometry.orient import orient_normals
+
+    rng = np.random.default_rng(0)
+    xy = rng.uniform(0, 100, (6000, 2))
+    # a shallow bowl (5 m deep over 100 m): the centroid vote turned it all down
+    z = 0.002 * ((xy - 50) ** 2).sum(axis=1) + rng.normal(0, 0.05, 6000)
+    pts = np.c_[xy, z]
+    normals = baseline_normals("pca_k20", pts)
+    normals[rng.random(6000) < 0.5] *= -1
+    out = orient_normals(pts, normals, "mst")
+    assert (out[:, 2] > 0).mean() > 0.99
+    # a closed part still faces outward
+    sphere = rng.normal(size=(3000, 3))
+    sphere /= np.linalg.norm(sphere, axis=1, keepdims=True)
+    out = orient_normals(sphere, sphere * np.where(rng.random(3000) < 0.5, -1, 1)[:, None], "mst")
+    assert ((out * sphere).sum(axis=1) > 0).all()

@@ -27,7 +27,8 @@ __all__ = ["ORIENT_MODES", "OrientOptions", "orient_normals", "orient_mst_naive"
 #: ``none`` keeps the signs; ``direction`` makes every normal face ``direction``
 #: (``up`` is +z); ``viewpoint`` makes them face a sensor position; ``mst`` propagates one
 #: sign over the surface (each connected part outward: seeded by its highest point, then
-#: flipped if most of its normals face its centroid).
+#: flipped if most of its normals face its centroid; a part much wider than high, such as
+#: terrain, faces up instead: :data:`TERRAIN_FLATNESS`).
 ORIENT_MODES = ("none", "up", "direction", "viewpoint", "mst")
 
 # scipy's sparse graphs drop explicit zeros, i.e. edges between parallel normals: keep them
@@ -188,9 +189,14 @@ def _orient_mst(pts: np.ndarray, nrm: np.ndarray, neighbours: int) -> np.ndarray
     return out
 
 
+#: ``mst``: a component whose height (z extent) is below this share of its horizontal
+#: extent is terrain and faces up (+z) rather than away from its centroid.
+TERRAIN_FLATNESS = 0.25
+
+
 def _outward_by_vote(pts: np.ndarray, nrm: np.ndarray, labels: np.ndarray,
                      count: int) -> np.ndarray:
-    """Flips every component whose normals mostly face its centroid.
+    """Flips every component whose normals mostly face its centroid (terrain: down).
 
     The seed alone decides badly where its normal is poor (a sharp tip: a screwdriver's
     18-neighbour PCA normals came out all inward); the propagated signs are consistent, so
@@ -202,6 +208,17 @@ def _outward_by_vote(pts: np.ndarray, nrm: np.ndarray, labels: np.ndarray,
     centroid = sums / np.bincount(labels, minlength=count)[:, None]
     facing = np.sign(np.einsum("nd,nd->n", nrm.astype(np.float64), pts - centroid[labels]))
     votes = np.bincount(labels, weights=facing, minlength=count)
+    # Open terrain (a component much wider than high: an airborne tile, a floor) has no
+    # inside; its centroid vote is a coin toss (the autzen tile came out 94.7 % facing
+    # down). There the component faces up: the sign that agrees with +z for most points.
+    lo = np.full((count, 3), np.inf)
+    hi = np.full((count, 3), -np.inf)
+    np.minimum.at(lo, labels, pts)
+    np.maximum.at(hi, labels, pts)
+    extent = hi - lo
+    terrain = extent[:, 2] < TERRAIN_FLATNESS * extent[:, :2].max(axis=1)
+    up_votes = np.bincount(labels, weights=np.sign(nrm[:, 2].astype(np.float64)), minlength=count)
+    votes = np.where(terrain, up_votes, votes)
     return np.where((votes < 0)[labels][:, None], -nrm, nrm)
 
 
