@@ -23,6 +23,9 @@ TINY = [
     "scale=tiny",
     "trainer.accelerator=cpu",
     "callbacks.progress_bar=null",
+    # no bar at all: with none configured Lightning adds its own, and a run that a test
+    # makes fail mid-epoch left it to be flushed after pytest's summary line
+    "trainer.enable_progress_bar=false",
     "trainer.enable_model_summary=false",
     "logger=[]",
 ]

@@ -187,16 +187,44 @@ def test_report_writes_a_chart_of_rmse_per_category_beside_the_markdown(tmp_path
         metrics = {k: v for k, v in _val_row(7.0 + i, 0).items() if "/" in k}
         (job / "metrics.json").write_text(json.dumps({
             "format": 1, "status": "completed", "task_name": "t",
-            "overrides": [f"model.net.variant={('basic', 'full')[i]}"],
+            "overrides": [f"model.net.variant={('basic', 'full')[i]}", "scale=tiny"],
             "config": {"model": {"net": {"variant": ("basic", "full")[i]}}},
             "metrics": metrics}))
     data = category_chart_data(load_jobs(tmp_path / "runs"))
-    assert list(data) == ["model.net.variant=basic", "model.net.variant=full"]
-    assert data["model.net.variant=full"]["None"] == pytest.approx(8.0)
+    # the variants' names, without the override every job shares (issue 33, item 13)
+    assert list(data) == ["Basic", "Multi-Branch + Aggregation"]
+    assert data["Multi-Branch + Aggregation"]["None"] == pytest.approx(8.0)
     out = tmp_path / "report.md"
     assert main([str(tmp_path / "runs"), "--out", str(out)]) == 0
     png = out.with_suffix(".png")
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 5000
+
+
+def test_the_chart_legend_sits_beside_the_bars(tmp_path):
+    import matplotlib.pyplot as plt
+
+    from normalstitch.viz import render_category_bars
+
+    captured = {}
+    real_save = plt.Figure.savefig
+
+    def spy(fig, *args, **kwargs):
+        fig.canvas.draw()
+        renderer = fig.canvas.get_renderer()
+        ax = fig.axes[0]
+        captured["legend"] = ax.get_legend().get_window_extent(renderer)
+        captured["axes"] = ax.get_window_extent(renderer)
+        captured["figure"] = fig.bbox
+        return real_save(fig, *args, **kwargs)
+
+    plt.Figure.savefig = spy
+    try:
+        render_category_bars({f"column {i}": {"None": 5.0 + i, "High": 20.0} for i in range(4)},
+                             tmp_path / "c.png")
+    finally:
+        plt.Figure.savefig = real_save
+    assert captured["legend"].x0 >= captured["axes"].x1  # not over the bars
+    assert captured["legend"].x1 <= captured["figure"].x1 + 1  # and not cut off
 
 
 def test_one_markdown_table_writer_for_evaluate_and_report():

@@ -445,14 +445,28 @@ def lean_table(jobs: Sequence[Job]) -> str | None:
 def category_chart_data(jobs: Sequence[Job]) -> dict[str, dict[str, float]]:
     """Per job with metrics: {category label: RMSE} (what :func:`write_chart` draws)."""
     data: dict[str, dict[str, float]] = {}
-    for job in jobs:
-        if not job.metrics:
-            continue
+    with_metrics = [job for job in jobs if job.metrics]
+    # overrides every job shares (scale=tiny, ...) tell the jobs apart from nothing
+    shared = set.intersection(*(set(job.overrides) for job in with_metrics)) if with_metrics else set()
+    for job in with_metrics:
+        name = _chart_label(job, shared)
         values = _category_values(job.metrics, job.stage())
-        label = job.name if job.name not in data else f"{job.name} ({job.path.name})"
+        label = name if name not in data else f"{name} ({job.path.name})"
         data[label] = {CATEGORY_LABELS.get(k, "Average"): v for k, v in values.items()
                        if v is not None}
     return data
+
+
+def _chart_label(job: Job, shared: set[str]) -> str:
+    """A job's legend entry: its variant's name (``Basic``) and the overrides it does not
+    share with the other jobs, never raw ``model.net.variant=basic scale=tiny``."""
+    parts = []
+    variant = job.get("model.net.variant")
+    if variant is not None:
+        parts.append(VARIANT_LABELS.get(str(variant), str(variant)))
+    parts += [o for o in job.overrides
+              if o not in shared and not o.startswith(("hydra.", "+experiment=", "model.net.variant="))]
+    return " ".join(parts) or job.path.name
 
 
 def write_chart(jobs: Sequence[Job], path: Path, title: str) -> Path | None:

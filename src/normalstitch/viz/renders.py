@@ -269,8 +269,9 @@ def render_category_bars(
                np.where(np.isfinite(heights), heights, 0.0), width, label=label)
     ax.set_xticks(x, categories)
     ax.set_ylabel("RMSE (deg)")
-    ax.legend(fontsize="small")
+    # beside the axes, not over the bars
+    ax.legend(fontsize="small", loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     if title:
         ax.set_title(title)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0.0, 0.0, 0.72, 1.0))  # the right 28 % holds the legend
     return _save(fig, path, dpi)
