@@ -27,3 +27,6 @@ init_from: null
 test: false
 # the metric returned to sweepers and used by the checkpoint callback
 monitor: val/rmse_avg
+# after training: PNG renders of the angle error of this many validation shapes (the worst
+# first) in <run dir>/renders/, their paths printed; 0 for none
+render_errors: 1

@@ -26,6 +26,7 @@ TINY = [
     # no bar at all: with none configured Lightning adds its own, and a run that a test
     # makes fail mid-epoch left it to be flushed after pytest's summary line
     "trainer.enable_progress_bar=false",
+    "render_errors=0",  # one test renders (test_train.py)
     "trainer.enable_model_summary=false",
     "logger=[]",
 ]

@@ -59,6 +59,14 @@ def test_train_fits_and_reports_stitched_rmse(compose_cfg):
     assert (ckpt_dir / "last.ckpt").is_file()
 
 
+def test_training_ends_with_a_render_of_its_worst_validation_shape(compose_cfg, capsys):
+    cfg = compose_cfg("render_errors=2")
+    train(cfg)
+    renders = sorted((Path(cfg.paths.output_dir) / "renders").glob("*.png"))
+    assert len(renders) == 2 and all(p.read_bytes()[:4] == b"\x89PNG" for p in renders)
+    assert f"Angle-error render: {renders[0].parent}" in capsys.readouterr().out
+
+
 def test_fast_dev_run_debug_preset(compose_cfg):
     metrics = train(compose_cfg("debug=fast"))
     assert all(not math.isnan(v) for v in metrics.values())

@@ -42,6 +42,10 @@ def train(cfg: DictConfig) -> dict[str, float]:
         init_weights(model, cfg.init_from)
     trainer.fit(model, datamodule=datamodule, ckpt_path=resume)
     metrics = {k: float(v) for k, v in trainer.callback_metrics.items() if v.numel() == 1}
+    if int(cfg.get("render_errors") or 0) > 0 and trainer.is_global_zero:
+        for png in render_worst_shapes(trainer, Path(cfg.paths.output_dir) / "renders",
+                                       int(cfg.render_errors)):
+            print(f"Angle-error render: {png}")
     # the model's size, for the report's lean-variant table (metrics.json)
     metrics["model/params"] = float(sum(p.numel() for p in model.parameters()))
     if cfg.get("test"):
@@ -49,6 +53,37 @@ def train(cfg: DictConfig) -> dict[str, float]:
         trainer.test(model, datamodule=datamodule, ckpt_path=best or None)
         metrics.update({k: float(v) for k, v in trainer.callback_metrics.items() if v.numel() == 1})
     return metrics
+
+
+def render_worst_shapes(trainer: L.Trainer, folder: Path, count: int) -> list[Path]:
+    """Renders the ``count`` validation shapes with the highest RMSE of the last stitched
+    validation (points coloured by angle error, 0-90 degrees) into ``folder``.
+
+    Returns:
+        The PNG paths (empty without a finished validation).
+    """
+    import numpy as np
+
+    from normalstitch.callbacks.wandb_media import find_results
+    from normalstitch.viz import render_angle_error
+
+    results = find_results(trainer)
+    if not results:
+        return []
+    shapes = {s.name: s for s in getattr(trainer.datamodule, "val_shapes", None) or []}
+    worst = sorted(results, key=lambda n: -float(results[n]["rmse"]))
+    out = []
+    for name in worst:
+        if len(out) == count:
+            break
+        shape, r = shapes.get(name), results[name]
+        if shape is None:
+            continue
+        points = np.asarray(shape.points)[np.asarray(r["eval_idx"])]
+        path = folder / f"{name}.png"
+        render_angle_error(points, np.asarray(r["angles"]), path, title=f"{name} ({r['category']})")
+        out.append(path)
+    return out
 
 
 def _instantiate(node: DictConfig):
