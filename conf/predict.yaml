@@ -32,6 +32,9 @@ keep_attributes: true  # the output keeps the input's fields (LAS records and VL
                        # and organisation, PLY properties and faces); false: a plain file
 confidence: false      # true: add a per-point `confidence` field in [0, 1] (candidate
                        # agreement; not in .xyz/.txt/.npy, which hold six columns)
+normal_names: default  # default (nx ny nz; PCD normal_x ...) | pdal (NormalX NormalY NormalZ, Curvature: PDAL's filters.normal)
+curvature: false       # true: add a per-point curvature field, the surface variation l0/(l0+l1+l2) as PDAL/CloudCompare
+curvature_neighbours: 16  # neighbours of that curvature
 
 hydra:
   run:

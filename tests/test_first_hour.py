@@ -108,3 +108,58 @@ def test_predict_runs_a_classical_baseline_by_name(tmp_path):
         predict_file(OmegaConf.merge(cfg, {"confidence": True}))
     with pytest.raises(ValueError, match="expected <method>_<scale>"):
         predict_file(OmegaConf.merge(cfg, {"method": "svm"}))
+
+
+def _predict_cfg(tmp_path, **overrides):
+    from omegaconf import OmegaConf
+
+    cfg = OmegaConf.load(CONF_DIR / "predict.yaml")
+    cfg = OmegaConf.masked_copy(cfg, [k for k in cfg if k not in ("defaults", "hydra")])
+    return OmegaConf.merge(cfg, {"progress": False, **overrides})
+
+
+def test_pdal_naming_curvature_kept_dates_and_replaced_normals_said(tmp_path, caplog):
+    """What PDAL and CloudCompare users expect of a LAS output (issue 33, item 11)."""
+    import laspy
+
+    from normalstitch.predict import predict_file
+
+    pts = unit_sphere_points(800).astype(np.float64) * 10
+    header = laspy.LasHeader(point_format=0, version="1.4")
+    header.scales = [0.001] * 3
+    header.add_extra_dims([laspy.ExtraBytesParams(name=n, type=np.float32) for n in ("nx", "ny", "nz")])
+    las = laspy.LasData(header)
+    las.x, las.y, las.z = pts.T
+    las.write(str(tmp_path / "in.las"))
+    raw = bytearray((tmp_path / "in.las").read_bytes())
+    raw[90:94] = b"\x00\x00\x00\x00"  # no creation date, as simple.las
+    (tmp_path / "in.las").write_bytes(bytes(raw))
+    with caplog.at_level("WARNING"):
+        predict_file(_predict_cfg(tmp_path, input=str(tmp_path / "in.las"),
+                                  output=str(tmp_path / "out.las"), method="pca_k20",
+                                  normal_names="pdal", curvature=True))
+    assert "already has its normals" in caplog.text
+    out = laspy.read(str(tmp_path / "out.las"))
+    assert {"NormalX", "NormalY", "NormalZ", "Curvature"} <= set(out.point_format.extra_dimension_names)
+    assert out.header.creation_date is None  # kept unset, not today's date
+    normal = np.c_[out["NormalX"], out["NormalY"], out["NormalZ"]]
+    assert np.degrees(np.arccos(np.clip(np.abs((normal * pts / 10).sum(1)), 0, 1))).max() < 10
+    assert 0 <= float(np.min(out["Curvature"])) and float(np.max(out["Curvature"])) < 0.05
+
+
+def test_ply_colours_become_standard_las_rgb(tmp_path):
+    import laspy
+    from plyfile import PlyData, PlyElement
+
+    from normalstitch.predict import predict_file
+
+    pts = unit_sphere_points(500)
+    v = np.zeros(500, dtype=[("x", "f4"), ("y", "f4"), ("z", "f4"), ("red", "u1"), ("green", "u1"), ("blue", "u1")])
+    v["x"], v["y"], v["z"] = pts.T
+    v["red"], v["green"], v["blue"] = 255, 128, 0
+    PlyData([PlyElement.describe(v, "vertex")]).write(str(tmp_path / "c.ply"))
+    predict_file(_predict_cfg(tmp_path, input=str(tmp_path / "c.ply"),
+                              output=str(tmp_path / "c.las"), method="jet_k18"))
+    out = laspy.read(str(tmp_path / "c.las"))
+    assert out.header.point_format.id == 2
+    assert int(out.red[0]) == 65535 and int(out.green[0]) == 128 * 257 and int(out.blue[0]) == 0

@@ -63,12 +63,22 @@ def predict_file(cfg: DictConfig) -> dict:
     if orient.mode != "none":
         # absolute coordinates: a viewpoint is given in the file's frame
         normals = orient_normals(cloud.absolute_points(), normals, orient)
+    naming = str(cfg.get("normal_names") or "default")
+    fields = {"confidence": report.confidence} if with_confidence else {}
+    if cfg.get("curvature"):
+        from normalstitch.baselines.pca import surface_variation
+
+        finite = np.isfinite(cloud.points).all(axis=1)
+        curvature = np.full(len(cloud), np.nan, dtype=np.float32)
+        curvature[finite] = surface_variation(cloud.points[finite], int(cfg.curvature_neighbours))
+        fields["Curvature" if naming == "pdal" else "curvature"] = curvature
+    _say_what_is_replaced(cloud, dst, naming, fields)
     # the offset goes to the writer, which restores absolute coordinates itself (or, for
     # .npz, stores it beside float32 points) so that geo-referenced clouds keep their detail
     write_point_cloud(
         dst, cloud.points, normals, offset=cloud.offset, source=cloud.source,
         like=cloud if cfg.get("keep_attributes", True) else None,
-        fields={"confidence": report.confidence} if with_confidence else None,
+        fields=fields or None, normal_names=naming,
     )
     summary = {
         "input": str(src), "output": str(dst), "points": report.num_points,
@@ -88,6 +98,21 @@ def predict_file(cfg: DictConfig) -> dict:
             report.num_dropped, dst,
         )
     return summary
+
+
+def _say_what_is_replaced(cloud, dst: Path, naming: str, fields: dict) -> None:
+    """Warns when the output replaces normal (or other) fields the input already had."""
+    from normalstitch.io.formats import NORMAL_NAMINGS
+
+    replaced = []
+    if cloud.normals is not None:
+        replaced.append("its normals")
+    attributes = set(cloud.record.attributes()) if cloud.record is not None else set()
+    names = set(fields) | set(NORMAL_NAMINGS.get(naming) or ())
+    replaced += sorted(attributes & names)
+    if replaced:
+        log.warning("%s already has %s; %s gets the new values in their place",
+                    cloud.path, ", ".join(replaced), dst)
 
 
 def _network_normals(cfg: DictConfig, cloud, src: Path, with_confidence: bool):

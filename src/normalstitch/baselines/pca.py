@@ -61,3 +61,30 @@ def pca_normals_naive(points: Any, k: int, query_idx: Any = None) -> np.ndarray:
         cov = np.cov(nbrs.T, bias=True)
         out[row] = np.linalg.eigh(cov)[1][:, 0]
     return out
+
+
+def surface_variation(points: Any, k: int = 16) -> np.ndarray:
+    """Per-point curvature as PDAL's ``filters.normal`` and CloudCompare define it: the
+    surface variation ``l0 / (l0 + l1 + l2)`` of the k-neighbourhood covariance (0 on a
+    plane, 1/3 for isotropic scatter).
+
+    Args:
+        points: (N, 3) finite coordinates.
+        k: neighbours per point (the point included).
+
+    Returns:
+        (N,) float32 in [0, 1/3].
+    """
+    import torch
+
+    from normalstitch.geometry.fitting import weighted_plane_fit
+
+    pts, q = check_inputs(points, None, k, "surface_variation")
+    out = np.empty(len(q), dtype=np.float32)
+    for sl, nbrs in neighbourhood_chunks(pts, q, k, per_query=6):
+        rel = torch.from_numpy(nbrs - nbrs.mean(axis=1, keepdims=True))
+        _, evals, _ = weighted_plane_fit(rel, torch.ones(rel.shape[:-1], dtype=rel.dtype))
+        evals = evals.numpy()
+        total = evals.sum(axis=1)
+        out[sl] = np.where(total > 0, evals[:, 0] / np.where(total > 0, total, 1.0), 0.0)
+    return out

@@ -153,6 +153,12 @@ def check_output_path(path: str | os.PathLike, points: np.ndarray | None = None)
     return path
 
 
+#: ``write_point_cloud(normal_names=...)``: None = the format's own names.
+NORMAL_NAMINGS: dict[str, tuple[str, str, str] | None] = {
+    "default": None, "pdal": ("NormalX", "NormalY", "NormalZ")}
+#: formats that hold columns, not named fields (normals stay their columns 4-6)
+_COLUMN_SUFFIXES = (".xyz", ".txt", ".npy")
+
 #: Longest name of a LAS extra dimension (its EXTRA_BYTES record holds 32 bytes).
 LAS_NAME_BYTES = 32
 
@@ -183,6 +189,7 @@ def write_point_cloud(
     like: PointCloud | None = None,
     fields: dict[str, np.ndarray] | None = None,
     source: np.ndarray | None = None,
+    normal_names: str = "default",
 ) -> None:
     """Writes a point cloud atomically (a crash never leaves a partial file), by suffix.
 
@@ -223,6 +230,10 @@ def write_point_cloud(
             ``{"confidence": c}``), or None.
         source: (N, 3) the exact absolute coordinates to write (e.g. ``cloud.source``);
             None: ``like.source`` when ``like`` has one, else ``points + offset``.
+        normal_names: ``"default"`` (each format's own: ``nx ny nz``, PCL's ``normal_x``
+            ...) or ``"pdal"`` (``NormalX NormalY NormalZ``, what PDAL's
+            ``filters.normal`` writes, in LAS, PLY, PCD and ``.npz``; text and ``.npy``
+            keep their columns).
 
     Raises:
         PointCloudError: unknown suffix, arrays of the wrong shape, or ``like`` with
@@ -246,6 +257,13 @@ def write_point_cloud(
                 f"normals have shape {normals.shape} but points have {points.shape}",
                 "Pass one (3,) normal per point.",
             )
+    if normal_names not in NORMAL_NAMINGS:
+        raise io_error(path, f"normal_names must be one of {sorted(NORMAL_NAMINGS)}, got "
+                             f"{normal_names!r}", "Use 'default' or 'pdal'.")
+    if normal_names == "pdal" and normals is not None and suffix not in _COLUMN_SUFFIXES:
+        # named fields instead of the format's normal fields
+        fields = {**dict(zip(NORMAL_NAMINGS["pdal"], normals.T)), **(fields or {})}
+        normals = None
     fields = _checked_fields(path, fields, points.shape[0])
     record = like.record if like is not None else None
     planned = list(fields) + (list(record.attributes()) if record is not None

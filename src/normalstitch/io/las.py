@@ -99,7 +99,7 @@ def write_las_like(path: str | os.PathLike, las, normals: np.ndarray | None,
 
     The point records are copied as read (raw integer coordinates, every standard field,
     existing extra bytes), as are the header's point format, version, scales, offsets,
-    VLRs (CRS included) and EVLRs; the suffix of ``path`` alone decides LAZ compression.
+    creation date (an unset one stays unset), VLRs (CRS included) and EVLRs; the suffix of ``path`` alone decides LAZ compression.
     ``nx ny nz`` and each name of ``fields`` are added as extra dimensions, or overwritten
     where the file has them already. ``las`` itself is not modified.
 
@@ -129,12 +129,23 @@ def write_las_like(path: str | os.PathLike, las, normals: np.ndarray | None,
         out[name] = values
     with atomic_path(path) as tmp:
         out.write(str(tmp))
+        if las.header.creation_date is None:
+            _clear_creation_date(tmp)
 
+
+
+def _clear_creation_date(path: Path) -> None:
+    """Puts back a zero (unset) creation day and year, which laspy replaces by today's date
+    when it writes a header whose date it read as unset (bytes 90-93 of every LAS header)."""
+    with open(path, "r+b") as handle:
+        handle.seek(90)
+        handle.write(b"\x00\x00\x00\x00")
 
 
 def write_las(path: str | os.PathLike, points64: np.ndarray, normals: np.ndarray | None,
               fields: dict[str, np.ndarray] | None = None) -> None:
-    """Writes a new LAS/LAZ (point format 0) with float32 ``nx ny nz`` extra dims, atomically.
+    """Writes a new LAS/LAZ with float32 ``nx ny nz`` extra dims, atomically: point format 0,
+    or 2 (standard RGB) when ``fields`` has ``red``, ``green`` and ``blue``.
 
     LAS stores coordinates as int32 ``X`` with ``x = X * scale + offset``; the grid comes
     from :func:`las_grid`: exact where the coordinates have a decimal resolution that fits,
@@ -152,7 +163,17 @@ def write_las(path: str | os.PathLike, points64: np.ndarray, normals: np.ndarray
     import laspy
 
     scales, offsets = las_grid(points64, path)
-    header = laspy.LasHeader(point_format=0, version="1.4")
+    fields = dict(fields or {})
+    rgb = ("red", "green", "blue")
+    colours = all(name in fields for name in rgb)
+    if colours:
+        # standard RGB (point format 2), as PDAL and CloudCompare read colours; 8-bit
+        # values are spread over LAS's 16 bits (255 -> 65535)
+        for name in rgb:
+            values = np.asarray(fields[name])
+            if values.dtype == np.uint8:
+                fields[name] = values.astype(np.uint16) * 257
+    header = laspy.LasHeader(point_format=2 if colours else 0, version="1.4")
     header.offsets = offsets
     header.scales = scales
     standard = {d.name: d for d in header.point_format.dimensions}
