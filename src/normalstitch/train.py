@@ -256,9 +256,11 @@ def print_summary(metrics: dict[str, float], monitor: str) -> None:
     lines += [f"  {key:<28s} {metrics[key]:8.3f}" for key in rows]
     if monitor in metrics:
         lines.append(f"{monitor} = {metrics[monitor]:.3f}")
-    print("\n".join(lines))
-    # and into the run's log file (print reaches the console only)
-    log.info("%s", "\n".join(lines[1:]))
+    if logging.getLogger().handlers:
+        # under Hydra the root logger writes the console and the run's log file
+        log.info("%s", "\n".join(lines[1:]))
+    else:
+        print("\n".join(lines))
 
 
 def write_run_summary(cfg: DictConfig, status: str, metrics: dict[str, float]) -> Path:
