@@ -163,3 +163,11 @@ def test_ply_colours_become_standard_las_rgb(tmp_path):
     out = laspy.read(str(tmp_path / "c.las"))
     assert out.header.point_format.id == 2
     assert int(out.red[0]) == 65535 and int(out.green[0]) == 128 * 257 and int(out.blue[0]) == 0
+
+
+def test_the_readme_says_how_to_run_the_commands_and_shows_the_quick_switches():
+    readme = (CONF_DIR.parent / "README.md").read_text()
+    assert "source .venv/bin/activate" in readme  # the .venv the python -m lines need
+    assert "scale=tiny" in readme and "debug=fast" in readme
+    assert "Angle-error render:" in readme  # what make demo ends with now
+    assert "val/rmse_avg                   12.054" in readme  # and the average it prints
