@@ -1,8 +1,9 @@
 # @package _global_
 # The learned fit (issue 30): the shipped v3 network, frozen, with a jet fit head on its
-# per-point features (model.net.fit_head, docs/model.md). Only the head trains (about 3 k
-# parameters; the backbone runs in eval mode without autograd, ~2.5x cheaper per step than
-# a full step), starting from the hand-set guided fit it reproduces when untrained.
+# per-point features (model.net.fit_head, docs/model.md). Only the head trains (18,658
+# parameters; the backbone runs in eval mode without autograd: about 2 s per 32-patch step
+# on one busy thread, against ~3.7 s for a full step, docs/model.md), starting from the
+# hand-set guided fit and jet gate it reproduces when untrained.
 # Same data mix as v3 (noisy categories weighted up), fresh seed 46.
 #
 #   python -m normalstitch.train +experiment=fit_head hydra.run.dir=outputs/fit_head
