@@ -8,6 +8,11 @@
 #
 #   python -m normalstitch.train +experiment=fit_head hydra.run.dir=outputs/fit_head
 #
+# Status (2026-12-17): run once, 4 of 8 epochs (stopped by hand); epoch 2 kept as
+# experiments/results/fit_head/fit_head_e2.ckpt, not shipped: held out 10.22 against v3's
+# 10.37 (-0.15 +- 0.16, experiments/results/README.md). Continue it with
+# init_from=${paths.root_dir}/experiments/results/fit_head/fit_head_e2.ckpt.
+#
 # Monitor: two monitor meshes of meshes/val (cow, homer) in all six categories at the
 # benchmark's 100,000 points, each scored on a seeded sample of 32 of its evaluation points
 # (data.val_scored_points): a regression check, not a ranking (docs/stitching.md).
