@@ -16,22 +16,12 @@ from __future__ import annotations
 
 import argparse
 import copy
-import time
 
 import torch
 
 from normalstitch.models import PatchNet, PatchNormalLoss
 from normalstitch.models.patch_net import use_naive_edges
-
-
-def _best(fn, repeats: int) -> float:
-    fn()  # warm-up (allocator, oneDNN primitive caches)
-    best = float("inf")
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
+from normalstitch.utils.timing import best_of
 
 
 def _nets(variant: str) -> dict[str, PatchNet]:
@@ -53,7 +43,7 @@ def forward_ms_per_point(net: PatchNet, batch: int, k: int, repeats: int) -> flo
         with torch.inference_mode():
             net(pts)
 
-    return _best(run, repeats) * 1e3 / (batch * k)
+    return best_of(run, repeats) * 1e3 / (batch * k)
 
 
 def train_step_s(net: PatchNet, batch: int, k: int, repeats: int) -> float:
@@ -69,7 +59,7 @@ def train_step_s(net: PatchNet, batch: int, k: int, repeats: int) -> float:
         loss_fn(net(pts), normals, pts).backward()
         opt.step()
 
-    return _best(run, repeats)
+    return best_of(run, repeats)
 
 
 def main() -> None:

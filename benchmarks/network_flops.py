@@ -20,26 +20,17 @@ from __future__ import annotations
 import argparse
 import json
 import platform
-import time
 from pathlib import Path
-
-
-def _time(fn, repeats: int) -> float:
-    fn()  # warm-up (allocations, kernel selection)
-    best = float("inf")
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
 
 
 def matmul_gflops(size: int = 2048, repeats: int = 3) -> float:
     """GFLOP/s of a float32 (size x size) @ (size x size) product: the machine's reference."""
     import torch
 
+    from normalstitch.utils.timing import best_of
+
     a, b = torch.randn(size, size), torch.randn(size, size)
-    return 2 * size**3 / _time(lambda: a @ b, repeats) / 1e9
+    return 2 * size**3 / best_of(lambda: a @ b, repeats) / 1e9
 
 
 def measure(ckpt: str, batch: int, repeats: int) -> list[dict]:
@@ -48,6 +39,7 @@ def measure(ckpt: str, batch: int, repeats: int) -> list[dict]:
     from torch.utils.flop_counter import FlopCounterMode
 
     from normalstitch.inference import load_model
+    from normalstitch.utils.timing import best_of
 
     model = load_model(ckpt)
     inference = dict(model.hparams.get("inference") or {})
@@ -64,7 +56,7 @@ def measure(ckpt: str, batch: int, repeats: int) -> list[dict]:
         with FlopCounterMode(display=False) as counter:
             run()
         flops = counter.get_total_flops() / (batch * k)
-        seconds = _time(run, repeats) / (batch * k)
+        seconds = best_of(run, repeats) / (batch * k)
         rows.append({
             "checkpoint": Path(ckpt).stem if Path(ckpt).suffix else ckpt,
             "fit_head": head if len(heads) == 2 else None,

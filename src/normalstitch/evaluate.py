@@ -212,14 +212,8 @@ def evaluate(cfg: DictConfig) -> list[MethodResult]:
     if cfg.network:
         from normalstitch.inference import NetworkColumns, NormalEstimator, load_model
 
-        model = load_model(cfg.ckpt, device=cfg.device or "cpu")
-        estimator = NormalEstimator(
-            model, patch_size=cfg.patch_size, overlap=cfg.overlap, num_patches=cfg.num_patches,
-            batch_size=cfg.batch_size, sigma=cfg.sigma, strategy=cfg.strategy, device=cfg.device,
-            seed=cfg.seed, qst_points=cfg.get("qst_points"), precision=cfg.get("precision"),
-            fit_head=cfg.get("fit_head"),
-            refine=to_plain(cfg.get("refine")), patch_mode=cfg.get("patch_mode"),
-        )
+        estimator = NormalEstimator.from_config(
+            load_model(cfg.ckpt, device=cfg.device or "cpu"), cfg)
         # one network pass per cloud, every variant stitched and refined from the same
         # predictions
         predictors.append(NetworkColumns(

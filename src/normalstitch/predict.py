@@ -119,15 +119,7 @@ def _network_normals(cfg: DictConfig, cloud, src: Path, with_confidence: bool):
     """The network's normals of ``cloud`` and the inference report (predict's default)."""
     from normalstitch.inference import NormalEstimator, load_model
 
-    model = load_model(cfg.ckpt, device=cfg.device or "cpu")
-    estimator = NormalEstimator(
-        model, patch_size=cfg.patch_size, overlap=cfg.overlap, num_patches=cfg.num_patches,
-        batch_size=cfg.batch_size, sigma=cfg.sigma, strategy=cfg.strategy, device=cfg.device,
-        seed=cfg.seed, qst_points=cfg.get("qst_points"), precision=cfg.get("precision"),
-        fit_head=cfg.get("fit_head"),
-        patch_mode=cfg.get("patch_mode"),
-        refine=to_plain(cfg.get("refine")),
-    )
+    estimator = NormalEstimator.from_config(load_model(cfg.ckpt, device=cfg.device or "cpu"), cfg)
     # the total is the planned patch count, so the bar shows an ETA from the first chunk
     bar = tqdm(desc=f"patches of {src.name}", unit="patch", disable=not cfg.progress)
 

@@ -162,6 +162,21 @@ class NormalEstimator:
         #: a network with a fit head stitches the head's normals unless this is False
         self.fit_head = settings.get("fit_head") is not False
 
+    @classmethod
+    def from_config(cls, model, cfg: Any) -> NormalEstimator:
+        """The estimator of a ``predict`` / ``evaluate`` config (their shared inference keys:
+        ``patch_size overlap num_patches batch_size sigma strategy device seed qst_points
+        precision fit_head patch_mode refine``; missing or null keys mean the checkpoint's)."""
+        from normalstitch.utils.config import to_plain
+
+        get = cfg.get
+        return cls(model, patch_size=get("patch_size"), overlap=get("overlap"),
+                   num_patches=get("num_patches"), batch_size=get("batch_size"),
+                   sigma=get("sigma"), strategy=get("strategy"), device=get("device"),
+                   seed=get("seed") or 0, qst_points=get("qst_points"),
+                   precision=get("precision"), fit_head=get("fit_head"),
+                   patch_mode=get("patch_mode"), refine=to_plain(get("refine")))
+
     def _predict_patches(self, local: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The network on (B, K, 3) normalised patches with this estimator's QST subsample
         and precision; returns float32 (B, K, 3) normals and (B, K) expert weights."""

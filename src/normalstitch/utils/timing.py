@@ -47,3 +47,15 @@ class StageTimer:
             yield
         finally:
             self.seconds[stage] += synced_clock(self.device) - start
+
+
+def best_of(fn, repeats: int) -> float:
+    """The fastest of ``repeats`` timed calls of ``fn()`` (seconds), after one untimed
+    warm-up call (allocations, oneDNN primitive caches, kernel selection)."""
+    fn()
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
