@@ -124,3 +124,14 @@ def test_torchmetrics_pool_over_updates():
     assert float(rmse.compute()) == pytest.approx(10.0)
     with pytest.raises(ValueError, match="alpha"):
         PGP(alpha=0)
+
+
+def test_pgp_thresholds_are_5_and_10_degrees():
+    """Angles on both sides of 5 and of 10 degrees, so that swapping the thresholds (or
+    using any other) changes the values (issue 31, item 6)."""
+    from normalstitch.metrics.angles import shape_metrics
+
+    m = shape_metrics(np.array([1.0, 4.9, 7.0, 9.9, 12.0, 30.0]))
+    assert m["pgp5"] == pytest.approx(2 / 6)
+    assert m["pgp10"] == pytest.approx(4 / 6)
+    assert m["rmse"] == pytest.approx(np.sqrt(np.mean(np.square([1.0, 4.9, 7.0, 9.9, 12.0, 30.0]))))

@@ -180,3 +180,20 @@ def test_variants_deterministic(category):
     np.testing.assert_array_equal(a.normals, b.normals)
     np.testing.assert_array_equal(a.eval_idx, b.eval_idx)
     np.testing.assert_allclose(np.linalg.norm(a.normals, axis=1), 1.0, atol=1e-6)
+
+
+# The benchmark's constants, pinned against the published values (PCPNet, Guerrero et al.
+# 2018: noise std 0.125 %, 0.6 % and 1.2 % of the bounding-box diagonal), not against the
+# table the code reads: swapping two of them must turn this red (issue 31, item 6).
+PUBLISHED_NOISE = {"low": 0.00125, "med": 0.006, "high": 0.012}
+
+
+@pytest.mark.parametrize("category", ["low", "med", "high"])
+def test_noise_levels_are_the_published_ones(category):
+    s = P.make_variant("square", square, category, 40_000, np.random.default_rng(0))
+    clean, _ = square(40_000, np.random.default_rng(1))
+    measured = float(s.points[:, 2].astype(np.float64).std()) / P.bbox_diagonal(clean)
+    assert abs(measured / PUBLISHED_NOISE[category] - 1.0) < 0.03, (category, measured)
+    assert P.CATEGORY_SUFFIXES[category] == {
+        "low": "_noise_white_1.00e-02", "med": "_noise_white_5.00e-02",
+        "high": "_noise_white_1.00e-01"}[category]
