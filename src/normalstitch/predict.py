@@ -42,8 +42,9 @@ def predict_file(cfg: DictConfig) -> dict:
     cloud = read_point_cloud(src)
     check_output_path(dst, cloud.points)  # NaN rows bound for LAS, before the work
     keep = bool(cfg.get("keep_attributes", True))
-    carried = (list(cloud.record.attributes()) if keep and cloud.record is not None
-               and cloud.record.format != "las" else [])
+    attributes = list(cloud.record.attributes()) if cloud.record is not None else []
+    # LAS to LAS keeps the file's own extra dimensions; other inputs' fields must fit LAS
+    carried = attributes if keep and cloud.record is not None and cloud.record.format != "las" else []
     check_field_names(dst, carried + (["confidence"] if cfg.get("confidence") else []))
     method = str(cfg.get("method") or "network")
     with_confidence = bool(cfg.get("confidence", False))
@@ -72,12 +73,11 @@ def predict_file(cfg: DictConfig) -> dict:
         curvature = np.full(len(cloud), np.nan, dtype=np.float32)
         curvature[finite] = surface_variation(cloud.points[finite], int(cfg.curvature_neighbours))
         fields["Curvature" if naming == "pdal" else "curvature"] = curvature
-    _say_what_is_replaced(cloud, dst, naming, fields)
-    # the offset goes to the writer, which restores absolute coordinates itself (or, for
-    # .npz, stores it beside float32 points) so that geo-referenced clouds keep their detail
+    _say_what_is_replaced(cloud, attributes, dst, naming, fields)
+    # the writer puts back the coordinates as read (source), not the float32 points
     write_point_cloud(
         dst, cloud.points, normals, offset=cloud.offset, source=cloud.source,
-        like=cloud if cfg.get("keep_attributes", True) else None,
+        like=cloud if keep else None,
         fields=fields or None, normal_names=naming,
     )
     summary = {
@@ -89,7 +89,7 @@ def predict_file(cfg: DictConfig) -> dict:
         "method": method, "refine": refine_mode,
         "refined_fraction": round(report.refined_fraction, 4),
         "orient": orient.mode,
-        "kept_attributes": bool(cfg.get("keep_attributes", True) and cloud.record is not None),
+        "kept_attributes": keep and cloud.record is not None,
     }
     log.info("wrote %s", summary)
     if report.num_dropped:
@@ -100,16 +100,17 @@ def predict_file(cfg: DictConfig) -> dict:
     return summary
 
 
-def _say_what_is_replaced(cloud, dst: Path, naming: str, fields: dict) -> None:
-    """Warns when the output replaces normal (or other) fields the input already had."""
+def _say_what_is_replaced(cloud, attributes: list[str], dst: Path, naming: str,
+                          fields: dict) -> None:
+    """Warns when the output replaces normal (or other) fields the input already had
+    (``attributes``: the names of the input's fields)."""
     from normalstitch.io.formats import NORMAL_NAMINGS
 
     replaced = []
     if cloud.normals is not None:
         replaced.append("its normals")
-    attributes = set(cloud.record.attributes()) if cloud.record is not None else set()
     names = set(fields) | set(NORMAL_NAMINGS.get(naming) or ())
-    replaced += sorted(attributes & names)
+    replaced += sorted(set(attributes) & names)
     if replaced:
         log.warning("%s already has %s; %s gets the new values in their place",
                     cloud.path, ", ".join(replaced), dst)

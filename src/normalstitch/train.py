@@ -35,8 +35,12 @@ def train(cfg: DictConfig) -> dict[str, float]:
         lg.log_hyperparams(OmegaConf.to_container(cfg, resolve=True))
     resume = _resume_path(cfg, trainer)
     if resume is not None:
-        check_resume_settings(model, resume)
-        _continue_csv_history(trainer, resume)
+        import torch
+
+        # read once here: the settings check and the CSV history both need it
+        saved = torch.load(resume, map_location="cpu", weights_only=True)
+        check_resume_settings(model, saved, resume)
+        _continue_csv_history(trainer, int(saved["global_step"]))
     if cfg.get("init_from") and resume is None:
         # A resumed run already holds its own (later) weights; init_from only seeds a new run.
         init_weights(model, cfg.init_from)
@@ -137,20 +141,21 @@ def _flat(tree: Any, prefix: str = "") -> dict[str, Any]:
     return {prefix[:-1]: tree}
 
 
-def check_resume_settings(model, resume: str | Path) -> None:
+def check_resume_settings(model, saved: dict, resume: str | Path) -> None:
     """Refuses a resume whose network, loss or optimiser settings differ from the checkpoint's.
 
     A resumed run restores the checkpoint's weights and optimiser state, so a changed
     architecture cannot load and a changed optimiser setting (``lr=...``) would be silently
     overwritten by the saved state. The message names each changed key and what to do.
 
+    Args:
+        model: the new run's module.
+        saved: the checkpoint dict it resumes from; resume: its path (for the message).
+
     Raises:
         ValueError: the changed keys, old -> new.
     """
-    import torch
-
-    saved = (torch.load(resume, map_location="cpu", weights_only=True)
-             .get("hyper_parameters") or {})
+    saved = saved.get("hyper_parameters") or {}
     for node, what in (("net", "architecture"), ("loss", "loss"), ("optimizer", "optimiser")):
         if node not in saved:
             continue
@@ -166,16 +171,14 @@ def check_resume_settings(model, resume: str | Path) -> None:
                 f"its weights: init_from={resume} hydra.run.dir=<a new folder>.")
 
 
-def _continue_csv_history(trainer: L.Trainer, resume: str) -> None:
-    """Drops the CSV rows the interrupted run logged after the checkpoint it resumes from."""
-    import torch
-
+def _continue_csv_history(trainer: L.Trainer, step: int) -> None:
+    """Drops the CSV rows the interrupted run logged after the checkpoint it resumes from
+    (saved at global step ``step``)."""
     from normalstitch.utils.loggers import ResumableCSVLogger
 
     csv_loggers = [lg for lg in trainer.loggers if isinstance(lg, ResumableCSVLogger)]
     if not csv_loggers:
         return
-    step = int(torch.load(resume, map_location="cpu", weights_only=True)["global_step"])
     for lg in csv_loggers:
         dropped = lg.truncate_from(step)
         if dropped:

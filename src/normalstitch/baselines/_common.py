@@ -100,19 +100,26 @@ def neighbourhood_chunks(
         yield sl, points[np.asarray(nbr).reshape(-1, k)]
 
 
-def covariance_frames(nbrs: np.ndarray) -> np.ndarray:
-    """Eigenvectors of each neighbourhood's covariance, ascending eigenvalue (the unweighted
-    plane fit of :func:`normalstitch.geometry.fitting.weighted_plane_fit`).
+def covariance_eigen(nbrs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each neighbourhood's covariance eigen-decomposition (the unweighted plane fit of
+    :func:`normalstitch.geometry.fitting.weighted_plane_fit`).
 
     Args:
         nbrs: (C, k, 3) neighbour coordinates.
 
     Returns:
-        (C, 3, 3) with column ``j`` the eigenvector of the ``j``-th smallest eigenvalue.
+        ``(eigenvalues (C, 3) ascending, >= 0; eigenvectors (C, 3, 3))``, column ``j`` the
+        eigenvector of the ``j``-th smallest eigenvalue.
     """
     import torch
 
     from normalstitch.geometry.fitting import weighted_plane_fit
 
     rel = torch.from_numpy(np.ascontiguousarray(nbrs))
-    return weighted_plane_fit(rel, torch.ones(rel.shape[:-1], dtype=rel.dtype))[2].numpy()
+    _, evals, frames = weighted_plane_fit(rel, torch.ones(rel.shape[:-1], dtype=rel.dtype))
+    return evals.numpy(), frames.numpy()
+
+
+def covariance_frames(nbrs: np.ndarray) -> np.ndarray:
+    """(C, 3, 3) eigenvectors of :func:`covariance_eigen`, ascending eigenvalue."""
+    return covariance_eigen(nbrs)[1]

@@ -9,6 +9,7 @@ import numpy as np
 from normalstitch.baselines._common import (
     Baseline,
     check_inputs,
+    covariance_eigen,
     covariance_frames,
     neighbourhood_chunks,
     resolve_k,
@@ -75,16 +76,10 @@ def surface_variation(points: Any, k: int = 16) -> np.ndarray:
     Returns:
         (N,) float32 in [0, 1/3].
     """
-    import torch
-
-    from normalstitch.geometry.fitting import weighted_plane_fit
-
     pts, q = check_inputs(points, None, k, "surface_variation")
     out = np.empty(len(q), dtype=np.float32)
     for sl, nbrs in neighbourhood_chunks(pts, q, k, per_query=6):
-        rel = torch.from_numpy(nbrs - nbrs.mean(axis=1, keepdims=True))
-        _, evals, _ = weighted_plane_fit(rel, torch.ones(rel.shape[:-1], dtype=rel.dtype))
-        evals = evals.numpy()
+        evals, _ = covariance_eigen(nbrs)
         total = evals.sum(axis=1)
         out[sl] = np.where(total > 0, evals[:, 0] / np.where(total > 0, total, 1.0), 0.0)
     return out

@@ -26,6 +26,7 @@ from torch import Tensor
 __all__ = [
     "agreement_log_weights",
     "effective_count",
+    "jet_or_plane",
     "monomial_exponents",
     "weighted_jet_fit",
     "weighted_plane_fit",
@@ -34,6 +35,10 @@ __all__ = [
 #: Ridge of the jet's normal equations relative to their trace: keeps exactly degenerate
 #: neighbourhoods solvable in float32 (callers fall back to the plane for those).
 JET_RIDGE = 1e-6
+#: A second-order jet has six coefficients; with fewer effective neighbours than this
+#: (Kish's count of the weights, :func:`effective_count`) it is underdetermined and the
+#: plane is kept instead (:func:`jet_or_plane`).
+MIN_JET_NEIGHBOURS = 8.0
 
 
 def monomial_exponents(order: int) -> list[tuple[int, int]]:
@@ -142,6 +147,27 @@ def weighted_jet_fit(
     normal = torch.matmul(frames, local_normal.unsqueeze(-1))[..., 0]
     normal = normal / torch.linalg.vector_norm(normal, dim=-1, keepdim=True)
     return normal, residual
+
+
+def jet_or_plane(rel: Tensor, weights: Tensor, frames: Tensor, ridge: float = JET_RIDGE
+                 ) -> tuple[Tensor, Tensor, Tensor]:
+    """The weighted second-order jet where it is determined, the plane elsewhere.
+
+    Args:
+        rel, weights, frames: as in :func:`weighted_jet_fit` (``frames``' first column, the
+            plane normal, is the fallback).
+        ridge: as in :func:`weighted_jet_fit`.
+
+    Returns:
+        normals: (..., 3) jet normals where ``determined``, else ``frames[..., 0]``.
+        residual: (...,) the jet's relative RMS residual, inf where not ``determined``.
+        determined: (...,) bool, at least :data:`MIN_JET_NEIGHBOURS` effective neighbours.
+    """
+    jet, residual = weighted_jet_fit(rel, weights, frames, ridge=ridge)
+    determined = effective_count(weights) >= MIN_JET_NEIGHBOURS
+    normal = torch.where(determined.unsqueeze(-1), jet, frames[..., 0])
+    residual = torch.where(determined, residual, torch.full_like(residual, torch.inf))
+    return normal, residual, determined
 
 
 def _check_neighbourhoods(name: str, rel: Tensor, weights: Tensor) -> None:

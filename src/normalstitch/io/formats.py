@@ -21,7 +21,13 @@ from normalstitch.io.errors import io_error
 from normalstitch.io.las import las_attributes, read_las, write_las, write_las_like
 from normalstitch.io.mesh import read_mesh_vertices
 from normalstitch.io.pcd import pcd_attributes, read_pcd, write_pcd, write_pcd_like
-from normalstitch.io.ply import ply_attributes, read_ply_cloud, write_ply, write_ply_like
+from normalstitch.io.ply import (
+    ply_attributes,
+    ply_list_properties,
+    read_ply_cloud,
+    write_ply,
+    write_ply_like,
+)
 from normalstitch.io.text import read_text_matrix, write_text_matrix
 from normalstitch.utils.atomic import replaceable_target
 from normalstitch.utils.checks import rows_of_three_problem
@@ -266,9 +272,10 @@ def write_point_cloud(
         normals = None
     fields = _checked_fields(path, fields, points.shape[0])
     record = like.record if like is not None else None
-    planned = list(fields) + (list(record.attributes()) if record is not None
-                              and suffix not in _RECORD_SUFFIXES[record.format] else [])
-    check_field_names(path, planned)
+    # the input's attributes go along as fields when the output is another format family
+    carried = (record.attributes() if record is not None
+               and suffix not in _RECORD_SUFFIXES[record.format] else {})
+    check_field_names(path, [*fields, *carried])
     if record is not None:
         if _record_rows(record) != points.shape[0]:
             raise io_error(
@@ -280,7 +287,11 @@ def write_point_cloud(
             writer = {"las": write_las_like, "pcd": write_pcd_like, "ply": write_ply_like}
             writer[record.format](path, record.data, normals, fields)
             return
-        fields = {**record.attributes(), **fields}
+        if record.format == "ply" and ply_list_properties(record.data):
+            log.warning("%s: PLY list properties %s hold several values per vertex, which %s "
+                        "cannot store per point: left out", path,
+                        ", ".join(ply_list_properties(record.data)), suffix)
+        fields = {**carried, **fields}
     off = np.zeros(3) if offset is None else np.asarray(offset, dtype=np.float64).reshape(3)
     if source is None and like is not None and like.source is not None:
         source = like.source

@@ -130,15 +130,17 @@ def ply_attributes(ply: PlyData) -> dict[str, np.ndarray]:
     """The scalar vertex properties of a PLY except coordinates and normals (e.g. red,
     green, blue, quality), in the file's dtypes; list properties are skipped."""
     vertex = ply["vertex"]
-    lists = [p.name for p in vertex.properties if isinstance(p, PlyListProperty)]
-    if lists:
-        log.warning("PLY list properties %s hold several values per vertex, which the output "
-                    "format cannot store per point: left out", ", ".join(lists))
     return {
         p.name: np.asarray(vertex[p.name])
         for p in vertex.properties
         if p.name not in COORDINATE_AND_NORMAL_FIELDS and not isinstance(p, PlyListProperty)
     }
+
+
+def ply_list_properties(ply: PlyData) -> list[str]:
+    """Names of the vertex list properties (several values per vertex), which only a PLY
+    output can hold."""
+    return [p.name for p in ply["vertex"].properties if isinstance(p, PlyListProperty)]
 
 
 def write_ply_like(path: str | os.PathLike, ply: PlyData, normals: np.ndarray | None,

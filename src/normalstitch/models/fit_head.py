@@ -28,9 +28,10 @@ import torch
 from torch import Tensor, nn
 
 from normalstitch.geometry.fitting import (
+    MIN_JET_NEIGHBOURS,
     agreement_log_weights,
     effective_count,
-    weighted_jet_fit,
+    jet_or_plane,
     weighted_plane_fit,
 )
 from normalstitch.models.ops import feature_knn_rows, gather_rows
@@ -40,9 +41,6 @@ __all__ = ["FIT_HEADS", "FitHead"]
 #: ``model.net.fit_head`` choices and the fit order each one runs.
 FIT_HEADS = {"none": 0, "plane": 1, "jet": 2}
 
-# The guided refinement's rule: a jet needs six coefficients, so with fewer effective
-# neighbours than this it keeps the plane (the same constant as stitching/refine.py).
-MIN_JET_NEIGHBOURS = 8.0
 # Middle over largest eigenvalue of the weighted covariance below which the neighbourhood
 # counts as collinear (no plane through it is determined).
 _COLLINEAR = 1e-6
@@ -128,10 +126,10 @@ class FitHead(nn.Module):
         # unit RMS radius: every quantity below is of order one whatever the patch scale
         radius = rel.square().sum(-1).mean(-1).sqrt()
         rel = rel / radius.clamp_min(tiny)[..., None, None]
-        proj_i = self.point_i(feat.to(work.dtype))
-        proj_j = gather_rows(self.point_j(feat.to(work.dtype)), idx)  # (B, K, k, H)
-        distance = rel.square().sum(-1).sqrt()
         feat = feat.to(work.dtype)
+        proj_i = self.point_i(feat)
+        proj_j = gather_rows(self.point_j(feat), idx)  # (B, K, k, H)
+        distance = rel.square().sum(-1).sqrt()
         current = guide
         for _ in range(self.iterations):
             guide_j = gather_rows(current, idx)
@@ -191,10 +189,7 @@ class FitHead(nn.Module):
             # stand-in disc lies in z = 0, so its frame is (z, y, x)
             disc_frame = torch.eye(3, dtype=rel.dtype, device=rel.device).flip(-1)
             frames = torch.where(degenerate[..., None, None], disc_frame, frames)
-            normal, residual = weighted_jet_fit(rel, weights, frames)
-            enough = effective_count(weights) >= MIN_JET_NEIGHBOURS
-            normal = torch.where(enough.unsqueeze(-1), normal, frames[..., 0])
-            residual = torch.where(enough, residual, torch.full_like(residual, torch.inf))
+            normal, residual, _ = jet_or_plane(rel, weights, frames)
         else:
             normal, evals, _ = weighted_plane_fit(rel, weights)
             residual = torch.sqrt(evals[..., 0] / (evals[..., 1] + evals[..., 2]).clamp_min(tiny))

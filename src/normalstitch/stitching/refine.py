@@ -42,8 +42,9 @@ from scipy.spatial import cKDTree
 
 from normalstitch.geometry.fitting import (
     JET_RIDGE,
-    effective_count,
-    weighted_jet_fit,
+    MIN_JET_NEIGHBOURS,
+    agreement_log_weights,
+    jet_or_plane,
     weighted_plane_fit,
 )
 from normalstitch.utils.checks import rows_of_three
@@ -66,12 +67,6 @@ REFINE_MODES = ("none", "plane", "jet", "auto")
 #: statistics of ``auto``'s clean-surface test (module docstring).
 REFINE_GATES = ("plane", "jet")
 
-# A jet needs six coefficients; with fewer effective neighbours (Kish's n_eff of the
-# weights) it is underdetermined and the plane fit is kept instead.
-_MIN_JET_NEIGHBOURS = 8.0
-# Ridge of the jet's normal equations, relative to their trace: keeps exactly degenerate
-# neighbourhoods solvable in float32 (those fall back to the plane by the rule above).
-_RIDGE = JET_RIDGE
 
 
 @dataclass(frozen=True)
@@ -172,12 +167,6 @@ class IncompleteSupportError(ValueError):
     stitched normal (a partial stitch), so the refined normals there cannot be exact."""
 
 
-def _weights(normals_i: np.ndarray, normals_j: np.ndarray, tau: float) -> np.ndarray:
-    """(C, k) agreement weights of neighbour normals (C, k, 3) with centre normals (C, 3)."""
-    cos = np.abs(np.matmul(normals_j, normals_i[:, :, None])[..., 0])
-    return np.exp(-(1.0 - np.minimum(cos, 1.0)) / tau)
-
-
 def guided_fit(
     points_i: np.ndarray,
     neighbours: np.ndarray,
@@ -215,17 +204,17 @@ def guided_fit(
     radius = np.sqrt((rel * rel).sum(axis=2).mean(axis=1))
     rel /= np.maximum(radius, tiny)[:, None, None]
     guide = np.asarray(normals_i, np.float32)
-    w = _weights(guide, np.asarray(neighbour_normals, np.float32), tau).astype(np.float32)
-    rel_t, w_t = torch.from_numpy(rel), torch.from_numpy(w)
+    w_t = torch.exp(agreement_log_weights(
+        torch.from_numpy(guide), torch.from_numpy(np.asarray(neighbour_normals, np.float32)), tau))
+    rel_t = torch.from_numpy(rel)
     plane, evals, frames = (t.numpy() for t in weighted_plane_fit(rel_t, w_t))
     statistic = np.sqrt(evals[:, 0] / np.maximum(evals[:, 1] + evals[:, 2], tiny))
     normal = plane
     if order == 2 or gate == "jet":
-        jet, residual = weighted_jet_fit(rel_t, w_t, torch.from_numpy(frames), ridge=_RIDGE)
-        jet, residual = jet.numpy(), residual.numpy()
-        n_eff = effective_count(w_t).numpy()
-        # underdetermined jets keep the plane (and never pass the jet gate)
-        good = (n_eff >= _MIN_JET_NEIGHBOURS) & np.isfinite(jet).all(axis=1)
+        jet, residual, determined = (t.numpy() for t in jet_or_plane(
+            rel_t, w_t, torch.from_numpy(frames), ridge=JET_RIDGE))
+        # underdetermined (or non-finite) jets keep the plane and never pass the jet gate
+        good = determined & np.isfinite(jet).all(axis=1)
         if order == 2:
             normal = np.where(good[:, None], jet, plane)
         if gate == "jet":
@@ -269,7 +258,7 @@ def guided_fit_naive(
         n_eff = w.sum() ** 2 / (w * w).sum()
         if gate == "jet":
             ratios[i] = np.inf
-        if (order == 2 or gate == "jet") and n_eff >= _MIN_JET_NEIGHBOURS:
+        if (order == 2 or gate == "jet") and n_eff >= MIN_JET_NEIGHBOURS:
             t1, t2 = vec[:, 2], vec[:, 1]
             rel = q - p
             x, y, z = rel @ t1, rel @ t2, rel @ n
@@ -277,7 +266,7 @@ def guided_fit_naive(
             x, y, z = x / s, y / s, z / s
             a_mat = np.stack([np.ones_like(x), x, y, x * x, x * y, y * y], axis=1)
             gram = (a_mat * w[:, None]).T @ a_mat
-            gram += _RIDGE * np.trace(gram) * np.eye(6)
+            gram += JET_RIDGE * np.trace(gram) * np.eye(6)
             coef = np.linalg.solve(gram, (a_mat * w[:, None]).T @ z)
             if gate == "jet":
                 ratios[i] = np.sqrt((w * (z - a_mat @ coef) ** 2).sum() / w.sum())
