@@ -3,6 +3,7 @@
 # the paper's table layout (Markdown + CSV), timings and error renders to the run directory.
 defaults:
   - paths: default
+  - inference: default   # the settings shared with predict (conf/inference/default.yaml)
   - data: synthetic
   - variants: null    # `variants=stitching`: conf/variants/stitching.yaml
   - _self_
@@ -11,30 +12,16 @@ data:
   # all six held-out analytic shapes (data=synthetic or mixed; the training default is two)
   val_shapes: [ellipsoid, capsule, box_union, octahedron, star_smooth, paraboloid]
 
-ckpt: null            # null: the model shipped with the package; or a path, or a shipped name (fast)
 split: test           # which source to score: test (data=pcpnet: the test list; a data config
                       # without a test source, synthetic/meshes/mixed, falls back to val) | val
 network: true         # false: baselines only (no checkpoint needed)
 baselines:
   methods: [pca, jet]
   scales: [small, medium, large]     # 18, 112, 450 neighbours
-patch_size: null
-overlap: null
-num_patches: null
-patch_mode: null      # euclidean | geodesic (null: the checkpoint's; euclidean if it has none)
-batch_size: 64
-sigma: null
-strategy: null        # select | mean (null: the checkpoint's)
-refine: null          # none | plane | jet | auto, or {mode: ..., threshold: ...} (null: the checkpoint's)
 # Several network columns from ONE network pass per cloud: the `variants` group
 # (conf/variants/*.yaml, `variants=stitching`), or inline
 #   '+variants={select: {strategy: select, refine: none}, mean_auto: {strategy: mean, refine: auto}}'
-# (each unset key falls back to the settings above); absent: one column "ours".
-device: null
-seed: 0
-qst_points: null      # QST subsample per patch (0 = all K; null: the checkpoint's)
-precision: null       # "32" | bf16 | auto (null: the checkpoint's)
-fit_head: null        # false: a fit-head checkpoint stitches its network's own normals (null: the checkpoint's)
+# (each unset key falls back to the inference settings); absent: one column "ours".
 # Parallel or split evaluation: `shard=0/2` scores shapes 0, 2, 4, ... (run `shard=1/2` beside
 # it), then `merge=[DIR_A,DIR_B]` writes the tables of both runs into this run's directory.
 shard: null

@@ -1,7 +1,7 @@
 """The training monitor's score of any checkpoint: stitched validation of a preset, no training.
 
     .venv/bin/python experiments/monitor_score.py src/normalstitch/pretrained/default.ckpt
-    .venv/bin/python experiments/monitor_score.py RUN/checkpoints/last.ckpt --experiment default_model_v2
+    .venv/bin/python experiments/monitor_score.py RUN/checkpoints/last.ckpt --experiment default_model
 
 Composes ``+experiment=NAME`` exactly as ``normalstitch.train`` would (same validation
 clouds, patch sets and stitching settings), loads the checkpoint's weights into the
@@ -14,7 +14,7 @@ checkpoints), ``--threads N`` limits torch's threads.
 
 A monitor at the benchmark's density, scored on a sample of points (``data.val_scored_points``):
 
-    .venv/bin/python experiments/monitor_score.py CKPT --experiment default_model_v3 \
+    .venv/bin/python experiments/monitor_score.py CKPT --experiment default_model \
         data.val_points_per_shape=100000 data.val_scored_points=64
 """
 
@@ -30,7 +30,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("ckpt", type=Path, help="a full or slim normalstitch checkpoint")
-    ap.add_argument("--experiment", default="default_model_v2",
+    ap.add_argument("--experiment", default="default_model",
                     help="the preset whose monitor to run ('' composes train.yaml alone)")
     ap.add_argument("--json", type=Path, default=None, help="write every val/ value here")
     ap.add_argument("--threads", type=int, default=None, help="torch threads")

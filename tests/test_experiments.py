@@ -26,19 +26,16 @@ from normalstitch.utils.config import register_resolvers
 from tests.conftest import CONF_DIR, TINY, need_meshes_train
 
 EXPERIMENTS = sorted(p.stem for p in (CONF_DIR / "experiment").glob("*.yaml"))
-# default_model states the shipped model's full sizes instead of a row of sizes.yaml, so it
-# is composed and run by its own tests (at tiny sizes) rather than the grid tests
-# the shipped-model presets train on real meshes at full size; they have tests of their own
 #: presets of trained models (real meshes at full size, tests of their own)
-MODEL_PRESETS = ("default_model", "fit_head")
+MODEL_PRESETS = ("default_model",)
+#: presets built on the paper's tables (a row of the scale's `sizes.paper_grid`)
 GRID_EXPERIMENTS = [e for e in EXPERIMENTS if not e.startswith(MODEL_PRESETS)
-                    and (e == "sizes" or "  - sizes"
-                         in (CONF_DIR / "experiment" / f"{e}.yaml").read_text())]
-#: presets at the scale's own sizes (no row of sizes.yaml): composed and run separately
+                    and "base/paper_tables" in (CONF_DIR / "experiment" / f"{e}.yaml").read_text()]
+#: presets at the scale's own sizes (no row of the paper's grid): composed and run separately
 OWN_SIZE_EXPERIMENTS = [e for e in EXPERIMENTS
                         if not e.startswith(MODEL_PRESETS) and e not in GRID_EXPERIMENTS]
 SCALES = ("cpu", "paper", "tiny")
-# Runs use conftest's TINY overrides (scale=tiny: experiment/sizes.yaml has a `tiny` column).
+# Runs use conftest's TINY overrides (scale=tiny: conf/scale/tiny.yaml has the tables' rows).
 
 
 @pytest.fixture
@@ -88,6 +85,37 @@ def test_presets_exist():
         assert text.startswith("# @package _global_"), name
 
 
+def _parent_presets(path: Path) -> list[str]:
+    """The experiment presets a preset file builds on (its defaults entries that name one)."""
+    defaults = OmegaConf.load(path).get("defaults") or []
+    return [d for d in defaults if isinstance(d, str) and d != "_self_"]
+
+
+def test_presets_are_few_and_flat():
+    """At most nine presets; each builds on at most one other file (a base or a shipped
+    recipe), and that one on none: no lineage deeper than one level."""
+    assert len(EXPERIMENTS) <= 9, EXPERIMENTS
+    experiment_dir = CONF_DIR / "experiment"
+    for name in EXPERIMENTS:
+        parents = _parent_presets(experiment_dir / f"{name}.yaml")
+        assert len(parents) <= 1, (name, parents)
+        for parent in parents:
+            assert (experiment_dir / f"{parent}.yaml").is_file(), (name, parent)
+            assert _parent_presets(experiment_dir / f"{parent}.yaml") == [], (name, parent)
+    for base in experiment_dir.glob("base/*.yaml"):
+        assert _parent_presets(base) == [], base
+
+
+def test_sizes_per_scale_live_in_the_scale_files_only():
+    """Every scale has the same table rows; no preset holds a table of its own."""
+    tables = {s: OmegaConf.load(CONF_DIR / "scale" / f"{s}.yaml").sizes for s in SCALES}
+    for scale, table in tables.items():
+        assert set(table.paper_grid) == {"large", "medium", "small"}, scale
+        assert set(table.lean) == set(tables["cpu"].lean), scale
+    for path in (CONF_DIR / "experiment").rglob("*.yaml"):
+        assert "table:" not in path.read_text() and "runtime.choices.scale" not in path.read_text(), path
+
+
 @pytest.mark.parametrize("scale", SCALES)
 @pytest.mark.parametrize("name", GRID_EXPERIMENTS)
 def test_experiment_composes(compose_cfg, name, scale):
@@ -127,7 +155,16 @@ def test_paper_presets_stitch_like_the_paper(compose_cfg, name):
 
 def test_ablation_sweeps_the_three_variants(compose_cfg):
     jobs = _sweep_jobs(compose_cfg("+experiment=ablation"))
-    assert [j["model.net.variant"] for j in jobs] == ["basic", "multi_branch", "full"]
+    assert [j["ablation_column"] for j in jobs] == ["basic", "multi_branch", "full"]
+    single = {"basic": "ablation_basic", "multi_branch": "ablation_experts",
+              "full": "ablation_aggregation"}
+    for job in jobs:
+        column = job["ablation_column"]
+        cfg = compose_cfg("+experiment=ablation", f"ablation_column={column}")
+        alone = compose_cfg(f"+experiment={single[column]}")
+        # each job trains and validates what the single-column preset does
+        assert cfg.model == alone.model and cfg.data == alone.data
+        assert cfg.callbacks == alone.callbacks and cfg.stitch == alone.stitch
 
 
 @pytest.mark.parametrize("scale", SCALES)
@@ -158,6 +195,8 @@ def test_sizes_follow_command_line(compose_cfg):
 
 def test_own_size_presets_are_known():
     assert OWN_SIZE_EXPERIMENTS == ["lean_sweep"]
+    assert GRID_EXPERIMENTS == ["ablation", "ablation_aggregation", "ablation_basic",
+                                "ablation_experts", "patch_sweep"]
 
 
 @pytest.mark.parametrize("name", GRID_EXPERIMENTS + OWN_SIZE_EXPERIMENTS)
@@ -171,7 +210,7 @@ def test_experiment_fast_dev_run(compose_cfg, name):
     metrics = train(cfg)
     assert "val/rmse_avg" in metrics
     if name == "patch_sweep":
-        # the tiny row of experiment/sizes.yaml: K=32 stitched with M=24 and M=48
+        # the tiny row of conf/scale/tiny.yaml: K=32 stitched with M=24 and M=48
         assert "val/rmse_avg@M24" in metrics and "val/rmse_avg@M48" in metrics
 
 
@@ -179,6 +218,8 @@ def test_experiment_fast_dev_run(compose_cfg, name):
 
 
 def test_default_model_preset_trains_on_meshes_and_shapes_never_on_val(compose_cfg):
+    """v3's recipe: meshes/train + analytic shapes in all six categories, the monitor on
+    four meshes/val meshes, no analytic part, and no name shared between the parts."""
     import hydra
 
     from normalstitch.data.sources import CombinedSource, MeshSource, SyntheticSource
@@ -194,43 +235,73 @@ def test_default_model_preset_trains_on_meshes_and_shapes_never_on_val(compose_c
     meshes, shapes = train.sources
     assert isinstance(meshes, MeshSource) and isinstance(shapes, SyntheticSource)
     assert meshes.root.resolve() == (root / "meshes" / "train").resolve()
-    val = hydra.utils.instantiate(cfg.data.val_source)
-    # validation (checkpoint selection) uses held-out analytic shapes, never meshes/val
-    assert isinstance(val, CombinedSource)
-    (part,) = val.sources
-    assert isinstance(part, SyntheticSource)
-    assert not set(part.shape_names) & set(shapes.shape_names)
+    assert len(meshes.files) == len(list((root / "meshes" / "train").glob("*.*")))
     # analytic names never collide with mesh names (both key caches and metrics)
     assert not {p.stem for p in meshes.files} & set(shapes.shape_names)
+    monitor = hydra.utils.instantiate(cfg.data.val_source)
+    assert isinstance(monitor, MeshSource)
+    assert monitor.root.resolve() == (root / "meshes" / "val").resolve()
+    assert [p.stem for p in monitor.files] == ["cow", "homer", "screwdriver", "truck"]
+    assert len(monitor.categories) == 6
 
 
-def test_default_model_v2_preset_continues_from_the_shipped_model(compose_cfg):
-    import hydra
+def _resolved_leaves(cfg) -> dict[str, object]:
+    """``{dotted key: resolved value}`` of every leaf of a config."""
+    out: dict[str, object] = {}
 
-    from normalstitch.data.sources import MeshSource
-    from normalstitch.inference import DEFAULT_CHECKPOINT
+    def walk(node, prefix):
+        if isinstance(node, dict) and node:
+            for key, value in node.items():
+                walk(value, f"{prefix}{key}.")
+        else:
+            out[prefix[:-1]] = node
 
-    root = need_meshes_train()
-    cfg = compose_cfg("+experiment=default_model_v2")
-    assert Path(cfg.init_from).resolve() == DEFAULT_CHECKPOINT.resolve()
-    assert cfg.task_name == "default_model_v2" and cfg.model.net.variant == "full"
-    train = hydra.utils.instantiate(cfg.data.train_source)
-    meshes, shapes = train.sources
-    assert len(meshes.files) == len(list((root / "meshes" / "train").glob("*.*")))
-    assert not {p.stem for p in meshes.files} & set(shapes.shape_names)
-    # the monitor: a few meshes/val meshes in all six categories, no analytic part
-    part = hydra.utils.instantiate(cfg.data.val_source)
-    assert isinstance(part, MeshSource)
-    assert part.root.resolve() == (root / "meshes" / "val").resolve()
-    assert len(part.files) == 4 and len(part.categories) == 6
-    # the shipped weights fit the preset's network
-    from normalstitch.train import init_weights
+    walk(OmegaConf.to_container(cfg, resolve=True), "")
+    return out
 
-    init_weights(hydra.utils.instantiate(cfg.model), cfg.init_from)
+
+@pytest.mark.parametrize("shipped, preset, differ", [
+    # the preset's own name; v3 continued from the v2 candidate, which left the tree; and
+    # MeshSource's `split` argument, dropped since (its root names the split folder)
+    ("default", "default_model", {"task_name", "init_from", "data.train_source.sources.meshes.split"}),
+    ("fast", "default_model_lean", set()),
+])
+def test_shipped_recipes_reproduce_their_configs_key_for_key(compose_cfg, shipped, preset, differ):
+    """Every key of the config stored with a shipped model (pretrained/<name>.yaml, the
+    run's resolved training config) has the same value in its preset's composition; keys
+    added to conf/ since then are new options whose defaults keep the old behaviour."""
+    import yaml
+
+    from normalstitch.inference import PRETRAINED_DIR
+
+    cfg = compose_cfg(f"+experiment={preset}")
+    stored = yaml.safe_load((PRETRAINED_DIR / f"{shipped}.yaml").read_text())["config"]
+    if "val_sources" in stored["data"]:
+        # v3's monitor was a CombinedSource of one MeshSource (the conf/ of its day); the
+        # preset names that MeshSource directly
+        parts = [part for part in stored["data"].pop("val_sources").values() if part]
+        (stored["data"]["val_source"],) = parts
+    train_parts = stored["data"]["train_source"].get("sources")
+    if isinstance(train_parts, list):
+        # and its training parts a list; they are named now, in the same order
+        names = list(cfg.data.train_source.sources)
+        assert len(names) == len(train_parts)
+        stored["data"]["train_source"]["sources"] = dict(zip(names, train_parts))
+    stored = OmegaConf.create(stored)
+    stored.paths = cfg.paths  # the same folders on this machine
+    with open_dict(cfg):
+        del cfg["hydra"]  # ${hydra:...} still resolves: compose_cfg set the HydraConfig
+    expected, actual = _resolved_leaves(stored), _resolved_leaves(cfg)
+    wrong = {key: (value, actual.get(key, "<absent>")) for key, value in expected.items()
+             if key not in differ
+             and str(actual.get(key, "<absent>")) != str(value)}
+    assert not wrong, wrong
+    for key in differ:
+        assert str(actual.get(key)) != str(expected.get(key)), f"{key} is no exception any more"
 
 
 def test_default_model_lean_preset_trains_what_inference_runs(compose_cfg):
-    """The lean candidate: v3's weights fit the lean network (the options change no
+    """The fast model's recipe: v3's weights fit the lean network (the options change no
     parameter shape), the QST subsample it trains with is its checkpoint's inference
     default, and the monitor scores meshes/val clouds at the benchmark's density."""
     import hydra
@@ -253,36 +324,18 @@ def test_default_model_lean_preset_trains_what_inference_runs(compose_cfg):
     assert (model.net.qst.num_points, model.net.qst.k, model.net.backbone.layers[0].k) == (64, 16, 16)
 
 
-def test_default_model_v5_preset_monitors_at_the_benchmarks_density(compose_cfg):
-    """v5: the shipped weights, fresh data, and the sampled 100k-point monitor whose cut
-    reaches as far as the refinement validation runs with (the jet gate's 2-ring)."""
+def test_default_model_next_trains_only_a_head_on_the_shipped_network(compose_cfg):
+    """The next run (the learned fit): v3's weights frozen, a jet head, no expert term, the
+    shipped inference settings, and the sampled 100k monitor on two monitor meshes whose
+    cut reaches as far as the refinement validation runs with (the jet gate's 2-ring)."""
     import hydra
+    import torch
 
     from normalstitch.inference import DEFAULT_CHECKPOINT
     from normalstitch.stitching.refine import RefineOptions
 
     need_meshes_train()
-    cfg = compose_cfg("+experiment=default_model_v5")
-    assert Path(cfg.init_from).resolve() == DEFAULT_CHECKPOINT.resolve()
-    assert cfg.seed == 45 and cfg.data.val_scored_points == 64
-    monitor = hydra.utils.instantiate(cfg.data.val_source)
-    assert monitor.num_points == 100_000 and len(monitor.categories) == 6
-    assert [p.stem for p in monitor.files] == ["cow", "homer", "screwdriver", "truck"]
-    refine = RefineOptions.from_config(cfg.data.val_scored_refine)
-    assert refine == RefineOptions.from_config(cfg.callbacks.stitch_eval.refine)
-    assert refine.support_rings == 2
-
-
-def test_fit_head_preset_trains_only_a_head_on_the_shipped_network(compose_cfg):
-    """fit_head: v3's weights frozen, a jet head, no expert term, the shipped inference
-    settings, and the sampled 100k monitor on two monitor meshes."""
-    import hydra
-    import torch
-
-    from normalstitch.inference import DEFAULT_CHECKPOINT
-
-    need_meshes_train()
-    cfg = compose_cfg("+experiment=fit_head")
+    cfg = compose_cfg("+experiment=default_model_next")
     assert Path(cfg.init_from).resolve() == DEFAULT_CHECKPOINT.resolve()
     assert cfg.model.net.fit_head == "jet" and cfg.model.net.freeze_backbone
     assert cfg.model.loss.expert_weight == 0.0
@@ -294,6 +347,10 @@ def test_fit_head_preset_trains_only_a_head_on_the_shipped_network(compose_cfg):
         assert cfg.model.net[key] == value, key  # the architecture init_from loads
     monitor = hydra.utils.instantiate(cfg.data.val_source)
     assert [p.stem for p in monitor.files] == ["cow", "homer"] and cfg.data.val_scored_points == 32
+    assert monitor.num_points == 100_000 and len(monitor.categories) == 6
+    refine = RefineOptions.from_config(cfg.data.val_scored_refine)
+    assert refine == RefineOptions.from_config(cfg.callbacks.stitch_eval.refine)
+    assert refine.support_rings == 2
 
 
 def test_default_model_preset_fast_dev_run(compose_cfg):

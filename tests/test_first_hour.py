@@ -75,7 +75,10 @@ def test_predict_help_explains_every_option_with_examples():
     proc = subprocess.run([sys.executable, "-m", "normalstitch.predict", "--help"],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0
-    keys = [k for k in OmegaConf.load(CONF_DIR / "predict.yaml") if k not in ("defaults", "hydra")]
+    # its own keys and those of the inference node it shares with evaluate
+    keys = [k for name in ("predict.yaml", "inference/default.yaml")
+            for k in OmegaConf.load(CONF_DIR / name) if k not in ("defaults", "hydra")]
+    assert {"ckpt", "refine", "fit_head"} <= set(keys)
     lines = {line.split()[0]: line for line in proc.stdout.splitlines()
              if line.startswith("  ") and line.split()}
     for key in keys:

@@ -238,7 +238,8 @@ def test_one_markdown_table_writer_for_evaluate_and_report():
 
 
 def test_ablation_authors_reports_both_aggregation_layers_side_by_side(tmp_path):
-    # the four jobs of +experiment=ablation_authors: basic/multi_branch carry the width too
+    # the four jobs of +experiment=ablation ablation_column=basic,multi_branch,full,full_authors:
+    # basic/multi_branch carry the width too
     # (it only counts where the variant has the aggregation layer)
     columns = [("basic", 2048), ("multi_branch", 0), ("full", 0), ("full", 2048)]
     for i, (variant, width) in enumerate(columns):
@@ -252,11 +253,11 @@ def test_ablation_authors_reports_both_aggregation_layers_side_by_side(tmp_path)
     assert average.split("|")[2:6] == [" 12.50 ", " 13.50 ", " 14.50 ", " 15.50 "]
 
 
-def test_ablation_authors_preset_sweeps_four_columns(compose_cfg):
-    cfg = compose_cfg("+experiment=ablation_authors", "ablation_column=full_authors")
+def test_ablation_preset_has_the_authors_column(compose_cfg):
+    cfg = compose_cfg("+experiment=ablation", "ablation_column=full_authors")
     assert cfg.model.net.variant == "full" and cfg.model.net.feedforward_dim == 2048
-    assert cfg.hydra.sweeper.params.ablation_column == "basic,multi_branch,full,full_authors"
-    plain = compose_cfg("+experiment=ablation_authors", "ablation_column=full")
+    assert cfg.hydra.sweeper.params.ablation_column == "basic,multi_branch,full"
+    plain = compose_cfg("+experiment=ablation", "ablation_column=full")
     assert plain.model.net.feedforward_dim == 0 and plain.stitch.strategy == "select"
 
 

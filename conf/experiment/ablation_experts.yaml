@@ -1,17 +1,6 @@
 # @package _global_
 # Ablation table, column "Ours (Multi-Branch)": three planar experts, no aggregation layer.
-defaults:
-  - sizes
-  - override /stitch: paper   # the paper's select stitching, no refinement
-  - _self_
-
+defaults: [base/paper_tables, _self_]
 task_name: ablation_experts
 tags: [ablation, multi_branch]
-grid:
-  size: large
-callbacks:
-  stitch_eval:  # the PCA/Jet columns of the paper's tables, on the same validation clouds
-    baselines: [pca_small, pca_medium, pca_large, jet_small, jet_medium, jet_large]
-model:
-  net:
-    variant: multi_branch
+model: {net: {variant: multi_branch}}

@@ -13,3 +13,19 @@ data:
 trainer:
   max_epochs: 8
   log_every_n_steps: 5
+
+# Per-scale tables the presets pick from (the one home of sizes per scale):
+sizes:
+  # the paper's rows at this scale: the same K ratios 4:2:1 from K=64, and half the paper's
+  # overlaps r = M K / N (6/12/16 on 2,048-point clouds, as the overlap above; K=128 costs
+  # about 3.5 s per training step on 2 cores)
+  paper_grid:
+    large: {patch_size: 64, num_patches: 192, val_num_patches: [192, 384]}
+    medium: {patch_size: 32, num_patches: 384, val_num_patches: [384, 1024]}
+    small: {patch_size: 16, num_patches: 768, val_num_patches: [768, 1536]}
+  lean:         # experiment/lean_sweep.yaml's columns; qst_points a quarter of K = 64
+    plain: {qst_points: null, k: 20, qst_point_width: 1024}
+    qst_quarter: {qst_points: 16, k: 20, qst_point_width: 1024}
+    k16: {qst_points: null, k: 16, qst_point_width: 1024}
+    narrow_qst: {qst_points: null, k: 20, qst_point_width: 256}
+    lean: {qst_points: 16, k: 16, qst_point_width: 256}

@@ -23,3 +23,16 @@ trainer:
   max_epochs: 1
   limit_train_batches: 2
   log_every_n_steps: 1
+
+# Per-scale tables the presets pick from (the one home of sizes per scale):
+sizes:
+  paper_grid:   # N = 256, overlaps 3/6/8
+    large: {patch_size: 32, num_patches: 24, val_num_patches: [24, 48]}
+    medium: {patch_size: 16, num_patches: 48, val_num_patches: [48, 128]}
+    small: {patch_size: 8, num_patches: 96, val_num_patches: [96, 192]}
+  lean:
+    plain: {qst_points: null, k: 6, qst_point_width: 16}
+    qst_quarter: {qst_points: 4, k: 6, qst_point_width: 16}
+    k16: {qst_points: null, k: 4, qst_point_width: 16}
+    narrow_qst: {qst_points: null, k: 6, qst_point_width: 8}
+    lean: {qst_points: 4, k: 4, qst_point_width: 8}

@@ -53,10 +53,18 @@ def config_help(config_name: str, usage: str, summary: str, examples: list[str])
     import re
     from importlib.resources import files
 
-    text = files("normalstitch.conf").joinpath(f"{config_name}.yaml").read_text()
+    conf = files("normalstitch.conf")
+    text = conf.joinpath(f"{config_name}.yaml").read_text()
+    # the global nodes the file includes (e.g. `- inference: default`) hold as much of the
+    # command's options as its own keys: listed after them
+    lines: list[str] = []
+    for group, option in re.findall(r"^\s+- (\w+): (\w+)", text.split("\n_self_")[0], re.M):
+        node = conf.joinpath(group, f"{option}.yaml")
+        if node.is_file() and node.read_text().startswith("# @package _global_"):
+            lines += node.read_text().splitlines()
     options: list[list[str]] = []
     in_block = False
-    for line in text.splitlines():
+    for line in [*text.splitlines(), *lines]:
         top = re.match(r"^([a-z_]+):\s*(.*?)\s*(?:#\s?(.*))?$", line)
         if top and top.group(1) not in ("defaults", "hydra"):
             in_block = True
