@@ -50,7 +50,7 @@ def test_choose_refine_scores_training_meshes_with_the_training_split_sampling(t
     assert rmse[("mean", "none")] < rmse[("mean", "high")]
 
 
-weight_average = load_script("experiments/weight_average.py")
+weight_average = load_script("experiments/archive/weight_average.py")
 
 
 def test_weight_average_is_the_elementwise_mean_and_refuses_other_networks():
@@ -74,7 +74,7 @@ def test_weight_average_is_the_elementwise_mean_and_refuses_other_networks():
         weight_average.average_checkpoints([a, raw(w=torch.zeros(3), n=torch.tensor(1))])
 
 
-rotation_probe = load_script("experiments/rotation_probe.py")
+rotation_probe = load_script("experiments/archive/rotation_probe.py")
 
 
 def test_rotation_probe_identity_pose_is_the_plain_estimator_and_poses_stay_accurate():
