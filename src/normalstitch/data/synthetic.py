@@ -1,40 +1,12 @@
 """Analytic shapes generated in code, with exact normals and area-uniform sampling.
 
 Every generator has the signature ``(num_points, rng) -> (points, normals)`` with (N, 3)
-float64 arrays; normals are exact unit normals of the surface at the points (outward for
-closed shapes, although the project treats them as unoriented). All draws come from
-``rng``, so ``np.random.default_rng(seed)`` makes a cloud reproducible. Sampling is uniform
-over surface area (rejection sampling on the area element where the parametrisation is not
-area-preserving), as the PCPNet benchmark samples its meshes.
-
-Shapes are about unit size, centred near the origin:
-
-============  ==========================================================================
-name          surface
-============  ==========================================================================
-sphere        unit sphere
-ellipsoid     semi-axes (1, 0.75, 0.5)
-cylinder      radius 0.5, z in [-0.5, 0.5], with both caps (sharp circular edges)
-cone          base radius 0.5, base at z = -0.5, apex at z = 0.5, with the base disk
-torus         major radius 0.7, minor radius 0.25
-sheet         open height field z = 0.3 sin(2x) cos(2y) over [-1, 1]^2
-plane         disk of radius 1 in z = 0 (open)
-paraboloid    open cup z = x^2 + y^2 over x^2 + y^2 <= 0.7^2
-capsule       cylinder radius 0.3 around the z segment [-0.4, 0.4] with hemispherical ends
-helix         open tube of radius 0.12 around a helix (radius 0.5, pitch 0.1/rad, 2 turns)
-box           box with half extents (0.5, 0.4, 0.3) (sharp edges and corners)
-cube          cube of side 1
-box_union     exterior surface of a union of three boxes (a step with a bar through it)
-icosahedron   regular icosahedron, circumradius 1
-octahedron    regular octahedron, circumradius 1
-star_sharp    stellated icosahedron: 20 triangular spikes (apex radius 1) on an
-              icosahedron of circumradius 0.55
-star_smooth   radial surface r(u) = 0.6 + 0.4 sum_i exp((u . d_i - 1) / 0.08) over the 12
-              icosahedron vertex directions d_i: 12 smooth rounded spikes
-============  ==========================================================================
-
+float64 arrays; normals are exact unit normals at the points (outward for closed shapes,
+although the project treats them as unoriented); all draws come from ``rng``. Sampling is
+uniform over surface area, as the PCPNet benchmark samples its meshes.
 :data:`IMPLICIT_SURFACES` gives, for the shapes that have one, a function of space that is
-zero on the surface and whose gradient is parallel to the normal (tests use it).
+zero on the surface and whose gradient is parallel to the normal (tests use it). The
+catalogue of shapes and their dimensions: docs/data.md.
 """
 
 from __future__ import annotations

@@ -1,25 +1,13 @@
 """The fit head: a learned weighted surface fit over each patch point's nearest neighbours.
 
-For every patch point ``i`` and each of its ``k`` nearest patch neighbours ``j`` (itself
-included) the head predicts a correction ``delta_ij`` to the log-weight of the hand-set
-guided-fit rule (:mod:`normalstitch.stitching.refine`),
-
-    log w_ij = -(1 - |n_i . n_j|) / tau + delta_ij,
-
-from the two points' network features and their geometry relative to the current fit (the
-height of ``j`` over the tangent plane at ``i``, their distance, the normals' agreement);
-a weighted plane or jet (:mod:`normalstitch.geometry.fitting`) through the weighted
-neighbours gives the point's normal. ``iterations`` fits run in a row, each guided by the
-previous one's normals (IterNet-style re-weighting), starting from the network's own.
-
-The last layer of the correction is initialised to zero, so the untrained head's fit
-*is* the guided refinement inside the patch (``refine=jet``/``plane`` with the network's
-normals as guide); training can only move from there. A fit follows noise, so a gate
-blends it with the network's normal, ``n = normalise(g n_fit + (1 - g) n_net)``: ``g`` starts
-as a smooth version of the shipped refinement's jet gate (the 0.25 quantile of the
-neighbours' jet residuals against 0.08, a sigmoid of their log ratio) and learns a term
-from the features. Neighbourhoods whose fit is degenerate (weights on fewer than three
-points, collinear points, a non-finite result) keep the guide normal.
+For every patch point and each of its ``k`` nearest patch neighbours the head predicts a
+correction to the log-weight of the hand-set guided-fit rule
+(``log w_ij = -(1 - |n_i . n_j|) / tau + delta_ij``, from the two points' features and their
+geometry relative to the current fit); a weighted plane or jet
+(:mod:`normalstitch.geometry.fitting`) through the weighted neighbours gives the point's
+normal, and a gate blends it with the guide. The correction's last layer starts at zero, so
+the untrained head *is* the guided refinement inside the patch; degenerate neighbourhoods
+keep the guide normal. Design, training and cost: docs/model.md, "The fit head".
 """
 
 from __future__ import annotations

@@ -1,22 +1,9 @@
 """Kernels of the EdgeConv layers (the DGCNN backbone and the QST): kNN, gathers, folded
-BatchNorm and the factorised edge maximum, each with its naive reference where it is not
-a one-liner.
-
-The layers run on point rows ``(B, K, C)``, which is what the kNN matmul, the per-point
-products and the neighbour gathers want, so no large tensor is ever permuted. Neighbour
-search runs in float32 whatever the autocast dtype: ``topk`` over bf16 distances turns
-near-ties into wrong neighbours.
-
-EdgeConv is computed factorised (exact, same weights): with the conv weight ``[A | B]``,
-``Theta [x_j - x_i, x_i] = A x_j + (B - A) x_i = P_j + Q_i``, two per-point products. As
-BatchNorm is per channel affine and LeakyReLU is monotone increasing,
-``max_j LeakyReLU(s (P_j + Q_i - mu) + beta)`` equals
-``LeakyReLU(s (ext_j P_j + Q_i - mu) + beta)`` with ``ext = max`` where ``s > 0`` and
-``min`` where ``s < 0``: only the extreme neighbour value of ``P`` per channel is needed,
-never the ``(B, K, k, C)`` edge tensor through a conv, a BatchNorm and an activation. In
-training the BatchNorm batch statistics over all edges are rebuilt exactly from per-point
-sums (neighbour sums, in-degrees), so gradients are those of the plain layer too.
-``edge_conv_naive`` keeps the literal edge-tensor computation as the reference.
+BatchNorm and the factorised edge maximum, each with its naive reference where it is not a
+one-liner. The layers run on point rows ``(B, K, C)`` so no large tensor is ever permuted,
+and EdgeConv is computed factorised (exact, same weights: the edge maximum needs only
+per-point products, never the ``(B, K, k, C)`` edge tensor); the derivation and the exact
+training-time BatchNorm statistics are in docs/model.md, "How the fast paths work".
 """
 
 from __future__ import annotations

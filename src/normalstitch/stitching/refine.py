@@ -1,40 +1,16 @@
 """Guided refinement: a weighted plane or jet fit whose weights come from stitched normals.
 
-After stitching, every point ``i`` has a normal ``n_i``. Its ``k`` nearest neighbours ``j``
-(itself included) are weighted by how well their stitched normals agree with its own,
-
-    w_ij = exp(-(1 - |n_i . n_j|) / tau),
-
-and a weighted least-squares surface through them gives the refined normal: a plane (the
-smallest eigenvector of the weighted covariance) or a second-order jet (the height function
-``z = c0 + a x + b y + c x^2 + d xy + e y^2`` in the plane's frame, normal ``(-a, -b, 1)``
-at the point). Neighbours across a sharp edge carry other normals, so they drop out and the
-edge stays sharp; on a clean surface the fit is more precise than the network. On noisy
-points it is worse (the fit follows the noise), so ``mode="auto"`` refines only where the
-weighted fit says the surface is clean, by one of two statistics (``gate``):
-
-- ``plane``: the plane fit's RMS off-plane residual over its RMS in-plane spread,
-  ``sqrt(l0 / (l1 + l2))`` with ``l0 <= l1 <= l2`` the weighted covariance's eigenvalues.
-  Curvature raises it as noise does, so clean but curved points can fail it.
-- ``jet``: a local noise level: the ``gate_quantile`` quantile, over the point's
-  ``neighbours``, of the jet fits' weighted RMS residuals (each over its neighbourhood's
-  weighted RMS in-plane radius). A jet follows curvature, so on a clean surface only
-  third-order terms are left (about 0.01 at 16 neighbours of a 100k-point cloud) while
-  0.5 % noise already gives about 0.1. The quantile over the neighbours matters: at a
-  clean sharp edge a point's own residual is high (neighbours across the edge), yet most
-  of its neighbours sit on clean faces, and edge points are where refinement gains most.
-
-A point is refined where its statistic is below ``threshold``.
-
-Everything is vectorised over chunks of points (one cKDTree query per chunk, the batched
-fits of :mod:`normalstitch.geometry.fitting`), so memory is O(N + chunk * k) and a
-10-million-point cloud streams through. :func:`guided_fit_naive` is the per-point reference used by the tests.
+Every point's ``k`` nearest neighbours are weighted by how well their stitched normals
+agree with its own, ``w_ij = exp(-(1 - |n_i . n_j|) / tau)``, and a weighted plane or
+second-order jet through them gives the refined normal; ``mode="auto"`` refines only where
+a clean-surface statistic (``gate``: ``plane`` or ``jet``) is below ``threshold``. Why the
+weights keep edges sharp, what the two gates measure, and the cost: docs/stitching.md,
+"Guided refinement". Vectorised over chunks of points (one cKDTree query per chunk, the
+batched fits of :mod:`normalstitch.geometry.fitting`), so memory is O(N + chunk * k);
+:func:`guided_fit_naive` is the per-point reference of the tests.
 """
 
 from __future__ import annotations
-
-from dataclasses import dataclass, replace
-from typing import Any
 
 import numpy as np
 import torch
@@ -47,120 +23,18 @@ from normalstitch.geometry.fitting import (
     jet_or_plane,
     weighted_plane_fit,
 )
+from normalstitch.stitching.refine_options import REFINE_GATES, REFINE_MODES, RefineOptions
 from normalstitch.utils.checks import rows_of_three
 
 __all__ = [
-    "REFINE_GATES",
+    "REFINE_GATES",  # the settings (refine_options.py), here too: refine's one import
     "REFINE_MODES",
     "IncompleteSupportError",
     "RefineOptions",
     "guided_fit",
-    "guided_fit_naive",
     "refine_normals",
     "refine_support",
 ]
-
-#: ``none``: stitched normals as they are; ``plane`` / ``jet``: the guided fit of that order at
-#: every point; ``auto``: the guided fit of order ``order`` where the clean-surface test passes.
-REFINE_MODES = ("none", "plane", "jet", "auto")
-
-#: statistics of ``auto``'s clean-surface test (module docstring).
-REFINE_GATES = ("plane", "jet")
-
-
-
-@dataclass(frozen=True)
-class RefineOptions:
-    """Settings of the guided refinement (the ``refine`` node of the inference config).
-
-    The field defaults equal ``conf/stitch/default.yaml`` (where they were chosen) except
-    ``mode``, which is ``"none"`` here so that a checkpoint without a ``refine`` block (one
-    written before refinement existed) keeps its behaviour.
-
-    Attributes:
-        mode: one of :data:`REFINE_MODES`.
-        neighbours: k nearest neighbours of each point (itself included).
-        tau: temperature of the normal-agreement weights (smaller: stricter).
-        threshold: ``auto`` refines points whose gate statistic is below this.
-        order: fit order used by ``auto``: 1 (plane) or 2 (jet).
-        gate: ``auto``'s clean-surface statistic, one of :data:`REFINE_GATES`. ``"plane"``
-            (the plane fit's residual ratio) is the default so that checkpoints saved before
-            the jet gate existed keep their behaviour.
-        gate_quantile: the ``jet`` gate's quantile of the neighbours' residuals.
-        iterations: fits in a row, each guided by the previous one's normals.
-        chunk_size: points per batched fit (bounds memory).
-    """
-
-    mode: str = "none"
-    neighbours: int = 16
-    tau: float = 0.05
-    threshold: float = 0.15
-    order: int = 2
-    gate: str = "plane"
-    gate_quantile: float = 0.25
-    iterations: int = 1
-    chunk_size: int = 65536
-
-    def __post_init__(self) -> None:
-        if self.mode not in REFINE_MODES:
-            raise ValueError(f"refine.mode must be one of {REFINE_MODES}, got {self.mode!r}")
-        if isinstance(self.neighbours, bool) or int(self.neighbours) < 3:
-            raise ValueError(f"refine.neighbours must be >= 3, got {self.neighbours!r}")
-        if not float(self.tau) > 0.0:
-            raise ValueError(f"refine.tau must be > 0, got {self.tau!r}")
-        if not float(self.threshold) >= 0.0:
-            raise ValueError(f"refine.threshold must be >= 0, got {self.threshold!r}")
-        if self.order not in (1, 2):
-            raise ValueError(f"refine.order must be 1 (plane) or 2 (jet), got {self.order!r}")
-        if self.gate not in REFINE_GATES:
-            raise ValueError(f"refine.gate must be one of {REFINE_GATES}, got {self.gate!r}")
-        if not 0.0 <= float(self.gate_quantile) <= 1.0:
-            raise ValueError(
-                f"refine.gate_quantile must be in [0, 1], got {self.gate_quantile!r}")
-        if isinstance(self.iterations, bool) or int(self.iterations) < 1:
-            raise ValueError(f"refine.iterations must be >= 1, got {self.iterations!r}")
-        if isinstance(self.chunk_size, bool) or int(self.chunk_size) < 1:
-            raise ValueError(f"refine.chunk_size must be >= 1, got {self.chunk_size!r}")
-
-    @classmethod
-    def from_config(cls, cfg: Any) -> RefineOptions:
-        """From a mapping (config node or checkpoint block), a mode name, or None ("none").
-
-        Unknown keys are an error, so a misspelt setting is not silently ignored.
-        """
-        if cfg is None:
-            return cls()
-        if isinstance(cfg, RefineOptions):
-            return cfg
-        if isinstance(cfg, str):
-            return cls(mode=cfg)
-        values = dict(cfg)
-        unknown = sorted(set(values) - set(cls.__dataclass_fields__))
-        if unknown:
-            raise ValueError(
-                f"refine: unknown keys {unknown}; known: {sorted(cls.__dataclass_fields__)}"
-            )
-        return cls(**values)
-
-    def with_mode(self, mode: str | None) -> RefineOptions:
-        """These settings with another mode (``None`` keeps this one)."""
-        return self if mode is None else replace(self, mode=mode)
-
-    @property
-    def active(self) -> bool:
-        """Whether refinement changes anything."""
-        return self.mode != "none"
-
-    @property
-    def support_rings(self) -> int:
-        """Rings of ``neighbours`` nearest points a refined normal depends on: 0 when
-        inactive; per iteration 2 for ``auto`` with the jet gate (a quantile of the
-        neighbours' residuals, each fitted over its own neighbours), else 1."""
-        if not self.active:
-            return 0
-        per_iteration = 2 if self.mode == "auto" and self.gate == "jet" else 1
-        return per_iteration * int(self.iterations)
-
 
 class IncompleteSupportError(ValueError):
     """``refine_normals(..., at=)``: a point of the refinement support of ``at`` has no
