@@ -14,7 +14,8 @@ from collections.abc import Callable
 import numpy as np
 
 from normalstitch.geometry import build_inference_patches, build_tree, knn, normalize_patches
-from normalstitch.geometry.patches import _center_first, _coverage_patches
+from normalstitch.geometry.patch_members import _center_first
+from normalstitch.geometry.patch_sets import _coverage_patches
 from normalstitch.geometry.sampling import farthest_point_sample
 
 

@@ -1,4 +1,5 @@
-"""Tests for normalstitch.geometry.patches."""
+"""Tests for the patch modules of normalstitch.geometry: patch_members, patch_sets,
+patch_sampling."""
 
 import numpy as np
 import pytest
@@ -162,7 +163,7 @@ def test_streamed_patch_set_rejects_bad_sizes():
 
 
 def test_a_patch_set_records_how_long_it_took_to_build():
-    from normalstitch.geometry.patches import build_inference_patches
+    from normalstitch.geometry.patch_sets import build_inference_patches
 
     points = np.random.default_rng(0).normal(size=(3000, 3)).astype(np.float32)
     a = build_inference_patches(points, 32, overlap=4, seed=1)
@@ -182,7 +183,7 @@ def _two_sheets(n: int = 1500, gap: float = 0.06, seed: int = 0) -> np.ndarray:
 
 def test_geodesic_patches_match_the_naive_reference():
     from normalstitch.geometry import build_tree
-    from normalstitch.geometry.patches import geodesic_patches_at, geodesic_patches_at_naive
+    from normalstitch.geometry.patch_members import geodesic_patches_at, geodesic_patches_at_naive
 
     points = _two_sheets(400)
     centers = np.array([0, 17, 401, 799, 250], dtype=np.int64)
@@ -195,7 +196,7 @@ def test_geodesic_patches_match_the_naive_reference():
 
 def test_geodesic_patches_keep_to_the_sheet_of_their_centre():
     from normalstitch.geometry import build_tree
-    from normalstitch.geometry.patches import _patches_at, geodesic_patches_at
+    from normalstitch.geometry.patch_members import _patches_at, geodesic_patches_at
 
     points = _two_sheets()
     tree = build_tree(points)
@@ -210,7 +211,7 @@ def test_geodesic_patches_keep_to_the_sheet_of_their_centre():
 
 
 def test_geodesic_patch_sets_still_cover_every_point():
-    from normalstitch.geometry.patches import build_inference_patches
+    from normalstitch.geometry.patch_sets import build_inference_patches
 
     points = _two_sheets(600)
     ps = build_inference_patches(points, 32, overlap=2, seed=3, patch_mode="geodesic")

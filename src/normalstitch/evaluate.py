@@ -331,7 +331,7 @@ def _render_expert_weights(estimator, shapes, render_dir: Path) -> None:
     """
     import torch
 
-    from normalstitch.geometry.patches import build_inference_patches, normalize_patches
+    from normalstitch.geometry import build_inference_patches, normalize_patches
     from normalstitch.viz import render_expert_weights
 
     net = estimator.model.net

@@ -20,7 +20,7 @@ from normalstitch.data.datasets import (
 from normalstitch.data.shapes import CATEGORIES, Shape
 from normalstitch.data.sources import ShapeSource
 from normalstitch.geometry import InferencePatches
-from normalstitch.geometry.patches import check_patch_mode
+from normalstitch.geometry.patch_members import check_patch_mode
 from normalstitch.stitching.refine import RefineOptions
 from normalstitch.utils.checks import integer_at_least, positive_number
 
@@ -65,7 +65,7 @@ class PatchDataModule(L.LightningDataModule):
             ``data.num_patches`` overrides the default overlap).
         patch_mode: how evaluation patch members are gathered, ``"euclidean"`` (K nearest)
             or ``"geodesic"`` (K closest along a kNN graph; see
-            :func:`~normalstitch.geometry.patches.geodesic_patches_at`).
+            :func:`~normalstitch.geometry.patch_members.geodesic_patches_at`).
         val_num_patches: patch counts to evaluate (validation and test) with, each a full
             patch set per shape; None evaluates the one set of ``num_patches``/``overlap``.
         val_scored_points: score each validation cloud on only this many of its evaluation

@@ -2,15 +2,17 @@
 
 from normalstitch.geometry.duplicates import unique_rows, unique_rows_naive
 from normalstitch.geometry.knn import build_tree, knn, knn_naive
-from normalstitch.geometry.patches import (
+from normalstitch.geometry.patch_sampling import (
+    normalize_patches,
+    normalize_patches_naive,
+    sample_training_patches,
+)
+from normalstitch.geometry.patch_sets import (
     InferencePatches,
     build_inference_patches,
     iter_inference_patches,
     iter_patch_chunks,
-    normalize_patches,
-    normalize_patches_naive,
     patches_reaching,
-    sample_training_patches,
 )
 from normalstitch.geometry.rotation import (
     quaternion_to_matrix,

@@ -18,11 +18,8 @@ import torch
 from normalstitch.geometry.duplicates import unique_rows
 from normalstitch.geometry.knn import build_tree
 from normalstitch.geometry.orient import OrientOptions, orient_normals
-from normalstitch.geometry.patches import (
-    inference_patch_count,
-    iter_inference_patches,
-    normalize_patches,
-)
+from normalstitch.geometry.patch_sampling import normalize_patches
+from normalstitch.geometry.patch_sets import inference_patch_count, iter_inference_patches
 from normalstitch.inference.inputs import caller_stacklevel, is_open3d_cloud, validate_cloud
 from normalstitch.inference.settings import (
     DEFAULT_BATCH_SIZE,

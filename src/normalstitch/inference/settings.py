@@ -12,7 +12,7 @@ from typing import Any
 
 import torch
 
-from normalstitch.geometry.patches import check_patch_mode
+from normalstitch.geometry.patch_members import check_patch_mode
 from normalstitch.stitching.refine import RefineOptions
 from normalstitch.utils.checks import integer_at_least, positive_number
 
