@@ -3,16 +3,20 @@
 A predictor has ``columns(points, query_idx) -> list[Column]``: one :class:`Column` per
 method it computes from one look at the cloud. A baseline gives one (its ``.name``); the
 network gives one per stitching/refinement variant from a single network pass
-(:class:`normalstitch.inference.NetworkColumns`). ``normalstitch.evaluate`` scores every
+(:class:`NetworkColumns`, below). ``normalstitch.evaluate`` scores every
 column the same way, whichever kind made it.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
+
+if TYPE_CHECKING:  # annotations only: normalstitch.inference imports this module
+    from normalstitch.inference.estimator import NormalEstimator
+    from normalstitch.stitching.refine import RefineOptions
 
 
 @dataclass
@@ -44,3 +48,29 @@ class Predictor(Protocol):
         """Columns for ``points`` (N, 3) at ``query_idx`` (Q,) int64."""
         ...
 
+
+class NetworkColumns:
+    """The network as a :class:`~normalstitch.predictor.Predictor`: one column per
+    stitching/refinement variant, all from one network pass per cloud.
+
+    Args:
+        estimator: the loaded network and its settings.
+        variants: ``{column name: (strategy, RefineOptions)}``.
+    """
+
+    def __init__(self, estimator: NormalEstimator,
+                 variants: dict[str, tuple[str, RefineOptions]]) -> None:
+        self.estimator = estimator
+        self.variants = dict(variants)
+
+    def columns(self, points: np.ndarray, query_idx: np.ndarray) -> list[Column]:
+        """Every variant's normals at ``query_idx``; each column's time is the shared
+        stages (patches, network) plus its own stitching and refinement, over all N points
+        (the patch set needs the whole cloud)."""
+        out = []
+        for name, (normals, report) in self.estimator.predict_variants(
+            points, self.variants
+        ).items():
+            out.append(Column(name, normals[query_idx], sum(report.seconds.values()),
+                              int(len(points)), full=normals))
+        return out

@@ -5,8 +5,10 @@ This is the one inference path: :func:`estimate_normals` (Python API), ``normals
 
 * :mod:`.settings`: the inference block's validator, device and precision policies;
 * :mod:`.checkpoint`: the shipped model, reading checkpoints, their errors;
-* :mod:`.inputs`: checking an input cloud (shape, NaN/inf, scale, collinear) and its kind;
-* :mod:`.estimator`: :class:`NormalEstimator`, the patch -> network -> stitcher loop.
+* :mod:`.inputs`: checking an input cloud (shape, NaN/inf, scale, collinear), merging its
+  duplicates (and mapping results back to its rows), and its kind;
+* :mod:`.estimator`: :class:`NormalEstimator`, the patch -> network -> stitcher loop;
+  :class:`NetworkColumns` (the network as a predictor) is in :mod:`normalstitch.predictor`.
 """
 
 from __future__ import annotations
@@ -28,14 +30,10 @@ from normalstitch.inference.checkpoint import (
     read_checkpoint,
     resolve_checkpoint,
 )
-from normalstitch.inference.estimator import (
-    SMALL_CLOUD_PATCH_SHARE,
-    InferenceReport,
-    NetworkColumns,
-    NormalEstimator,
-)
+from normalstitch.inference.estimator import InferenceReport, NormalEstimator
 from normalstitch.inference.inputs import (
     COLLINEAR_TOLERANCE,
+    SMALL_CLOUD_PATCH_SHARE,
     UNIT_SCALE_RANGE,
     input_device,
     validate_cloud,
@@ -48,6 +46,7 @@ from normalstitch.inference.settings import (
     resolve_device,
     resolve_refine,
 )
+from normalstitch.predictor import NetworkColumns
 from normalstitch.stitching.refine import RefineOptions
 
 __all__ = [

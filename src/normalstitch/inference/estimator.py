@@ -7,7 +7,6 @@ the one loop every caller goes through (``estimate_normals``, ``predict``, ``eva
 from __future__ import annotations
 
 import logging
-import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -15,12 +14,11 @@ from typing import Any
 import numpy as np
 import torch
 
-from normalstitch.geometry.duplicates import unique_rows
 from normalstitch.geometry.knn import build_tree
 from normalstitch.geometry.orient import OrientOptions, orient_normals
 from normalstitch.geometry.patch_sampling import normalize_patches
 from normalstitch.geometry.patch_sets import inference_patch_count, iter_inference_patches
-from normalstitch.inference.inputs import caller_stacklevel, is_open3d_cloud, validate_cloud
+from normalstitch.inference.inputs import is_open3d_cloud, prepare_cloud
 from normalstitch.inference.settings import (
     DEFAULT_BATCH_SIZE,
     check_inference_settings,
@@ -29,18 +27,12 @@ from normalstitch.inference.settings import (
     resolve_refine,
 )
 from normalstitch.io.cloud import PointCloud
-from normalstitch.predictor import Column
 from normalstitch.stitching import PatchStitcher
 from normalstitch.stitching.refine import RefineOptions
 from normalstitch.utils.timing import StageTimer
 
 log = logging.getLogger(__name__)
 
-#: A patch covering more than this share of the (distinct, finite) cloud is far from what
-#: the network was trained on (K=256 of 100k points: 0.26 %); :meth:`NormalEstimator.predict`
-#: then warns. Shrinking the patch does not fix it: on the 1,435-point cgal_oni scan the
-#: shipped model gave 27.3 degrees at K=256, 26.3 at K=32, an 18-neighbour jet 21.6.
-SMALL_CLOUD_PATCH_SHARE = 0.10
 
 @dataclass
 class InferenceReport:
@@ -345,27 +337,8 @@ class NormalEstimator:
         """
         if not variants:
             raise ValueError("predict_variants: name at least one variant")
-        pts, finite = validate_cloud(points, self.patch_size)
-        # exact duplicates: estimate on the distinct points, every copy gets its point's
-        # normal (groups larger than K would otherwise fill patches with one position)
-        keep, copies = unique_rows(pts)
-        if keep is not None:
-            pts = pts[keep]
-            if pts.shape[0] < self.patch_size:
-                raise ValueError(
-                    f"The cloud has {pts.shape[0]} distinct finite points, fewer than the "
-                    f"patch size {self.patch_size}; pass a smaller patch_size (at most "
-                    f"{pts.shape[0]}).")
-        n = pts.shape[0]
-        if self.patch_size > SMALL_CLOUD_PATCH_SHARE * n:
-            warnings.warn(
-                f"Each {self.patch_size}-point patch covers {100 * self.patch_size / n:.0f} % "
-                f"of this {n}-point cloud; the model was trained on patches of about 0.3 % "
-                "of a cloud, so expect lower accuracy (docs/reliability.md, 'Small clouds': "
-                "a small-neighbourhood fit may do better here: predict method=jet_k18, or "
-                "normalstitch.baselines.baseline_normals('jet_k18', points)).",
-                stacklevel=caller_stacklevel(),
-            )
+        cloud = prepare_cloud(points, self.patch_size)
+        pts, n = cloud.points, cloud.points.shape[0]
 
         # Patches are streamed: only the FPS centres, an (N,) coverage mask and one batch of
         # (C, K) indices exist at a time, so a 10-million-point cloud never holds its whole
@@ -407,53 +380,21 @@ class NormalEstimator:
                 # reason to hand out a made-up normal.
                 raise RuntimeError(f"{missing} points were covered by no patch (internal error).")
 
-        def _to_input_rows(values: np.ndarray) -> np.ndarray:
-            """Per distinct finite point -> per input row (copies share, NaN rows NaN)."""
-            full = np.full((finite.shape[0], *values.shape[1:]), np.nan, dtype=np.float32)
-            full[finite] = values if copies is None else values[copies]
-            return full
-
-        per_point_confidence = _to_input_rows(stitcher.confidence()) if confidence else None
+        per_point_confidence = cloud.to_input_rows(stitcher.confidence()) if confidence else None
         out: dict[str, tuple[np.ndarray, InferenceReport]] = {}
         for name, (strategy, options) in variants.items():
             normals_np, _, info = stitcher.normals(pts, options, strategy, tree=tree)
-            full = _to_input_rows(normals_np)
+            full = cloud.to_input_rows(normals_np)
             seconds = {"patches": timer.seconds["patches"],
                        "network": timer.seconds.get("network", 0.0),
                        "stitching": stitcher.seconds[strategy]}
             if options.active:
                 seconds["refine"] = info["refine_s"]
             out[name] = (full, InferenceReport(
-                num_points=int(finite.shape[0]), num_dropped=int((~finite).sum()),
+                num_points=int(cloud.finite.shape[0]), num_dropped=int((~cloud.finite).sum()),
                 patch_size=self.patch_size, num_patches=done,
                 overlap=done * self.patch_size / n, seconds=seconds,
                 refined_fraction=info["refined_fraction"], confidence=per_point_confidence,
             ))
         return out
 
-
-class NetworkColumns:
-    """The network as a :class:`~normalstitch.predictor.Predictor`: one column per
-    stitching/refinement variant, all from one network pass per cloud.
-
-    Args:
-        estimator: the loaded network and its settings.
-        variants: ``{column name: (strategy, RefineOptions)}``.
-    """
-
-    def __init__(self, estimator: NormalEstimator,
-                 variants: dict[str, tuple[str, RefineOptions]]) -> None:
-        self.estimator = estimator
-        self.variants = dict(variants)
-
-    def columns(self, points: np.ndarray, query_idx: np.ndarray) -> list[Column]:
-        """Every variant's normals at ``query_idx``; each column's time is the shared
-        stages (patches, network) plus its own stitching and refinement, over all N points
-        (the patch set needs the whole cloud)."""
-        out = []
-        for name, (normals, report) in self.estimator.predict_variants(
-            points, self.variants
-        ).items():
-            out.append(Column(name, normals[query_idx], sum(report.seconds.values()),
-                              int(len(points)), full=normals))
-        return out

@@ -1,16 +1,19 @@
-"""Input clouds of the inference path: validation, and what kind of input came in."""
+"""Input clouds of the inference path: validation, the distinct finite points the estimator
+loop runs on (and the way back to the input's rows), and what kind of input came in."""
 
 from __future__ import annotations
 
 import math
 import sys
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
+from normalstitch.geometry.duplicates import unique_rows
 from normalstitch.utils.checks import rows_of_three
 
 #: The package folder: frames inside it (and inside torch) are skipped when a warning
@@ -24,6 +27,13 @@ UNIT_SCALE_RANGE = (1e-4, 1e4)
 #: Relative off-line spread (90th percentile of distances to the main line, over the
 #: extent) at or below which :func:`validate_cloud` calls a cloud collinear.
 COLLINEAR_TOLERANCE = 1e-4
+
+#: A patch covering more than this share of the (distinct, finite) cloud is far from what
+#: the network was trained on (K=256 of 100k points: 0.26 %); :func:`prepare_cloud` (so
+#: :meth:`~normalstitch.inference.NormalEstimator.predict`) then warns. Shrinking the patch does not fix it: on the 1,435-point cgal_oni scan the
+#: shipped model gave 27.3 degrees at K=256, 26.3 at K=32, an 18-neighbour jet 21.6.
+SMALL_CLOUD_PATCH_SHARE = 0.10
+
 
 def caller_stacklevel() -> int:
     """``stacklevel`` of the first frame outside normalstitch and torch (whose ``no_grad``
@@ -123,6 +133,65 @@ def validate_cloud(points: np.ndarray, patch_size: int) -> tuple[np.ndarray, np.
             "normals are undefined there. Remove the line-like part or the outliers."
         )
     return pts.astype(np.float32), finite
+
+
+@dataclass
+class PreparedCloud:
+    """An input cloud as the estimator loop takes it, and the way back to the input's rows.
+
+    Attributes:
+        points: (U, 3) float32 distinct finite points, centred (and maybe scaled) by
+            :func:`validate_cloud`.
+        finite: (N,) bool, which input rows are finite.
+        copies: (F,) int64 position in ``points`` of every finite row, or None when the
+            finite rows are all distinct (``points`` is then exactly them, in order).
+    """
+
+    points: np.ndarray
+    finite: np.ndarray
+    copies: np.ndarray | None
+
+    def to_input_rows(self, values: np.ndarray) -> np.ndarray:
+        """Per distinct finite point -> per input row (copies share, NaN rows NaN)."""
+        full = np.full((self.finite.shape[0], *values.shape[1:]), np.nan, dtype=np.float32)
+        full[self.finite] = values if self.copies is None else values[self.copies]
+        return full
+
+
+def prepare_cloud(points: Any, patch_size: int) -> PreparedCloud:
+    """The points the estimator loop runs on: :func:`validate_cloud`, then exact duplicates
+    merged, with a warning when one patch covers more than :data:`SMALL_CLOUD_PATCH_SHARE`
+    of what is left.
+
+    Args:
+        points: (N, 3) array-like, as :func:`validate_cloud` takes it.
+        patch_size: K, the number of points per patch.
+
+    Returns:
+        The distinct finite points and the way back to the input's rows.
+    """
+    pts, finite = validate_cloud(points, patch_size)
+    # exact duplicates: estimate on the distinct points, every copy gets its point's
+    # normal (groups larger than K would otherwise fill patches with one position)
+    keep, copies = unique_rows(pts)
+    if keep is not None:
+        pts = pts[keep]
+        if pts.shape[0] < patch_size:
+            raise ValueError(
+                f"The cloud has {pts.shape[0]} distinct finite points, fewer than the "
+                f"patch size {patch_size}; pass a smaller patch_size (at most "
+                f"{pts.shape[0]}).")
+    n = pts.shape[0]
+    if patch_size > SMALL_CLOUD_PATCH_SHARE * n:
+        warnings.warn(
+            f"Each {patch_size}-point patch covers {100 * patch_size / n:.0f} % "
+            f"of this {n}-point cloud; the model was trained on patches of about 0.3 % "
+            "of a cloud, so expect lower accuracy (docs/reliability.md, 'Small clouds': "
+            "a small-neighbourhood fit may do better here: predict method=jet_k18, or "
+            "normalstitch.baselines.baseline_normals('jet_k18', points)).",
+            stacklevel=caller_stacklevel(),
+        )
+    return PreparedCloud(pts, finite, copies)
 
 
 def is_open3d_cloud(points: Any) -> bool:
