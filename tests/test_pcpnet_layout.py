@@ -73,7 +73,8 @@ def test_pcpnet_data_trains_selects_on_validation_tests_on_test_and_reports(
     from hydra.utils import instantiate
     from omegaconf import open_dict
 
-    from normalstitch.report import build_report, load_jobs
+    from normalstitch.report import build_report
+    from normalstitch.report_runs import load_jobs
     from normalstitch.train import run
 
     root, lists = pcpnet_root

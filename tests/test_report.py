@@ -10,7 +10,8 @@ import pytest
 import yaml
 
 from normalstitch import report
-from normalstitch.report import CATEGORIES, build_report, load_jobs, main, read_metrics_csv
+from normalstitch.report import CATEGORIES, build_report, main
+from normalstitch.report_runs import load_jobs, read_metrics_csv
 
 
 def _write_csv(path: Path, rows: list[dict[str, float | str]]) -> None:
@@ -179,7 +180,8 @@ def test_a_malformed_metrics_json_is_named_and_the_rest_reported(tmp_path, capsy
 
 
 def test_report_writes_a_chart_of_rmse_per_category_beside_the_markdown(tmp_path):
-    from normalstitch.report import category_chart_data, load_jobs
+    from normalstitch.report import category_chart_data
+    from normalstitch.report_runs import load_jobs
 
     for i in range(2):
         job = tmp_path / "runs" / str(i)

@@ -281,7 +281,8 @@ def test_jobs_write_their_summary_and_report_lists_completed_and_failed(compose_
     from the completed job's metrics and lists the failed job as failed."""
     from omegaconf import open_dict
 
-    from normalstitch.report import build_report, load_jobs
+    from normalstitch.report import build_report
+    from normalstitch.report_runs import load_jobs
     from normalstitch.train import run
 
     sweep = tmp_path / "sweep"
