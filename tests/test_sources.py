@@ -17,7 +17,7 @@ from normalstitch.data import (
     SyntheticSource,
 )
 from normalstitch.data import cache as cache_mod
-from normalstitch.data import sources as sources_mod
+from normalstitch.data.sources import generated as sources_mod
 from normalstitch.io import shared_data_dir
 
 
