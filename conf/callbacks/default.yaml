@@ -5,7 +5,8 @@ stitch_eval:
   strategy: ${stitch.strategy}
   refine: ${stitch.refine}
   log_per_shape: true
-  baselines: []                   # e.g. [pca_medium, jet_small]: PCA/Jet on the same clouds
+  baselines: []                   # e.g. [pca_medium, jet_small, jet_k18]: PCA/Jet on the same
+                                  # clouds, named as evaluate.yaml's baselines
 
 # Runs in on_validation_end, after stitch_eval has logged ${monitor} in on_validation_epoch_end.
 model_checkpoint:

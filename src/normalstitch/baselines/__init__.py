@@ -1,14 +1,18 @@
 """Classical baselines (PCA, jets) with the network's predictor signature.
 
-Every baseline has ``.name``, ``predict(points (N, 3), query_idx (Q,) | None) -> (Q, 3)``
-float32 unit normals, and the predictor signature it shares with the network,
-``columns(points, query_idx)`` (:mod:`normalstitch.predictor`), so one evaluation path scores
-baselines and networks alike.
+A baseline is named ``<method>_<scale>`` (``pca_small``, ``jet_large``) or
+``<method>_k<count>`` (``jet_k18``), in configs (``callbacks.stitch_eval.baselines``, the
+``baselines`` of ``conf/evaluate.yaml``, ``predict``'s ``method``) and code alike
+(:func:`baseline_from_name`, :func:`baselines_from_names`). Every baseline has ``.name``,
+``predict(points (N, 3), query_idx (Q,) | None) -> (Q, 3)`` float32 unit normals, and the
+predictor signature it shares with the network, ``columns(points, query_idx)``
+(:mod:`normalstitch.predictor`), so one evaluation path (:mod:`normalstitch.stitching.evaluation`)
+scores baselines and networks alike.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -25,6 +29,7 @@ __all__ = [
     "JetNormals",
     "PCANormals",
     "baseline_from_name",
+    "baselines_from_names",
     "jet_normals_naive",
     "make_baselines",
     "pca_normals_naive",
@@ -87,3 +92,35 @@ def baseline_from_name(name: str) -> PCANormals | JetNormals:
     if isinstance(k, str) and k not in SCALES:
         raise ValueError(f"baseline {name!r}: unknown scale {scale!r}; known: {list(SCALES)}")
     return METHODS[method](k)
+
+
+def baselines_from_names(names: Sequence[str] | None) -> list[PCANormals | JetNormals]:
+    """The predictors of a config's list of baseline names, in order.
+
+    Args:
+        names: e.g. ``["pca_small", "jet_k18"]`` (each as :func:`baseline_from_name` takes
+            it); None or empty: none.
+
+    Raises:
+        ValueError: a mapping (the former ``{methods: [...], scales: [...]}`` form) or a
+            bare string instead of a list, an unknown name, or two names of one baseline
+            (``pca_k18`` is ``pca_small``).
+    """
+    if names is None:
+        return []
+    if isinstance(names, Mapping):
+        methods, scales = names.get("methods") or [], names.get("scales") or []
+        spelt = ",".join(f"{m}_{s}" for m in methods for s in scales) or "pca_small,jet_small"
+        raise ValueError(f"baselines must be a list of names, got the mapping {dict(names)}; "
+                         f"write baselines=[{spelt}] (null or [] for none)")
+    if isinstance(names, str):
+        raise ValueError(f"baselines must be a list of names, got the string {names!r}; "
+                         f"write baselines=[{names}]")
+    out = [baseline_from_name(name) for name in names]
+    seen: dict[str, str] = {}
+    for name, baseline in zip(names, out):
+        if baseline.name in seen:
+            raise ValueError(f"baselines {seen[baseline.name]!r} and {name!r} are the same "
+                             f"baseline ({baseline.name}); list it once")
+        seen[baseline.name] = name
+    return out

@@ -1,4 +1,11 @@
-"""Stitched per-shape evaluation during validation/test: a thin adapter over stitching/ + metrics/."""
+"""Stitched per-shape evaluation during validation/test, as a Lightning callback.
+
+The work (accumulating the step outputs per patch set and cloud, stitching, refining,
+scoring the network and the baselines) is :mod:`normalstitch.stitching.evaluation`, the path
+``normalstitch.evaluate`` scores its tables with; this module adds what needs Lightning: the
+hooks that feed it, the network's timing, the DDP all-gather of the accumulators, the
+datamodule's patch sets and shapes, and the logged keys.
+"""
 
 from __future__ import annotations
 
@@ -12,14 +19,15 @@ import torch
 from lightning.pytorch.utilities import rank_zero_warn
 from typing_extensions import override
 
-from normalstitch.metrics import METRIC_KEYS, angle_errors_deg, category_table, shape_metrics
-from normalstitch.stitching import STRATEGIES, PatchStitcher
+from normalstitch.baselines import baselines_from_names
+from normalstitch.metrics import METRIC_KEYS, category_table
+from normalstitch.stitching import PatchStitcher
+from normalstitch.stitching.evaluation import CloudAccumulator, score_cloud, summarise
 from normalstitch.stitching.refine import RefineOptions
 from normalstitch.utils.timing import synced_clock
 
 log = logging.getLogger(__name__)
 
-REQUIRED_KEYS = ("patch_normals", "patch_weights", "patch_idx", "shape_id", "points")
 _SHAPE_ATTR = {"val": "val_shapes", "test": "test_shapes"}
 
 
@@ -35,8 +43,9 @@ class StitchEvalCallback(L.Callback):
     """Stitches every evaluation patch into per-point normals and logs benchmark metrics.
 
     Per shape, the module's ``validation_step``/``test_step`` outputs feed one
-    :class:`~normalstitch.stitching.PatchStitcher` (score = ``patch_weights * w_dist``,
-    stitching, refinement: the same path as ``NormalEstimator``). At epoch
+    :class:`~normalstitch.stitching.PatchStitcher` of a
+    :class:`~normalstitch.stitching.evaluation.CloudAccumulator` (score = ``patch_weights *
+    w_dist``, stitching, refinement: the same path as ``NormalEstimator``). At epoch
     end, RMSE / PGP5 / PGP10 are computed on the shape's ``eval_idx`` points and logged per
     category (``val/rmse/<category>``, ...), as the mean over categories (``val/rmse_avg``,
     ``val/pgp5_avg``, ``val/pgp10_avg``; the benchmark's "Average"), per shape
@@ -77,8 +86,9 @@ class StitchEvalCallback(L.Callback):
             :class:`~normalstitch.stitching.refine.RefineOptions` fields, or None for none),
             applied to shapes whose every point was stitched (partial runs score the raw
             stitch); ``conf/stitch/`` passes the same settings the checkpoint ships with.
-        baselines: names of classical baselines (``pca_medium``, ``jet_small``, ...) scored
-            on the same shapes and points, logged as ``<stage>/baseline/<name>/rmse/<cat>``
+        baselines: names of classical baselines (``pca_medium``, ``jet_small``, ``jet_k18``:
+            :func:`~normalstitch.baselines.baselines_from_names`) scored through their
+            ``columns`` on the same shapes and points, logged as ``<stage>/baseline/<name>/rmse/<cat>``
             and ``.../rmse_avg`` (computed once; the report's PCA/Jet columns). A baseline
             with more neighbours than the smallest cloud has points is left out, with a
             warning.
@@ -90,23 +100,15 @@ class StitchEvalCallback(L.Callback):
         baselines: Sequence[str] = (),
     ) -> None:
         super().__init__()
-        if not sigma > 0:
-            raise ValueError(f"sigma must be > 0, got {sigma}")
-        if strategy not in STRATEGIES:
-            raise ValueError(f"strategy must be one of {STRATEGIES}, got {strategy!r}")
-        self.sigma = float(sigma)
-        self.strategy = strategy
+        # keyed by (set id, shape id); set id 0 when batches carry no set_id
+        self._accumulator = CloudAccumulator(strategy, sigma)  # checks both
+        self.sigma, self.strategy = self._accumulator.sigma, strategy
         self.log_per_shape = log_per_shape
         self.refine = RefineOptions.from_config(refine)
-        from normalstitch.baselines import baseline_from_name
-
-        self.baselines = [baseline_from_name(b) for b in baselines or ()]  # bad names fail now
+        self.baselines = baselines_from_names(baselines)  # bad names fail now
         # the baselines' metrics per (stage, shape names): computed once, logged every epoch
         self._baseline_cache: dict[tuple[str, tuple[str, ...]], dict[str, float]] = {}
-        # keyed by (set id, shape id); set id 0 when batches carry no set_id
-        self._stitchers: dict[tuple[int, int], PatchStitcher] = {}
         self._net_s: dict[int, float] = {}
-        self._stitch_s: dict[int, float] = {}
         self._batch_t0: float | None = None
         self.last_results: dict[str, dict[str, Any]] = {}
         self.last_table: dict[str, dict[str, float]] = {}
@@ -116,7 +118,8 @@ class StitchEvalCallback(L.Callback):
     # ----------------------------------------------------------------------------- hooks
 
     def _reset(self) -> None:
-        self._stitchers, self._net_s, self._stitch_s, self._batch_t0 = {}, {}, {}, None
+        self._accumulator.reset()
+        self._net_s, self._batch_t0 = {}, None
 
     @override
     def on_validation_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
@@ -209,125 +212,23 @@ class StitchEvalCallback(L.Callback):
         set_id: torch.Tensor | None = None,
         num_sets: int | None = None,
     ) -> None:
-        """Feeds one batch of step outputs into the per-(set, shape) stitchers.
-
-        Args:
-            outputs: ``{"patch_normals" (B, K, 3), "patch_weights" (B, K), "patch_idx"
-                (B, K), "shape_id" (B,), "points" (B, K, 3)}``; a batch may mix shapes.
-            shapes: the stage's shapes, indexed by ``shape_id``.
-            device: where new stitchers keep their accumulators.
-            set_id: (B,) patch-set id of every row (several patch counts); None: all set 0.
-            num_sets: number of patch sets, to range-check ``set_id`` (None: unchecked).
-
-        Raises:
-            ValueError: if keys are missing, shapes disagree or a ``shape_id`` / ``set_id``
-                is out of range.
-        """
-        if not isinstance(outputs, Mapping):
-            raise ValueError(
-                "StitchEvalCallback needs validation_step/test_step to return a dict with "
-                f"{list(REQUIRED_KEYS)}, got {type(outputs).__name__}"
-            )
-        missing = [k for k in REQUIRED_KEYS if k not in outputs]
-        if missing:
-            raise ValueError(
-                f"validation_step/test_step output lacks {missing} (has {sorted(outputs)})"
-            )
-        normals = outputs["patch_normals"].detach()
-        idx = outputs["patch_idx"].detach()
-        shape_id = torch.as_tensor(outputs["shape_id"]).detach().to(idx.device).long()
-        if shape_id.dim() != 1 or shape_id.shape[0] != idx.shape[0]:
-            raise ValueError(
-                f"shape_id must be (B,) = ({idx.shape[0]},) to match patch_idx "
-                f"{tuple(idx.shape)}, got {tuple(shape_id.shape)}"
-            )
-        if set_id is None:
-            set_id = torch.zeros_like(shape_id)
-        set_id = torch.as_tensor(set_id).detach().to(idx.device).long()
-        if set_id.shape != shape_id.shape:
-            raise ValueError(
-                f"set_id must be (B,) = ({idx.shape[0]},) like shape_id, got "
-                f"{tuple(set_id.shape)}"
-            )
-        points, weights = outputs["points"].detach(), outputs["patch_weights"].detach()
-        for s in torch.unique(set_id).tolist():
-            if s < 0 or (num_sets is not None and s >= num_sets):
-                raise ValueError(
-                    f"set_id {s} out of range for {num_sets} patch sets; the datamodule's "
-                    "eval_patch_sets(stage) must list one entry per set"
-                )
-            t0 = synced_clock(device)
-            in_set = set_id == s
-            sids = shape_id[in_set]
-            # Batches are sorted by shape or mix a handful of them: one masked update per
-            # shape present, each vectorised over that shape's patches.
-            for sid in torch.unique(sids).tolist():
-                if not 0 <= sid < len(shapes):
-                    raise ValueError(f"shape_id {sid} out of range for {len(shapes)} shapes")
-                rows = sids == sid
-                stitcher = self._stitchers.get((s, sid))
-                if stitcher is None:
-                    stitcher = self._new_stitcher(len(shapes[sid].points), device)
-                    self._stitchers[(s, sid)] = stitcher
-                stitcher.add(idx[in_set][rows], normals[in_set][rows], weights[in_set][rows],
-                             points[in_set][rows])
-            self._stitch_s[s] = self._stitch_s.get(s, 0.0) + synced_clock(device) - t0
+        """Feeds one batch of step outputs into the per-(set, shape) stitchers
+        (:meth:`CloudAccumulator.add <normalstitch.stitching.evaluation.CloudAccumulator.add>`:
+        the keys and shapes of ``outputs``, the errors)."""
+        self._accumulator.add(outputs, shapes, device, set_id, num_sets)
 
     def evaluate(
         self, shapes: Sequence[Any], set_id: int = 0
     ) -> tuple[list[dict[str, Any]], dict[str, Any]]:
-        """Stitches what was accumulated for one patch set and scores each seen shape.
+        """Stitches what was accumulated for one patch set and scores each seen shape
+        (:meth:`CloudAccumulator.score <normalstitch.stitching.evaluation.CloudAccumulator.score>`
+        with this callback's refinement: the rows and coverage counts it returns)."""
+        return self._accumulator.score(shapes, set_id, self.refine)
 
-        Args:
-            shapes: the stage's shapes (``name, category, points, normals, eval_idx``).
-            set_id: which patch set (0 without several patch counts).
-
-        Returns:
-            ``rows`` (one dict per scored shape: name, category, rmse, pgp5, pgp10, plus
-            ``normals``, ``covered``, ``eval_idx``, ``angles`` numpy arrays) and coverage
-            counts ``{"uncovered", "eval_total", "eval_covered", "unseen", "stitch_s"}``
-            (``stitch_s``: seconds spent in the stitchers' ``result``).
-        """
-        rows: list[dict[str, Any]] = []
-        cov = {"uncovered": 0, "eval_total": 0, "eval_covered": 0, "unseen": [],
-               "stitch_s": 0.0}  # fmt: skip
-        for sid, shape in enumerate(shapes):
-            eval_idx = torch.as_tensor(np.asarray(shape.eval_idx), dtype=torch.int64)
-            cov["eval_total"] += eval_idx.numel()
-            stitcher = self._stitchers.get((set_id, sid))
-            if stitcher is None:
-                cov["unseen"].append(shape.name)
-                cov["uncovered"] += len(shape.points)
-                continue
-            t0 = synced_clock(stitcher.device)
-            # at=: a patch set cut to a scored sample (data.val_scored_points) refines there
-            normals_np, covered_np, _ = stitcher.normals(np.asarray(shape.points), self.refine,
-                                                         at=eval_idx.numpy())
-            normals, covered = torch.from_numpy(normals_np), torch.from_numpy(covered_np)
-            cov["stitch_s"] += synced_clock(stitcher.device) - t0
-            cov["uncovered"] += int((~covered).sum())
-            used = eval_idx[covered[eval_idx]]
-            cov["eval_covered"] += used.numel()
-            if used.numel() == 0:
-                cov["unseen"].append(shape.name)
-                continue
-            gt = torch.as_tensor(np.asarray(shape.normals))[used]
-            angles = angle_errors_deg(normals[used], gt)
-            rows.append(
-                {
-                    "name": shape.name,
-                    "category": shape.category,
-                    **shape_metrics(angles),
-                    "normals": normals.numpy(),
-                    "covered": covered.numpy(),
-                    "eval_idx": used.numpy(),
-                    "angles": angles.cpu().numpy(),
-                }
-            )
-        return rows, cov
-
-    def _new_stitcher(self, num_points: int, device: torch.device | str) -> PatchStitcher:
-        return PatchStitcher(num_points, [self.strategy], sigma=self.sigma, device=device)
+    @property
+    def _stitchers(self) -> dict[tuple[int, int], PatchStitcher]:
+        """The accumulator's stitchers, keyed (set id, shape id)."""
+        return self._accumulator.stitchers
 
     def _shapes(self, trainer: L.Trainer, stage: str) -> Sequence[Any]:
         dm = getattr(trainer, "datamodule", None)
@@ -363,24 +264,14 @@ class StitchEvalCallback(L.Callback):
         """Merges every process's stitchers into each process's (DDP); a no-op on one."""
         if trainer.world_size <= 1:
             return
-        seen = torch.zeros(num_sets, len(shapes), dtype=torch.bool, device=pl_module.device)
-        for s, sid in self._stitchers:
-            seen[s, sid] = True
+        acc, device = self._accumulator, pl_module.device
+        seen = acc.seen(num_sets, len(shapes), device)
         seen = trainer.strategy.all_gather(seen).reshape(-1, num_sets, len(shapes)).any(0)
-        rank = trainer.global_rank
         # row-major order, identical on every process, so the collectives pair up
         for s, sid in torch.nonzero(seen).tolist():
-            stitcher = self._stitchers.get((s, sid)) or self._new_stitcher(
-                len(shapes[sid].points), pl_module.device
-            )
-            self._stitchers[(s, sid)] = stitcher
-            gathered = {k: trainer.strategy.all_gather(v) for k, v in stitcher.state().items()}
-            own = {k: v.clone() for k, v in stitcher.state().items()}
-            stitcher.reset()
-            stitcher.merge_state(own)
-            for r in range(trainer.world_size):
-                if r != rank:
-                    stitcher.merge_state({k: v[r] for k, v in gathered.items()})
+            state = acc.state((s, sid), len(shapes[sid].points), device)
+            gathered = {k: trainer.strategy.all_gather(v) for k, v in state.items()}
+            acc.merge_gathered((s, sid), gathered, trainer.global_rank)
 
     def _wall_times(
         self, trainer: L.Trainer, pl_module: L.LightningModule, seconds: list[float]
@@ -397,7 +288,8 @@ class StitchEvalCallback(L.Callback):
         self._gather(trainer, pl_module, shapes, len(labels))
         results = [self.evaluate(shapes, s) for s in range(len(labels))]
         seconds = [
-            self._net_s.get(s, 0.0) + self._stitch_s.get(s, 0.0) + cov["stitch_s"]
+            self._net_s.get(s, 0.0) + self._accumulator.add_seconds.get(s, 0.0)
+            + cov["stitch_s"]
             for s, (_, cov) in enumerate(results)
         ]
         seconds = self._wall_times(trainer, pl_module, seconds)
@@ -456,16 +348,13 @@ class StitchEvalCallback(L.Callback):
             if too_big:  # e.g. jet_large (450 neighbours) on the tiny test clouds
                 rank_zero_warn(f"{stage}: baselines {too_big} need more neighbours than the "
                                f"smallest cloud has ({smallest} points); left out")
-            for baseline in (b for b in self.baselines if b.k <= smallest):
-                rows = []
-                for shape in shapes:
-                    pred = baseline.predict(shape.points, shape.eval_idx)
-                    angles = angle_errors_deg(pred, shape.normals[shape.eval_idx])
-                    rows.append({"name": shape.name, "category": shape.category,
-                                 **shape_metrics(angles)})
-                for cat, values in category_table(rows).items():
+            fitting = [b for b in self.baselines if b.k <= smallest]
+            # through Predictor.columns, as normalstitch.evaluate scores them
+            results = [r for shape in shapes for r in score_cloud(shape, fitting)]
+            for method, table in summarise(results).items():
+                for cat, values in table.items():
                     name = ("rmse_avg" if cat == "average" else f"rmse/{cat}")
-                    out[f"{stage}/baseline/{baseline.name}/{name}"] = float(values["rmse"])
+                    out[f"{stage}/baseline/{method}/{name}"] = float(values["rmse"])
             self._baseline_cache[key] = out
         return dict(self._baseline_cache[key])
 
