@@ -15,9 +15,9 @@ ckpt: null            # null: the model shipped with the package; or a path, or 
 split: test           # which source to score: test (data=pcpnet: the test list; a data config
                       # without a test source, synthetic/meshes/mixed, falls back to val) | val
 network: true         # false: baselines only (no checkpoint needed)
-baselines:
-  methods: [pca, jet]
-  scales: [small, medium, large]     # 18, 112, 450 neighbours
+# classical baselines by name, <pca|jet>_<small|medium|large> (18, 112, 450 neighbours) or
+# <pca|jet>_k<count>, as callbacks.stitch_eval.baselines names them; null or [] for none
+baselines: [pca_small, pca_medium, pca_large, jet_small, jet_medium, jet_large]
 patch_size: null
 overlap: null
 num_patches: null

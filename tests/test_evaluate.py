@@ -9,12 +9,13 @@ import sys
 import numpy as np
 import pytest
 
-from normalstitch.evaluate import MethodResult, evaluate, markdown_tables
+from normalstitch.evaluate import evaluate, markdown_tables
 from normalstitch.io import shared_data_dir
+from normalstitch.stitching.evaluation import MethodResult
 
 TINY_EVAL = [
     "data.points_per_shape=600", "data.eval_points=100", "data.val_shapes=[sphere,box]",
-    "baselines.scales=[small]", "max_render_shapes=1",
+    "baselines=[pca_small,jet_small]", "max_render_shapes=1",
 ]
 
 
@@ -47,12 +48,11 @@ def test_evaluate_network_and_baselines_on_generated_clouds(compose_cfg, tiny_ck
     # scored on its eval_idx rows (recomputed here, not read back from the tables)
     import hydra
 
-    from normalstitch.baselines import make_baselines
+    from normalstitch.baselines import baselines_from_names
     from normalstitch.metrics.angles import angle_errors_deg, rmse_deg
 
     shapes = {(s.name, s.category): s for s in hydra.utils.instantiate(cfg.data.val_source).shapes()}
-    by_name = {b.name: b for b in make_baselines(methods=tuple(cfg.baselines.methods),
-                                                 scales=tuple(cfg.baselines.scales))}
+    by_name = {b.name: b for b in baselines_from_names(cfg.baselines)}
     for r in results:
         assert r.pgp5 <= r.pgp10
         if r.method in by_name:
@@ -85,8 +85,8 @@ def test_evaluate_baselines_only_needs_no_checkpoint(compose_cfg, tmp_path):
 @pytest.mark.skipif(shared_data_dir() is None, reason="../shared/data is absent")
 def test_evaluate_on_the_genuine_pcpnet_shape_with_its_pidx(compose_cfg, tmp_path):
     cfg = compose_cfg("data=pcpnet", "network=false", "data.test_list=trainingset_no_noise.txt",
-                      "data.skip_missing=true", "baselines.methods=[pca]",
-                      "baselines.scales=[small]", "renders=false", config_name="evaluate")
+                      "data.skip_missing=true", "baselines=[pca_small]", "renders=false",
+                      config_name="evaluate")
     cfg.output_dir = str(tmp_path / "eval")
     results = evaluate(cfg)
     (armadillo,) = results
@@ -115,7 +115,7 @@ def test_score_uses_the_evaluation_subset_only():
     """score() compares pred_eval with the ground truth at eval_idx: exact rows there give
     RMSE 0 whatever the other rows hold."""
     from normalstitch.data import Shape
-    from normalstitch.evaluate import score
+    from normalstitch.stitching.evaluation import score
 
     rng = np.random.default_rng(0)
     normals = rng.standard_normal((50, 3))
@@ -191,10 +191,10 @@ def test_a_run_stopped_midway_keeps_its_per_shape_rows(compose_cfg, tmp_path, mo
                       "renders=false", config_name="evaluate")
     cfg.output_dir = str(tmp_path / "a")
     calls = {"n": 0}
-    real = baselines.make_baselines
+    real = baselines.baselines_from_names
 
-    def failing_baselines(**kwargs):
-        out = real(**kwargs)
+    def failing_baselines(names):
+        out = real(names)
         first = out[0]
         original = first.predict
 
@@ -207,12 +207,12 @@ def test_a_run_stopped_midway_keeps_its_per_shape_rows(compose_cfg, tmp_path, mo
         first.predict = predict
         return out
 
-    monkeypatch.setattr(baselines, "make_baselines", failing_baselines)
+    monkeypatch.setattr(baselines, "baselines_from_names", failing_baselines)
     with pytest.raises(RuntimeError, match="killed"):
         evaluate(cfg)
     kept = read_per_shape(tmp_path / "a" / "per_shape.csv")
     assert {r.shape for r in kept} == {"sphere"} and len(kept) == 2  # pca + jet, shape 1
-    monkeypatch.setattr(baselines, "make_baselines", real)
+    monkeypatch.setattr(baselines, "baselines_from_names", real)
     cfg.output_dir = str(tmp_path / "b")
     cfg.shard = "1/2"  # the shape the first run did not finish
     evaluate(cfg)

@@ -9,6 +9,10 @@ the six categories. Outputs (all written atomically) in the run directory:
   High, Gradient, Stripes, Average; a column per method) and a timing table;
 - ``results.csv`` (per method and category) and ``per_shape.csv`` (per method and shape);
 - ``renders/``: angle-error renders, expert-weight renders, an error histogram.
+
+The scoring itself is :mod:`normalstitch.stitching.evaluation`, the path the training
+callback validates with: every predictor's ``columns`` (the network's variants, the
+baselines named in ``baselines``) scored at each shape's ``eval_idx``.
 """
 
 from __future__ import annotations
@@ -16,8 +20,9 @@ from __future__ import annotations
 import csv
 import io
 import logging
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import hydra
 import numpy as np
@@ -28,55 +33,11 @@ from normalstitch.utils.cli import user_errors
 from normalstitch.utils.config import register_resolvers, to_plain
 from normalstitch.utils.markdown import markdown_table
 
+if TYPE_CHECKING:  # imported where used: the CLI starts (and fails on a typo) faster
+    from normalstitch.stitching.evaluation import MethodResult
+
 register_resolvers()
 log = logging.getLogger(__name__)
-
-
-@dataclass
-class MethodResult:
-    """One method on one shape."""
-
-    method: str
-    shape: str
-    category: str
-    rmse: float
-    pgp5: float
-    pgp10: float
-    seconds: float
-    timed_points: int
-    angles: np.ndarray | None = None
-    normals: np.ndarray | None = None
-
-    @property
-    def ms_per_point(self) -> float:
-        """Milliseconds per estimated point."""
-        return 1000.0 * self.seconds / max(self.timed_points, 1)
-
-
-def score(method: str, shape, pred_eval: np.ndarray, seconds: float, timed_points: int,
-          keep: bool = False, normals: np.ndarray | None = None) -> MethodResult:
-    """Scores predicted normals on a shape's evaluation subset.
-
-    Args:
-        method: method name.
-        shape: a :class:`~normalstitch.data.Shape`.
-        pred_eval: (E, 3) predictions for ``shape.eval_idx``.
-        seconds: wall time the method took.
-        timed_points: how many points that time estimated (the whole cloud for the network,
-            the evaluation subset for the per-point baselines).
-        keep: keep the per-point angles (for renders).
-        normals: full-cloud predictions to keep for renders.
-    """
-    from normalstitch.metrics import angle_errors_deg, pgp, rmse_deg
-
-    angles = angle_errors_deg(pred_eval, shape.normals[shape.eval_idx])
-    angles = np.asarray(angles, dtype=np.float64)
-    return MethodResult(
-        method=method, shape=shape.name, category=shape.category,
-        rmse=float(rmse_deg(angles)), pgp5=float(pgp(angles, 5.0)), pgp10=float(pgp(angles, 10.0)),
-        seconds=seconds, timed_points=timed_points,
-        angles=angles if keep else None, normals=normals if keep else None,
-    )
 
 
 def network_variants(estimator, spec: dict | None) -> dict:
@@ -112,24 +73,10 @@ def network_variants(estimator, spec: dict | None) -> dict:
     return out
 
 
-def summarise(results: list[MethodResult]) -> dict[str, dict[str, dict[str, float]]]:
-    """Per method, the category table: ``{method: {category|"average": {metric: value}}}``."""
-    from normalstitch.metrics import category_table
-
-    table: dict[str, dict[str, dict[str, float]]] = {}
-    for method in dict.fromkeys(r.method for r in results):
-        rows = [
-            {"name": r.shape, "category": r.category, "rmse": r.rmse, "pgp5": r.pgp5,
-             "pgp10": r.pgp10}
-            for r in results if r.method == method
-        ]
-        table[method] = category_table(rows)
-    return table
-
-
 def markdown_tables(results: list[MethodResult]) -> str:
     """The paper's layout: one table per metric, rows = categories + Average, columns = methods."""
     from normalstitch.data import CATEGORIES, CATEGORY_LABELS
+    from normalstitch.stitching.evaluation import summarise
 
     summary = summarise(results)
     methods = list(summary)
@@ -169,6 +116,8 @@ def markdown_tables(results: list[MethodResult]) -> str:
 
 def write_csvs(results: list[MethodResult], out_dir: Path) -> None:
     """``results.csv`` (method x category) and ``per_shape.csv``, atomically."""
+    from normalstitch.stitching.evaluation import summarise
+
     summary = summarise(results)
     with atomic_write(out_dir / "results.csv", "w") as fh:
         writer = csv.writer(fh)
@@ -188,11 +137,13 @@ def write_csvs(results: list[MethodResult], out_dir: Path) -> None:
 
 def evaluate(cfg: DictConfig) -> list[MethodResult]:
     """Runs the evaluation described by ``cfg`` (see ``conf/evaluate.yaml``)."""
-    from normalstitch.baselines import make_baselines
+    from normalstitch.baselines import baselines_from_names
+    from normalstitch.stitching.evaluation import score_cloud
 
     out_dir = Path(cfg.output_dir)
     if cfg.split not in ("val", "test"):
         raise ValueError(f"evaluate: split must be 'val' or 'test', got {cfg.split!r}")
+    baselines = baselines_from_names(to_plain(cfg.get("baselines")))  # a bad name fails now
     source_cfg = cfg.data.get(f"{cfg.split}_source")
     if source_cfg is None:
         # as in training: a data config without a test source tests on its validation one
@@ -218,17 +169,13 @@ def evaluate(cfg: DictConfig) -> list[MethodResult]:
         # predictions
         predictors.append(NetworkColumns(
             estimator, network_variants(estimator, to_plain(cfg.get("variants")))))
-    if cfg.baselines:
-        predictors += make_baselines(methods=tuple(cfg.baselines.methods),
-                                     scales=tuple(cfg.baselines.scales))
+    predictors += baselines
 
     results: list[MethodResult] = []
     for i, shape in enumerate(shapes):
         keep = bool(cfg.renders) and i < cfg.max_render_shapes
-        for predictor in predictors:
-            for column in predictor.columns(shape.points, shape.eval_idx):
-                results.append(score(column.name, shape, column.normals, column.seconds,
-                                     column.timed_points, keep=keep, normals=column.full))
+        # the callback's scoring path (stitching/evaluation.py), column by column
+        results += score_cloud(shape, predictors, keep=keep)
         # per_shape.csv / results.csv after every shape: a run stopped midway (time limit,
         # crash, Ctrl-C) keeps what it measured, and `merge=` can combine it with the rest
         write_csvs(results, out_dir)
@@ -265,7 +212,10 @@ def parse_shard(shard: str) -> tuple[int, int]:
 
 
 def read_per_shape(path: Path) -> list[MethodResult]:
-    """The :class:`MethodResult` rows of a ``per_shape.csv`` written by :func:`write_csvs`."""
+    """The :class:`~normalstitch.stitching.evaluation.MethodResult` rows of a
+    ``per_shape.csv`` written by :func:`write_csvs`."""
+    from normalstitch.stitching.evaluation import MethodResult
+
     with open(path, newline="") as fh:
         return [
             MethodResult(method=row["method"], shape=row["shape"], category=row["category"],
