@@ -36,14 +36,14 @@ def main() -> None:
     ap.add_argument("--neighbours", type=int, default=10)
     args = ap.parse_args()
 
-    from normalstitch.baselines import baseline_from_name
+    from normalstitch.baselines import make_baselines
     from normalstitch.data.sources import MeshSource, normalize_mesh
     from normalstitch.geometry.orient import orient_normals
     from normalstitch.io import read_mesh
 
     source = MeshSource(split="val", names=args.meshes, num_points=args.points,
                         categories=args.categories, eval_points=args.points, seed=0)
-    pca = baseline_from_name("pca_small")
+    (pca,) = make_baselines(methods=("pca",), scales=("small",))
     try:
         import open3d  # noqa: F401
         have_o3d = True

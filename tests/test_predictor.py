@@ -7,7 +7,7 @@ import time
 import numpy as np
 import pytest
 
-from normalstitch.baselines import baselines_from_names
+from normalstitch.baselines import make_baselines
 from normalstitch.data.synthetic import sphere
 from normalstitch.predictor import Column
 from normalstitch.utils.timing import StageTimer
@@ -21,7 +21,7 @@ def cloud():
 
 def test_a_baseline_column_is_its_predict_at_the_queries(cloud):
     points, _, query = cloud
-    for baseline in baselines_from_names(["pca_small", "jet_small"]):
+    for baseline in make_baselines(methods=("pca", "jet"), scales=("small",)):
         (col,) = baseline.columns(points, query)
         assert isinstance(col, Column) and col.name == baseline.name
         np.testing.assert_array_equal(col.normals, baseline.predict(points, query))

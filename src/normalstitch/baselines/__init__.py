@@ -31,8 +31,29 @@ __all__ = [
     "baseline_from_name",
     "baselines_from_names",
     "jet_normals_naive",
+    "make_baselines",
     "pca_normals_naive",
 ]
+
+
+def make_baselines(
+    methods: Sequence[str] = ("pca", "jet"),
+    scales: Sequence[str | int] = ("small", "medium", "large"),
+) -> list[PCANormals | JetNormals]:
+    """One predictor per method and scale, e.g. ``pca_small`` ... ``jet_large`` (a sweep in
+    code; configs list the names, :func:`baselines_from_names`).
+
+    Args:
+        methods: names in :data:`METHODS`.
+        scales: names in :data:`SCALES` or neighbour counts.
+
+    Returns:
+        The predictors, method-major.
+    """
+    unknown = [m for m in methods if m not in METHODS]
+    if unknown:
+        raise ValueError(f"unknown baseline methods {unknown}; choose from {list(METHODS)}")
+    return [METHODS[m](s) for m in methods for s in scales]
 
 
 def baseline_normals(name: str, points: np.ndarray) -> np.ndarray:

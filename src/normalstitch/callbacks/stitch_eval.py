@@ -227,7 +227,7 @@ class StitchEvalCallback(L.Callback):
 
     @property
     def _stitchers(self) -> dict[tuple[int, int], PatchStitcher]:
-        """The accumulator's stitchers, keyed (set id, shape id)."""
+        """The accumulator's stitchers, keyed (set id, shape id): what a new epoch empties."""
         return self._accumulator.stitchers
 
     def _shapes(self, trainer: L.Trainer, stage: str) -> Sequence[Any]:
