@@ -8,15 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-from normalstitch.io.cloud import (
-    COORDINATE_AND_NORMAL_FIELDS,
-    FileRecord,
-    PointCloud,
-    field_columns,
-    retyped_fields,
-    to_float32_points,
-)
+from normalstitch.io.cloud import FileRecord, PointCloud, to_float32_points
 from normalstitch.io.errors import io_error, library_error
+from normalstitch.io.fields import COORDINATE_AND_NORMAL_FIELDS, field_columns, retyped_fields
 from normalstitch.utils.atomic import atomic_path
 
 # PCL's field names for normals
