@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from normalstitch.io.cloud import FileRecord, PointCloud, to_float32_points
+from normalstitch.io.cloud import COLUMNS, FileFormat, FileRecord, PointCloud, to_float32_points
 from normalstitch.io.errors import io_error, library_error
 from normalstitch.utils.atomic import atomic_write
 from normalstitch.utils.checks import rows_of_three_problem
@@ -85,7 +85,7 @@ def read_npz(path: str | os.PathLike) -> PointCloud:
     if left:
         log.warning("%s: arrays %s are not one numeric row per point; not carried to the output",
                     path, ", ".join(left))
-    record = FileRecord("columns", {k.removesuffix("_field"): v for k, v in per_point.items()}) \
+    record = FileRecord(COLUMNS, {k.removesuffix("_field"): v for k, v in per_point.items()}) \
         if per_point else None
     return PointCloud(points=pts, normals=normals, path=str(path), offset=offset, source=source,
                       record=record)
@@ -134,6 +134,20 @@ def write_npz(
         np.savez(handle, **arrays)
 
 
+def _write_npy_cloud(path: Path, points: np.ndarray, normals: np.ndarray | None, *,
+                     double: bool, fields: dict[str, np.ndarray]) -> None:
+    """:func:`write_npy` as the registry calls writers (``fields`` come empty: an ``.npy``
+    has bare columns, and ``write_point_cloud`` says what it leaves out)."""
+    write_npy(path, points, normals, double=double)
+
+
+def _write_npz_cloud(path: Path, points: np.ndarray, normals: np.ndarray | None, *,
+                     double: bool, fields: dict[str, np.ndarray]) -> None:
+    """:func:`write_npz` as the registry calls writers."""
+    # absolute coordinates in the narrowest exact dtype, no offset: they read back as is
+    write_npz(path, points.astype(np.float64 if double else np.float32), normals, None, fields)
+
+
 def _load(path: Path) -> np.ndarray | np.lib.npyio.NpzFile:
     if not path.is_file():
         raise io_error(path, "file not found", "Check the path.")
@@ -165,3 +179,12 @@ def _split(path: Path, array: np.ndarray, name: str) -> PointCloud:
     normals = array[:, 3:6] if array.shape[1] == 6 else None
     return PointCloud(points=points, normals=normals, path=str(path), offset=offset,
                       source=array[:, :3])
+
+
+#: ``.npy`` for the registry: one (N, 3) or (N, 6) array, no named fields.
+NPY = FileFormat(name="npy", read_suffixes=(".npy",), write_suffixes=(".npy",), read=read_npy,
+                 write=_write_npy_cloud, named_fields=False)
+#: ``.npz`` for the registry: ``points``, ``normals``, ``offset`` and every field as a key;
+#: its other per-point arrays are read as :data:`~normalstitch.io.cloud.COLUMNS` records.
+NPZ = FileFormat(name="npz", read_suffixes=(".npz",), write_suffixes=(".npz",), read=read_npz,
+                 write=_write_npz_cloud)

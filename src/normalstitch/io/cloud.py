@@ -1,8 +1,12 @@
-"""The ``PointCloud`` container and helpers for precision and non-finite rows."""
+"""The types every format module shares: ``PointCloud``, ``FileRecord`` (a parsed file),
+``FileFormat`` (one format's handler), and helpers for precision and non-finite rows.
+"""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -15,6 +19,61 @@ from normalstitch.utils.checks import rows_of_three, rows_of_three_problem
 LARGE_COORDINATE = 1e5
 
 
+@dataclass(frozen=True)
+class FileFormat:
+    """One file format's handler: its suffixes, its reader and writers, what its records hold.
+
+    Each format module declares its own (``text.TEXT``, ``ply.PLY``, ``mesh.MESH``,
+    ``las.LAS``, ``pcd.PCD``, ``arrays.NPY``, ``arrays.NPZ``); ``formats.FORMATS`` is the
+    one table of them, from which ``read_point_cloud``, ``write_point_cloud`` and the
+    ``SUPPORTED_*_SUFFIXES`` take every suffix. A :class:`FileRecord` carries the format
+    that parsed it, so that writing it back needs no second lookup. Fields left None are
+    what the format does not do.
+
+    Attributes:
+        name: what ``FileRecord.format`` says for its records, e.g. ``"las"``.
+        read_suffixes: lower-case suffixes ``read`` takes, e.g. ``(".las", ".laz")``.
+        write_suffixes: lower-case suffixes ``write`` (and ``write_like``) produce.
+        read: path -> :class:`PointCloud` (N >= 1 rows; every failure a
+            ``PointCloudError``).
+        write: ``(path, points, normals, *, double, fields)``: (N, 3) float64 absolute
+            coordinates, (N, 3) float32 normals or None, ``double`` when float32 would move
+            a coordinate, name -> (N,) or (N, C) fields. Atomic.
+        write_like: ``(path, data, normals, fields)``: a record's ``data`` written back
+            whole with the normals and fields added (same family); None: its records go
+            to every output as attributes only.
+        attributes: a record's ``data`` -> name -> (N,) or (N, C) per-point fields other
+            than coordinates and normals, in the file's dtypes.
+        rows: a record's ``data`` -> its number of points.
+        named_fields: False for bare columns (``.xyz .txt .npy``): fields are left out,
+            with a warning, and normals keep their columns under every naming.
+        check_points: ``(path, (N, 3) absolute coordinates)``, raising for coordinates the
+            format cannot store (LAS: NaN/inf) before any work is done.
+        check_names: ``(path, field names)``, raising for names the format cannot store
+            (LAS: over 32 bytes), so that ``predict`` can refuse them before the work.
+        warn_left_out: ``(path, data, output suffix)``, warning of a record's fields that
+            another format cannot hold (PLY list properties) when it is carried there.
+    """
+
+    name: str
+    read_suffixes: tuple[str, ...] = ()
+    write_suffixes: tuple[str, ...] = ()
+    read: Callable[[Path], PointCloud] | None = None
+    write: Callable[..., None] | None = None
+    write_like: Callable[[Path, Any, np.ndarray | None, dict[str, np.ndarray]], None] | None = None
+    attributes: Callable[[Any], dict[str, np.ndarray]] | None = None
+    rows: Callable[[Any], int] | None = None
+    named_fields: bool = True
+    check_points: Callable[[Path, np.ndarray], None] | None = None
+    check_names: Callable[[Path, list[str]], None] | None = None
+    warn_left_out: Callable[[Path, Any, str], None] | None = None
+
+    def keeps_record(self, suffix: str) -> bool:
+        """Whether writing to ``suffix`` (lower case) writes this format's records back
+        whole (``write_like``) rather than carrying their attributes over."""
+        return self.write_like is not None and suffix in self.write_suffixes
+
+
 @dataclass
 class FileRecord:
     """What a reader parsed, kept whole so that a writer can add fields to it.
@@ -24,15 +83,21 @@ class FileRecord:
     as read); to another format it carries the per-point :meth:`attributes` over.
 
     Attributes:
-        format: ``"las"`` (``.las``/``.laz``), ``"pcd"``, ``"ply"``, or ``"columns"``
-            (the extra arrays of an ``.npz``, the non-normal columns 4-6 of a text file).
+        file_format: the :class:`FileFormat` whose ``data`` this is: ``las.LAS``,
+            ``pcd.PCD``, ``ply.PLY``, or :data:`COLUMNS` (the extra arrays of an ``.npz``,
+            the non-normal columns 4-6 of a text file).
         data: the library's object: ``laspy.LasData``, ``pypcd4.PointCloud`` or
             ``plyfile.PlyData``; for ``"columns"`` a dict name -> (N,) or (N, C) array.
             Its rows are the cloud's rows, in order.
     """
 
-    format: str
+    file_format: FileFormat
     data: Any
+
+    @property
+    def format(self) -> str:
+        """``"las"`` (``.las``/``.laz``), ``"pcd"``, ``"ply"`` or ``"columns"``."""
+        return self.file_format.name
 
     def attributes(self) -> dict[str, np.ndarray]:
         """The per-point fields other than coordinates and normals (e.g. intensity, rgb).
@@ -40,9 +105,21 @@ class FileRecord:
         Returns:
             name -> (N,) or (N, C) numeric array, in the file's order and dtypes.
         """
-        from normalstitch.io.formats import record_attributes  # the format modules own it
+        return self.file_format.attributes(self.data)
 
-        return record_attributes(self)
+    def rows(self) -> int:
+        """Number of points ``N`` of the parsed file."""
+        return self.file_format.rows(self.data)
+
+
+def _column_rows(columns: dict[str, np.ndarray]) -> int:
+    return int(len(next(iter(columns.values()))))
+
+
+#: The records of the formats that parse into plain arrays: a dict name -> (N,) or (N, C)
+#: array (the extra arrays of an ``.npz``, the non-normal columns 4-6 of a text file). No
+#: format writes them back whole; they go to every output as attributes.
+COLUMNS = FileFormat(name="columns", attributes=dict, rows=_column_rows)
 
 
 @dataclass

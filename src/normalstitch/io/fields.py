@@ -1,4 +1,6 @@
-"""What the formats with named fields (PLY, PCD, LAS) share when writing: the names they store themselves, the columns a write adds, and float values bound for an integer field."""
+"""What the formats with named fields (PLY, PCD, LAS) share when writing: the names they store
+themselves, the columns a write adds, and float values bound for an integer field.
+"""
 
 from __future__ import annotations
 

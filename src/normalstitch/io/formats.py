@@ -1,61 +1,39 @@
-"""Suffix dispatch: ``read_point_cloud`` and ``write_point_cloud``."""
+"""The one table of file formats (``FORMATS``) and the functions that pick a format from it by
+suffix: ``read_point_cloud``, ``write_point_cloud`` and their up-front checks.
+"""
 
 from __future__ import annotations
 
 import logging
 import os
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
-from normalstitch.io.arrays import read_npy, read_npz, write_npy, write_npz
-from normalstitch.io.cloud import (
-    FileRecord,
-    PointCloud,
-    finite_mask,
-    float32_exact,
-    to_float32_points,
-)
+from normalstitch.io.arrays import NPY, NPZ
+from normalstitch.io.cloud import FileFormat, PointCloud, float32_exact
 from normalstitch.io.errors import io_error
-from normalstitch.io.las import las_attributes, read_las, write_las, write_las_like
-from normalstitch.io.mesh import read_mesh_vertices
-from normalstitch.io.pcd import pcd_attributes, read_pcd, write_pcd, write_pcd_like
-from normalstitch.io.ply import (
-    ply_attributes,
-    ply_list_properties,
-    read_ply_cloud,
-    write_ply,
-    write_ply_like,
-)
-from normalstitch.io.text import read_text_matrix, write_text_matrix
+from normalstitch.io.las import LAS
+from normalstitch.io.mesh import MESH
+from normalstitch.io.pcd import PCD
+from normalstitch.io.ply import PLY
+from normalstitch.io.text import TEXT
 from normalstitch.utils.atomic import replaceable_target
 from normalstitch.utils.checks import rows_of_three_problem
 
 log = logging.getLogger(__name__)
 
-TEXT_SUFFIXES = (".xyz", ".txt", ".pwn", ".xyzn")
-SUPPORTED_READ_SUFFIXES: tuple[str, ...] = (
-    *TEXT_SUFFIXES,
-    ".ply",
-    ".off",
-    ".obj",
-    ".las",
-    ".laz",
-    ".pcd",
-    ".npy",
-    ".npz",
-)
-SUPPORTED_WRITE_SUFFIXES: tuple[str, ...] = (
-    ".ply",
-    ".xyz",
-    ".txt",
-    ".npy",
-    ".npz",
-    ".pcd",
-    ".las",
-    ".laz",
-)
+#: Every file format (each module declares its own :class:`FileFormat`), in the order
+#: messages list what can be read. Reading and writing both find the format here.
+FORMATS: tuple[FileFormat, ...] = (TEXT, PLY, MESH, LAS, PCD, NPY, NPZ)
+_READERS: dict[str, FileFormat] = {s: fmt for fmt in FORMATS for s in fmt.read_suffixes}
+_WRITERS: dict[str, FileFormat] = {s: fmt for fmt in FORMATS for s in fmt.write_suffixes}
+
+SUPPORTED_READ_SUFFIXES: tuple[str, ...] = tuple(_READERS)
+#: The suffixes of ``_WRITERS`` in the order messages list them, PLY (the usual output)
+#: first; tests/test_io.py checks that no writable format is missing.
+SUPPORTED_WRITE_SUFFIXES: tuple[str, ...] = tuple(
+    s for fmt in (PLY, TEXT, NPY, NPZ, PCD, LAS) for s in fmt.write_suffixes)
 
 
 def read_point_cloud(path: str | os.PathLike) -> PointCloud:
@@ -84,8 +62,8 @@ def read_point_cloud(path: str | os.PathLike) -> PointCloud:
             empty, truncated or malformed file.
     """
     path = Path(path)
-    reader = _READERS.get(path.suffix.lower())
-    if reader is None:
+    file_format = _READERS.get(path.suffix.lower())
+    if file_format is None:
         raise io_error(
             path,
             f"unsupported point-cloud suffix {path.suffix!r}",
@@ -96,7 +74,7 @@ def read_point_cloud(path: str | os.PathLike) -> PointCloud:
     if path.stat().st_size == 0:
         # say so plainly instead of surfacing each library's own idea of an empty file
         raise io_error(path, "the file is empty (0 bytes)", "Give a file with points.")
-    return reader(path)
+    return file_format.read(path)
 
 
 #: Longest file name (bytes) of the usual file systems (ext4, xfs, APFS, NTFS).
@@ -127,8 +105,8 @@ def check_output_path(path: str | os.PathLike, points: np.ndarray | None = None)
                              f"the {_NAME_MAX}-byte limit of file names", "Choose a shorter name.")
     if path.is_dir():
         raise io_error(path, "is a directory, not an output file", "Name a file in it, e.g. out.ply.")
-    suffix = path.suffix.lower()
-    if suffix not in SUPPORTED_WRITE_SUFFIXES:
+    file_format = _WRITERS.get(path.suffix.lower())
+    if file_format is None:
         raise io_error(
             path,
             f"unsupported output suffix {path.suffix!r}",
@@ -147,26 +125,14 @@ def check_output_path(path: str | os.PathLike, points: np.ndarray | None = None)
         replaceable_target(path)
     except PermissionError as exc:
         raise io_error(path, str(exc), "Make it writable (chmod u+w) or choose another output.") from None
-    if points is not None and suffix in (".las", ".laz"):
-        bad = ~finite_mask(np.asarray(points))
-        if bad.any():
-            raise io_error(
-                path,
-                f"{int(bad.sum())} points have NaN/inf coordinates (first: row "
-                f"{int(np.argmax(bad))}), which LAS cannot store",
-                "Drop them first with drop_non_finite, or write .ply/.npy/.pcd.",
-            )
+    if points is not None and file_format.check_points is not None:
+        file_format.check_points(path, np.asarray(points))
     return path
 
 
 #: ``write_point_cloud(normal_names=...)``: None = the format's own names.
 NORMAL_NAMINGS: dict[str, tuple[str, str, str] | None] = {
     "default": None, "pdal": ("NormalX", "NormalY", "NormalZ")}
-#: formats that hold columns, not named fields (normals stay their columns 4-6)
-_COLUMN_SUFFIXES = (".xyz", ".txt", ".npy")
-
-#: Longest name of a LAS extra dimension (its EXTRA_BYTES record holds 32 bytes).
-LAS_NAME_BYTES = 32
 
 
 def check_field_names(path: str | os.PathLike, names: list[str]) -> None:
@@ -177,13 +143,9 @@ def check_field_names(path: str | os.PathLike, names: list[str]) -> None:
         PointCloudError: naming the fields.
     """
     path = Path(path)
-    if path.suffix.lower() not in (".las", ".laz"):
-        return
-    long = [name for name in names if len(name.encode()) > LAS_NAME_BYTES]
-    if long:
-        raise io_error(path, f"LAS extra-dimension names are at most {LAS_NAME_BYTES} bytes; "
-                             f"too long: {', '.join(repr(n) for n in long)}",
-                       "Write another format (.ply/.npz/.pcd), or keep_attributes=false.")
+    file_format = _WRITERS.get(path.suffix.lower())
+    if file_format is not None and file_format.check_names is not None:
+        file_format.check_names(path, names)
 
 
 def write_point_cloud(
@@ -247,6 +209,7 @@ def write_point_cloud(
     """
     path = check_output_path(path)
     suffix = path.suffix.lower()
+    file_format = _WRITERS[suffix]
     points = np.asarray(points)
     problem = rows_of_three_problem(points, "points", min_rows=1)
     if problem:
@@ -266,31 +229,28 @@ def write_point_cloud(
     if normal_names not in NORMAL_NAMINGS:
         raise io_error(path, f"normal_names must be one of {sorted(NORMAL_NAMINGS)}, got "
                              f"{normal_names!r}", "Use 'default' or 'pdal'.")
-    if normal_names == "pdal" and normals is not None and suffix not in _COLUMN_SUFFIXES:
+    if normal_names == "pdal" and normals is not None and file_format.named_fields:
         # named fields instead of the format's normal fields
         fields = {**dict(zip(NORMAL_NAMINGS["pdal"], normals.T)), **(fields or {})}
         normals = None
     fields = _checked_fields(path, fields, points.shape[0])
     record = like.record if like is not None else None
-    # the input's attributes go along as fields when the output is another format family
-    carried = (record.attributes() if record is not None
-               and suffix not in _RECORD_SUFFIXES[record.format] else {})
+    # the same format family writes the record back whole; another carries its attributes
+    whole = record is not None and record.file_format.keeps_record(suffix)
+    carried = record.attributes() if record is not None and not whole else {}
     check_field_names(path, [*fields, *carried])
     if record is not None:
-        if _record_rows(record) != points.shape[0]:
+        if record.rows() != points.shape[0]:
             raise io_error(
                 path,
-                f"like= holds {_record_rows(record)} points but {points.shape[0]} are written",
+                f"like= holds {record.rows()} points but {points.shape[0]} are written",
                 "Pass the cloud as read (no rows dropped), or like=None.",
             )
-        if suffix in _RECORD_SUFFIXES[record.format]:
-            writer = {"las": write_las_like, "pcd": write_pcd_like, "ply": write_ply_like}
-            writer[record.format](path, record.data, normals, fields)
+        if whole:
+            record.file_format.write_like(path, record.data, normals, fields)
             return
-        if record.format == "ply" and ply_list_properties(record.data):
-            log.warning("%s: PLY list properties %s hold several values per vertex, which %s "
-                        "cannot store per point: left out", path,
-                        ", ".join(ply_list_properties(record.data)), suffix)
+        if record.file_format.warn_left_out is not None:
+            record.file_format.warn_left_out(path, record.data, suffix)
         fields = {**carried, **fields}
     off = np.zeros(3) if offset is None else np.asarray(offset, dtype=np.float64).reshape(3)
     if source is None and like is not None and like.source is not None:
@@ -303,50 +263,16 @@ def write_point_cloud(
         absolute = source.astype(np.float64, copy=False)
     else:
         absolute = points.astype(np.float64) + off
-    double = not float32_exact(absolute)
-    if suffix == ".npz":
-        # absolute coordinates in the narrowest exact dtype, no offset: they read back as is
-        write_npz(path, absolute.astype(np.float64 if double else np.float32), normals,
-                  None, fields)
-        return
-    if suffix in (".las", ".laz"):
-        # LAS stores coordinates as scaled integers: NaN/inf have no representation
-        check_output_path(path, absolute)
-        write_las(path, absolute, normals, fields)
-        return
-    if suffix in (".ply", ".pcd"):
-        # float32 unless that would move points (geo-referenced coordinates: float64)
-        writer = {".ply": write_ply, ".pcd": write_pcd}[suffix]
-        writer(path, absolute, normals, double=double, fields=fields)
-        return
-    if fields:
+    if file_format.check_points is not None:
+        # e.g. LAS stores coordinates as scaled integers: NaN/inf have no representation
+        file_format.check_points(path, absolute)
+    if fields and not file_format.named_fields:
         log.warning("%s: %s holds only coordinates and normals; left out: %s",
                     path, suffix, ", ".join(fields))
-    if suffix == ".npy":
-        write_npy(path, absolute, normals, double=double)
-    else:
-        table = absolute if normals is None else np.concatenate([absolute, normals], axis=1)
-        fmt = [exact_text_format(absolute[:, c]) for c in range(3)]
-        write_text_matrix(path, table, fmt=fmt + ["%.6f"] * (table.shape[1] - 3))
-
-
-#: Text formats of a coordinate column, shortest first: the first that reads back exactly.
-_TEXT_FORMATS = ("%.6f", "%.9g", "%.17g")
-
-
-def exact_text_format(values: np.ndarray) -> str:
-    """The shortest of ``%.6f``, ``%.9g``, ``%.17g`` whose text parses back to exactly these
-    float64 values (``%.17g`` always does); NaN/inf are written as ``nan``/``inf``.
-
-    Args:
-        values: (N,) float64 coordinates of one column.
-    """
-    values = np.asarray(values, dtype=np.float64)
-    finite = values[np.isfinite(values)]
-    for fmt in _TEXT_FORMATS[:-1]:
-        if np.array_equal(np.char.mod(fmt, finite).astype(np.float64), finite):
-            return fmt
-    return _TEXT_FORMATS[-1]
+        fields = {}
+    # float32 unless that would move points (geo-referenced coordinates: float64)
+    file_format.write(path, absolute, normals, double=not float32_exact(absolute),
+                      fields=fields)
 
 
 def _checked_fields(path: Path, fields: dict[str, np.ndarray] | None,
@@ -363,87 +289,3 @@ def _checked_fields(path: Path, fields: dict[str, np.ndarray] | None,
                            "Pass numbers (int, uint, float) or booleans.")
         checked[str(name)] = values
     return checked
-
-
-#: Output suffixes of each record format: writing to one of them keeps the whole record.
-_RECORD_SUFFIXES = {"las": (".las", ".laz"), "pcd": (".pcd",), "ply": (".ply",), "columns": ()}
-
-
-def record_attributes(record: FileRecord) -> dict[str, np.ndarray]:
-    """The per-point fields of a parsed file other than coordinates and normals.
-
-    Args:
-        record: a :class:`FileRecord` of :func:`read_point_cloud` (``cloud.record``).
-
-    Returns:
-        name -> (N,) or (N, C) array in the file's dtypes (LAS: every point record field;
-        PCD: every field, PCL's packed ``rgb`` as stored; PLY: scalar vertex properties).
-    """
-    if record.format == "columns":  # .npz extra arrays, text columns: kept as read
-        return dict(record.data)
-    extract = {"las": las_attributes, "pcd": pcd_attributes, "ply": ply_attributes}
-    if record.format not in extract:
-        raise ValueError(f"unknown record format {record.format!r}")
-    return extract[record.format](record.data)
-
-
-def _record_rows(record: FileRecord) -> int:
-    """Number of points of a parsed file."""
-    if record.format == "las":
-        return len(record.data.points)
-    if record.format == "pcd":
-        return int(record.data.pc_data.shape[0])
-    if record.format == "columns":
-        return int(len(next(iter(record.data.values()))))
-    return int(record.data["vertex"].count)
-
-
-#: Tolerance of "these three columns are unit vectors" (text normals are often %.6f).
-_UNIT_TOLERANCE = 1e-3
-
-
-def _read_text(path: Path) -> PointCloud:
-    table = read_text_matrix(path, (3, 6), what="points")
-    points, offset = to_float32_points(table[:, :3])
-    normals, record = None, None
-    if table.shape[1] == 6:
-        rest = table[:, 3:6]
-        finite = np.isfinite(rest).all(axis=1)
-        lengths = np.linalg.norm(rest[finite], axis=1)
-        if finite.any() and np.all(np.abs(lengths - 1.0) <= _UNIT_TOLERANCE):
-            normals = rest
-        else:
-            # x y z r g b (or any three values): attributes, not normals
-            whole = finite.all() and np.array_equal(rest, np.round(rest))
-            if whole and rest.min() >= 0 and rest.max() <= 255:
-                columns = {name: rest[:, i].astype(np.uint8)
-                           for i, name in enumerate(("red", "green", "blue"))}
-            else:
-                columns = {f"column_{i + 4}": rest[:, i] for i in range(3)}
-            record = FileRecord("columns", columns)
-            log.warning("%s: columns 4-6 are not unit vectors, so they are read as the "
-                        "attributes %s, not as normals", path, ", ".join(columns))
-    return PointCloud(points=points, normals=normals, path=str(path), offset=offset,
-                      source=table[:, :3], record=record)
-
-
-def _read_mesh_as_cloud(path: Path) -> PointCloud:
-    vertices = read_mesh_vertices(path)
-    if vertices.shape[0] == 0:
-        raise io_error(path, "the file contains no vertices", "Give a non-empty file.")
-    points, offset = to_float32_points(vertices)
-    return PointCloud(points=points, normals=None, path=str(path), offset=offset,
-                      source=vertices)
-
-
-_READERS: dict[str, Callable[[Path], PointCloud]] = {
-    **{s: _read_text for s in TEXT_SUFFIXES},
-    ".ply": read_ply_cloud,
-    ".off": _read_mesh_as_cloud,
-    ".obj": _read_mesh_as_cloud,
-    ".las": read_las,
-    ".laz": read_las,
-    ".pcd": read_pcd,
-    ".npy": read_npy,
-    ".npz": read_npz,
-}

@@ -7,7 +7,13 @@ from pathlib import Path
 
 import numpy as np
 
-from normalstitch.io.cloud import FileRecord, PointCloud, to_float32_points
+from normalstitch.io.cloud import (
+    FileFormat,
+    FileRecord,
+    PointCloud,
+    finite_mask,
+    to_float32_points,
+)
 from normalstitch.io.errors import io_error, library_error
 from normalstitch.io.fields import COORDINATE_AND_NORMAL_FIELDS, field_columns, retyped_fields
 from normalstitch.utils.atomic import atomic_path
@@ -46,7 +52,7 @@ def read_las(path: str | os.PathLike) -> PointCloud:
     _check_counts(path, las)
     points, offset = to_float32_points(points64, recenter=True)
     return PointCloud(points=points, normals=normals, path=str(path), offset=offset,
-                      record=FileRecord("las", las), source=points64)
+                      record=FileRecord(LAS, las), source=points64)
 
 
 def _check_counts(path: Path, las) -> None:
@@ -127,7 +133,6 @@ def write_las_like(path: str | os.PathLike, las, normals: np.ndarray | None,
             _clear_creation_date(tmp)
 
 
-
 def _clear_creation_date(path: Path) -> None:
     """Puts back a zero (unset) creation day and year, which laspy replaces by today's date
     when it writes a header whose date it read as unset (bytes 90-93 of every LAS header)."""
@@ -187,6 +192,50 @@ def write_las(path: str | os.PathLike, points64: np.ndarray, normals: np.ndarray
         las[name] = values
     with atomic_path(path) as tmp:
         las.write(str(tmp))
+
+
+def _write_las_cloud(path: Path, points64: np.ndarray, normals: np.ndarray | None, *,
+                     double: bool, fields: dict[str, np.ndarray]) -> None:
+    """:func:`write_las` as the registry calls writers; ``double`` has no say, the integer
+    grid of :func:`las_grid` holds the coordinates instead."""
+    write_las(path, points64, normals, fields)
+
+
+def check_las_points(path: Path, points: np.ndarray) -> None:
+    """Refuses NaN/inf coordinates, which LAS's scaled integers cannot represent.
+
+    Args:
+        path: the output, named in the error.
+        points: (N, 3) absolute coordinates.
+
+    Raises:
+        PointCloudError: counting the rows and naming the first.
+    """
+    bad = ~finite_mask(np.asarray(points))
+    if bad.any():
+        raise io_error(
+            path,
+            f"{int(bad.sum())} points have NaN/inf coordinates (first: row "
+            f"{int(np.argmax(bad))}), which LAS cannot store",
+            "Drop them first with drop_non_finite, or write .ply/.npy/.pcd.",
+        )
+
+
+#: Longest name of a LAS extra dimension (its EXTRA_BYTES record holds 32 bytes).
+LAS_NAME_BYTES = 32
+
+
+def check_las_field_names(path: Path, names: list[str]) -> None:
+    """Refuses per-point field names longer than an extra dimension's 32 bytes.
+
+    Raises:
+        PointCloudError: naming the fields.
+    """
+    long = [name for name in names if len(name.encode()) > LAS_NAME_BYTES]
+    if long:
+        raise io_error(path, f"LAS extra-dimension names are at most {LAS_NAME_BYTES} bytes; "
+                             f"too long: {', '.join(repr(n) for n in long)}",
+                       "Write another format (.ply/.npz/.pcd), or keep_attributes=false.")
 
 
 #: LAS integer coordinates are int32; a margin keeps rounding at the edges inside.
@@ -281,3 +330,16 @@ def _fits(values: np.ndarray, dimension) -> bool:
 def _las_extra_type(dtype: np.dtype) -> np.dtype:
     """LAS extra bytes hold (u)int8-64 and float32/64; bools become uint8."""
     return np.dtype(np.uint8) if dtype == np.bool_ else np.dtype(dtype)
+
+
+def _point_count(las) -> int:
+    return len(las.points)
+
+
+#: LAS/LAZ for the registry (the suffix decides compression): ``like=`` keeps the header,
+#: VLRs and every point record field.
+LAS = FileFormat(
+    name="las", read_suffixes=(".las", ".laz"), write_suffixes=(".las", ".laz"), read=read_las,
+    write=_write_las_cloud, write_like=write_las_like, attributes=las_attributes,
+    rows=_point_count, check_points=check_las_points, check_names=check_las_field_names,
+)

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from normalstitch.io.cloud import FileFormat, PointCloud, to_float32_points
 from normalstitch.io.errors import io_error, library_error
 from normalstitch.io.ply import ply_vertices
 
@@ -121,6 +122,20 @@ def read_mesh_vertices(path: str | os.PathLike) -> np.ndarray:
     return vertices
 
 
+def read_mesh_cloud(path: Path) -> PointCloud:
+    """The vertices of an OFF/OBJ file as a point cloud, in file order (no normals).
+
+    Raises:
+        PointCloudError: unreadable file, or no vertices.
+    """
+    vertices = read_mesh_vertices(path)
+    if vertices.shape[0] == 0:
+        raise io_error(path, "the file contains no vertices", "Give a non-empty file.")
+    points, offset = to_float32_points(vertices)
+    return PointCloud(points=points, normals=None, path=str(path), offset=offset,
+                      source=vertices)
+
+
 def _trimesh_load(path: Path) -> object:
     import trimesh
 
@@ -167,3 +182,8 @@ def _read_ply_mesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
     except ValueError as err:
         raise io_error(path, str(err), "Remove degenerate faces.") from err
     return vertices, faces
+
+
+#: OFF/OBJ meshes for the registry: read as their vertices, never written (a mesh PLY is
+#: read by :data:`~normalstitch.io.ply.PLY`).
+MESH = FileFormat(name="mesh", read_suffixes=(".off", ".obj"), read=read_mesh_cloud)

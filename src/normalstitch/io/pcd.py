@@ -8,14 +8,14 @@ from pathlib import Path
 
 import numpy as np
 
-from normalstitch.io.cloud import FileRecord, PointCloud, to_float32_points
+from normalstitch.io.cloud import FileFormat, FileRecord, PointCloud, to_float32_points
 from normalstitch.io.errors import io_error, library_error
 from normalstitch.io.fields import COORDINATE_AND_NORMAL_FIELDS, field_columns, retyped_fields
 from normalstitch.utils.atomic import atomic_path
 
-# PCL's field names for normals
 log = logging.getLogger(__name__)
 
+#: PCL's field names for normals
 _NORMAL_FIELDS = ("normal_x", "normal_y", "normal_z")
 
 
@@ -104,7 +104,7 @@ def read_pcd(path: str | os.PathLike) -> PointCloud:
         )
     points, offset = to_float32_points(points64)
     return PointCloud(points=points, normals=normals, path=str(path), offset=offset,
-                      record=FileRecord("pcd", pcd), source=points64)
+                      record=FileRecord(PCD, pcd), source=points64)
 
 
 def pcd_attributes(pcd) -> dict[str, np.ndarray]:
@@ -212,3 +212,14 @@ def write_pcd(path: str | os.PathLike, points: np.ndarray, normals: np.ndarray |
         data[name] = values
     with atomic_path(path) as tmp:
         pypcd4.PointCloud(meta, data).save(tmp, encoding=pypcd4.Encoding.BINARY)
+
+
+def _point_count(pcd) -> int:
+    return int(pcd.pc_data.shape[0])
+
+
+#: PCD for the registry: ``like=`` keeps every field, the organised layout and encoding.
+PCD = FileFormat(
+    name="pcd", read_suffixes=(".pcd",), write_suffixes=(".pcd",), read=read_pcd,
+    write=write_pcd, write_like=write_pcd_like, attributes=pcd_attributes, rows=_point_count,
+)

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 from plyfile import PlyData, PlyElement, PlyListProperty
 
-from normalstitch.io.cloud import FileRecord, PointCloud, to_float32_points
+from normalstitch.io.cloud import FileFormat, FileRecord, PointCloud, to_float32_points
 from normalstitch.io.errors import io_error, library_error
 from normalstitch.io.fields import COORDINATE_AND_NORMAL_FIELDS, field_columns, retyped_fields
 from normalstitch.utils.atomic import atomic_write
@@ -117,7 +117,7 @@ def read_ply_cloud(path: str | os.PathLike) -> PointCloud:
         )
     points, offset = to_float32_points(points64)
     return PointCloud(points=points, normals=normals, path=str(path), offset=offset,
-                      record=FileRecord("ply", ply), source=points64)
+                      record=FileRecord(PLY, ply), source=points64)
 
 
 def ply_attributes(ply: PlyData) -> dict[str, np.ndarray]:
@@ -135,6 +135,15 @@ def ply_list_properties(ply: PlyData) -> list[str]:
     """Names of the vertex list properties (several values per vertex), which only a PLY
     output can hold."""
     return [p.name for p in ply["vertex"].properties if isinstance(p, PlyListProperty)]
+
+
+def warn_list_properties_left_out(path: Path, ply: PlyData, suffix: str) -> None:
+    """Warns that the vertex list properties of ``ply`` stay behind when its attributes go
+    to a ``suffix`` file (any other format), so that their loss is not silent."""
+    lists = ply_list_properties(ply)
+    if lists:
+        log.warning("%s: PLY list properties %s hold several values per vertex, which %s "
+                    "cannot store per point: left out", path, ", ".join(lists), suffix)
 
 
 def write_ply_like(path: str | os.PathLike, ply: PlyData, normals: np.ndarray | None,
@@ -216,7 +225,6 @@ def write_ply(path: str | os.PathLike, points: np.ndarray, normals: np.ndarray |
         ply.write(handle)
 
 
-
 def _ply_dtype(dtype: np.dtype) -> str:
     """The little-endian PLY scalar type of a numpy dtype (PLY has no 64-bit integers and
     no float16: those become double and float; bool becomes uchar)."""
@@ -251,3 +259,16 @@ def _vertex_element(ply: PlyData, path: str | os.PathLike) -> PlyElement:
     if vertex.count == 0:
         raise io_error(path, "the file contains no points", "Give a non-empty file.")
     return vertex
+
+
+def _vertex_count(ply: PlyData) -> int:
+    return int(ply["vertex"].count)
+
+
+#: PLY for the registry: the vertex element read and written; ``like=`` keeps every other
+#: element, comment and encoding.
+PLY = FileFormat(
+    name="ply", read_suffixes=(".ply",), write_suffixes=(".ply",), read=read_ply_cloud,
+    write=write_ply, write_like=write_ply_like, attributes=ply_attributes, rows=_vertex_count,
+    warn_left_out=warn_list_properties_left_out,
+)

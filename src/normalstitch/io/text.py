@@ -1,7 +1,10 @@
-"""Whitespace-separated numeric text files (.xyz/.txt/.pwn/.xyzn and the PCPNet side files)."""
+"""Whitespace-separated numeric text: the table reader and writer (also of the PCPNet side
+files) and the .xyz/.txt/.pwn/.xyzn point-cloud format built on them.
+"""
 
 from __future__ import annotations
 
+import logging
 import os
 import warnings
 from collections.abc import Sequence
@@ -9,8 +12,11 @@ from pathlib import Path
 
 import numpy as np
 
+from normalstitch.io.cloud import COLUMNS, FileFormat, FileRecord, PointCloud, to_float32_points
 from normalstitch.io.errors import io_error
 from normalstitch.utils.atomic import atomic_write
+
+log = logging.getLogger(__name__)
 
 
 def read_text_matrix(
@@ -119,6 +125,77 @@ def write_text_matrix(path: str | os.PathLike, table: np.ndarray,
         np.savetxt(handle, table, fmt=fmt, delimiter=" ")
 
 
+#: Tolerance of "these three columns are unit vectors" (text normals are often %.6f).
+_UNIT_TOLERANCE = 1e-3
+
+
+def read_text_cloud(path: Path) -> PointCloud:
+    """Reads 3 columns (points) or 6 (points and normals) of a text point cloud.
+
+    Columns 4-6 are normals only when they are unit vectors (to :data:`_UNIT_TOLERANCE`);
+    otherwise they are kept, with a warning, as the :data:`~normalstitch.io.cloud.COLUMNS`
+    attributes ``red green blue`` (whole numbers 0-255) or ``column_4 .. column_6``.
+    """
+    table = read_text_matrix(path, (3, 6), what="points")
+    points, offset = to_float32_points(table[:, :3])
+    normals, record = None, None
+    if table.shape[1] == 6:
+        rest = table[:, 3:6]
+        finite = np.isfinite(rest).all(axis=1)
+        lengths = np.linalg.norm(rest[finite], axis=1)
+        if finite.any() and np.all(np.abs(lengths - 1.0) <= _UNIT_TOLERANCE):
+            normals = rest
+        else:
+            # x y z r g b (or any three values): attributes, not normals
+            whole = finite.all() and np.array_equal(rest, np.round(rest))
+            if whole and rest.min() >= 0 and rest.max() <= 255:
+                columns = {name: rest[:, i].astype(np.uint8)
+                           for i, name in enumerate(("red", "green", "blue"))}
+            else:
+                columns = {f"column_{i + 4}": rest[:, i] for i in range(3)}
+            record = FileRecord(COLUMNS, columns)
+            log.warning("%s: columns 4-6 are not unit vectors, so they are read as the "
+                        "attributes %s, not as normals", path, ", ".join(columns))
+    return PointCloud(points=points, normals=normals, path=str(path), offset=offset,
+                      source=table[:, :3], record=record)
+
+
+def write_text_cloud(path: Path, points: np.ndarray, normals: np.ndarray | None, *,
+                     double: bool, fields: dict[str, np.ndarray]) -> None:
+    """Writes 3 or 6 columns: each coordinate column in the shortest of
+    :func:`exact_text_format` that reads back exactly (so ``double`` needs no say), normals
+    ``%.6f``. ``fields`` come empty (bare columns; ``write_point_cloud`` says what it leaves
+    out).
+
+    Args:
+        path: destination ``.xyz`` or ``.txt``.
+        points: (N, 3) float64 absolute coordinates.
+        normals: (N, 3) or None.
+    """
+    table = points if normals is None else np.concatenate([points, normals], axis=1)
+    fmt = [exact_text_format(points[:, c]) for c in range(3)]
+    write_text_matrix(path, table, fmt=fmt + ["%.6f"] * (table.shape[1] - 3))
+
+
+#: Text formats of a coordinate column, shortest first: the first that reads back exactly.
+_TEXT_FORMATS = ("%.6f", "%.9g", "%.17g")
+
+
+def exact_text_format(values: np.ndarray) -> str:
+    """The shortest of ``%.6f``, ``%.9g``, ``%.17g`` whose text parses back to exactly these
+    float64 values (``%.17g`` always does); NaN/inf are written as ``nan``/``inf``.
+
+    Args:
+        values: (N,) float64 coordinates of one column.
+    """
+    values = np.asarray(values, dtype=np.float64)
+    finite = values[np.isfinite(values)]
+    for fmt in _TEXT_FORMATS[:-1]:
+        if np.array_equal(np.char.mod(fmt, finite).astype(np.float64), finite):
+            return fmt
+    return _TEXT_FORMATS[-1]
+
+
 #: Longest excerpt of a bad line an error message quotes (a binary or minified file can
 #: have "lines" of megabytes).
 QUOTE_CHARS = 200
@@ -144,4 +221,18 @@ def _cols(allowed: Sequence[int]) -> str:
     return " or ".join(str(c) for c in allowed)
 
 
-__all__ = ["read_text_matrix", "read_text_matrix_naive", "write_text_matrix"]
+#: Text point clouds for the registry: bare columns, no named fields.
+TEXT = FileFormat(
+    name="text", read_suffixes=(".xyz", ".txt", ".pwn", ".xyzn"), write_suffixes=(".xyz", ".txt"),
+    read=read_text_cloud, write=write_text_cloud, named_fields=False,
+)
+
+__all__ = [
+    "TEXT",
+    "exact_text_format",
+    "read_text_cloud",
+    "read_text_matrix",
+    "read_text_matrix_naive",
+    "write_text_cloud",
+    "write_text_matrix",
+]
