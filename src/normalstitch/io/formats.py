@@ -31,13 +31,13 @@ _WRITERS: dict[str, FileFormat] = {s: fmt for fmt in FORMATS for s in fmt.write_
 
 SUPPORTED_READ_SUFFIXES: tuple[str, ...] = tuple(_READERS)
 #: The suffixes of ``_WRITERS`` in the order messages list them, PLY (the usual output)
-#: first; tests/test_io.py checks that no writable format is missing.
+#: first; tests/test_io_formats.py checks that it misses none.
 SUPPORTED_WRITE_SUFFIXES: tuple[str, ...] = tuple(
     s for fmt in (PLY, TEXT, NPY, NPZ, PCD, LAS) for s in fmt.write_suffixes)
 
 
 def read_point_cloud(path: str | os.PathLike) -> PointCloud:
-    """Reads a point cloud, choosing the reader by suffix (case-insensitive).
+    """Reads a point cloud, choosing the reader from :data:`FORMATS` by suffix (any case).
 
     - ``.xyz .txt .pwn .xyzn``: whitespace columns, 3 (points) or 6 (points + normals).
     - ``.ply``: vertex x, y, z and optional nx, ny, nz (a mesh PLY gives its vertices).
@@ -159,7 +159,8 @@ def write_point_cloud(
     source: np.ndarray | None = None,
     normal_names: str = "default",
 ) -> None:
-    """Writes a point cloud atomically (a crash never leaves a partial file), by suffix.
+    """Writes a point cloud atomically (a crash never leaves a partial file), by suffix
+    (the :data:`FORMATS` entry that writes it).
 
     ``.ply`` (binary little-endian), ``.xyz``/``.txt`` (3 or 6 ``%.6f`` columns),
     ``.npy`` ((N, 3|6)), ``.npz`` (``points``, ``normals``, ``offset``), ``.pcd``

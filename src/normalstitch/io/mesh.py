@@ -1,4 +1,6 @@
-"""Triangle meshes (.off/.obj through trimesh, .ply through plyfile), vertices kept in order."""
+"""Triangle meshes (.off/.obj through trimesh, .ply through plyfile), vertices kept in order,
+and the OFF/OBJ point-cloud format (their vertices) for the format table.
+"""
 
 from __future__ import annotations
 
