@@ -262,3 +262,34 @@ def test_scored_subset_keeps_every_point_when_asked_for_as_many():
     covered = np.zeros(400, bool)
     covered[cut_sets[0].patch_idx.ravel()] = True
     assert covered[cut.eval_idx].all()
+
+
+def _fps_separation_and_cover(points: np.ndarray, centres: np.ndarray) -> tuple[float, float]:
+    """(smallest distance between two centres, largest distance of a point to its nearest
+    centre). Farthest point sampling picks each centre at the current covering radius, and
+    the radii only shrink, so its centres are at least the final covering radius apart."""
+    from scipy.spatial import cKDTree
+    from scipy.spatial.distance import pdist
+
+    cover = cKDTree(points[centres]).query(points)[0].max()
+    return float(pdist(points[centres]).min()), float(cover)
+
+
+@pytest.mark.parametrize("seed", [0, 3])
+def test_inference_patch_centres_are_farthest_point_samples(seed):
+    """The first M centres of an inference patch set (built whole or streamed) are a farthest
+    point sample of the cloud: separated by at least their covering radius, which random or
+    evenly indexed centres are not (checked on the same cloud)."""
+    points = _sphere(3000, seed=seed)
+    m = 48
+    whole = build_inference_patches(points, 32, num_patches=m, seed=seed)
+    streamed = np.concatenate([c for c, _ in iter_inference_patches(
+        points, 32, num_patches=m, seed=seed, chunk_size=7)])
+    np.testing.assert_array_equal(whole.center_idx, streamed)
+    separation, cover = _fps_separation_and_cover(points, whole.center_idx[:m])
+    assert separation >= cover * (1 - 1e-6)
+    # the property is not automatic: other centre choices of the same size fail it
+    for other in (np.random.default_rng(seed).choice(len(points), m, replace=False),
+                  np.linspace(0, len(points) - 1, m).astype(np.int64)):
+        separation, cover = _fps_separation_and_cover(points, other)
+        assert separation < 0.5 * cover
