@@ -40,7 +40,7 @@ def score_variants(estimator, shape) -> tuple[dict[str, float], object]:
         ``({variant: rmse}, the mean variant's InferenceReport)``.
     """
     from normalstitch.metrics import angle_errors_deg, rmse_deg
-    from normalstitch.stitching.refine import RefineOptions
+    from normalstitch.stitching.refine_options import RefineOptions
 
     variants = {"select": ("select", RefineOptions()), "mean": ("mean", RefineOptions()),
                 "shipped": ("mean", estimator.refine)}

@@ -9,10 +9,9 @@ from normalstitch.baselines import (
     SCALES,
     JetNormals,
     PCANormals,
-    jet_normals_naive,
     make_baselines,
-    pca_normals_naive,
 )
+from tests.reference import jet_normals_naive, pca_normals_naive
 
 
 def unoriented_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:

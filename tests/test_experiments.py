@@ -332,7 +332,7 @@ def test_default_model_next_trains_only_a_head_on_the_shipped_network(compose_cf
     import torch
 
     from normalstitch.inference import DEFAULT_CHECKPOINT
-    from normalstitch.stitching.refine import RefineOptions
+    from normalstitch.stitching.refine_options import RefineOptions
 
     need_meshes_train()
     cfg = compose_cfg("+experiment=default_model_next")

@@ -7,14 +7,12 @@ import torch
 from normalstitch.geometry import (
     build_tree,
     farthest_point_sample,
-    farthest_point_sample_naive,
     knn,
-    knn_naive,
     quaternion_to_matrix,
-    quaternion_to_matrix_naive,
     random_rotations,
 )
 from tests.conftest import unit_sphere_points as _sphere
+from tests.reference import farthest_point_sample_naive, knn_naive, quaternion_to_matrix_naive
 
 
 def _fps_violations(points: np.ndarray, order: np.ndarray, tol: float = 1e-5) -> int:

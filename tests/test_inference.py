@@ -186,7 +186,8 @@ def test_duplicates_cost_nothing_and_share_their_point_normal(tiny_model, ball):
 
 
 def test_unique_rows_matches_a_dict_reference():
-    from normalstitch.geometry import unique_rows, unique_rows_naive
+    from normalstitch.geometry import unique_rows
+    from tests.reference import unique_rows_naive
 
     rng = np.random.default_rng(0)
     base = rng.normal(size=(30, 3)).astype(np.float32)
@@ -350,7 +351,8 @@ def test_variants_share_one_network_pass_and_match_separate_estimators(tiny_mode
     """predict_variants == one estimator per (strategy, refine); refine = refine_normals of
     the stitched normals on the centred cloud."""
     from normalstitch.inference import validate_cloud
-    from normalstitch.stitching.refine import RefineOptions, refine_normals
+    from normalstitch.stitching.refine import refine_normals
+    from normalstitch.stitching.refine_options import RefineOptions
 
     est = NormalEstimator(tiny_model, device="cpu", strategy="mean", refine="none")
     jet = RefineOptions(mode="jet", neighbours=10)

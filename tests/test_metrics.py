@@ -12,12 +12,12 @@ from normalstitch.metrics import (
     PGP,
     UnorientedRMSE,
     angle_errors_deg,
-    angle_errors_deg_naive,
     category_table,
     pgp,
     rmse_deg,
     shape_metrics,
 )
+from tests.reference import angle_errors_deg_naive
 
 
 def at_angles(degrees: list[float]) -> tuple[torch.Tensor, torch.Tensor]:

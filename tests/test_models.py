@@ -15,9 +15,9 @@ from normalstitch.models import (
     QuaternionSpatialTransformer,
     ResidualDGCNN,
     feature_knn,
-    feature_knn_naive,
 )
 from normalstitch.models.ops import gather_neighbours
+from tests.reference import feature_knn_naive
 
 # small widths keep every test well under a second on 2 cores
 TINY = dict(

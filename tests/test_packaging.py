@@ -122,3 +122,20 @@ def test_the_installed_wheel_runs_outside_a_clone(tmp_path):
                    "progress=false")
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert (empty / "out.ply").is_file()
+
+
+def test_public_api_lists_no_naive_reference():
+    """The ``*_naive`` references are test helpers (tests/reference.py), not public API:
+    no package or module lists one in ``__all__``."""
+    import importlib
+    import pkgutil
+
+    import normalstitch
+
+    listed = []
+    for info in pkgutil.walk_packages(normalstitch.__path__, "normalstitch."):
+        if info.name.endswith(("__main__", ".train", ".evaluate", ".predict", ".export", ".report")):
+            continue
+        module = importlib.import_module(info.name)
+        listed += [f"{info.name}.{n}" for n in getattr(module, "__all__", []) if n.endswith("_naive")]
+    assert listed == []

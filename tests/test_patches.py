@@ -10,10 +10,10 @@ from normalstitch.geometry import (
     iter_patch_chunks,
     knn,
     normalize_patches,
-    normalize_patches_naive,
     sample_training_patches,
 )
 from tests.conftest import unit_sphere_points as _sphere
+from tests.reference import normalize_patches_naive
 
 
 def _plane(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -246,7 +246,7 @@ def test_scored_subset_keeps_every_point_when_asked_for_as_many():
     from normalstitch.data.datasets import scored_subset
     from normalstitch.data.shapes import Shape
     from normalstitch.geometry import build_inference_patches
-    from normalstitch.stitching.refine import RefineOptions
+    from normalstitch.stitching.refine_options import RefineOptions
 
     rng = np.random.default_rng(9)
     pts = rng.normal(size=(400, 3)).astype(np.float32)

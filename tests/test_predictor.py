@@ -30,7 +30,7 @@ def test_a_baseline_column_is_its_predict_at_the_queries(cloud):
 
 def test_network_columns_are_its_variants_from_one_pass(cloud, tiny_ckpt, monkeypatch):
     from normalstitch.inference import NetworkColumns, NormalEstimator, load_model
-    from normalstitch.stitching.refine import RefineOptions
+    from normalstitch.stitching.refine_options import RefineOptions
 
     points, _, query = cloud
     estimator = NormalEstimator(load_model(tiny_ckpt), device="cpu")

@@ -6,12 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from normalstitch.stitching.refine import (
-    RefineOptions,
-    guided_fit,
-    guided_fit_naive,
-    refine_normals,
-)
+from normalstitch.stitching.refine import guided_fit, refine_normals
+from normalstitch.stitching.refine_options import RefineOptions
+from tests.reference import guided_fit_naive
 
 
 def _angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -15,13 +15,11 @@ from normalstitch.stitching import (
     Stitcher,
     StitchResult,
     distance_weights,
-    distance_weights_naive,
     stitch,
     stitch_mean,
-    stitch_mean_naive,
     stitch_select,
-    stitch_select_naive,
 )
+from tests.reference import distance_weights_naive, stitch_mean_naive, stitch_select_naive
 
 DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
 
@@ -452,7 +450,8 @@ def test_patch_stitcher_scores_and_stitches_like_the_one_shot_functions(chunk):
 
 def test_patch_stitcher_refines_only_fully_covered_clouds():
     from normalstitch.stitching import PatchStitcher
-    from normalstitch.stitching.refine import RefineOptions, refine_normals
+    from normalstitch.stitching.refine import refine_normals
+    from normalstitch.stitching.refine_options import RefineOptions
 
     rng = np.random.default_rng(3)
     pts = rng.standard_normal((300, 3))

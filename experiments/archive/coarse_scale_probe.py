@@ -87,7 +87,8 @@ def main() -> None:
 
     from normalstitch.data.sources import MeshSource
     from normalstitch.inference import NormalEstimator, load_model
-    from normalstitch.stitching.refine import RefineOptions, refine_normals
+    from normalstitch.stitching.refine import refine_normals
+    from normalstitch.stitching.refine_options import RefineOptions
 
     source = MeshSource(split="train", num_points=args.points, categories=args.categories,
                         seed=args.seed, cache_dir=args.cache_dir, names=args.meshes)

@@ -111,7 +111,7 @@ def _merge_inference(saved: dict[str, Any], sets: dict[str, Any]) -> dict[str, A
     from dataclasses import asdict
 
     from normalstitch.inference import check_inference_settings
-    from normalstitch.stitching.refine import RefineOptions
+    from normalstitch.stitching.refine_options import RefineOptions
 
     merged = {**saved, **{k: v for k, v in sets.items() if k != "refine"}}
     try:

@@ -16,7 +16,7 @@ import numpy as np
 
 if TYPE_CHECKING:  # annotations only: normalstitch.inference imports this module
     from normalstitch.inference.estimator import NormalEstimator
-    from normalstitch.stitching.refine import RefineOptions
+    from normalstitch.stitching.refine_options import RefineOptions
 
 
 @dataclass

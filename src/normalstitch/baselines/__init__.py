@@ -17,8 +17,8 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from normalstitch.baselines._common import SCALES
-from normalstitch.baselines.jet import JetNormals, jet_normals_naive
-from normalstitch.baselines.pca import PCANormals, pca_normals_naive
+from normalstitch.baselines.jet import JetNormals
+from normalstitch.baselines.pca import PCANormals
 
 METHODS = {"pca": PCANormals, "jet": JetNormals}
 
@@ -30,9 +30,7 @@ __all__ = [
     "PCANormals",
     "baseline_from_name",
     "baselines_from_names",
-    "jet_normals_naive",
     "make_baselines",
-    "pca_normals_naive",
 ]
 
 

@@ -23,7 +23,7 @@ from normalstitch.baselines import baselines_from_names
 from normalstitch.metrics import METRIC_KEYS, category_table
 from normalstitch.stitching import PatchStitcher
 from normalstitch.stitching.evaluation import CloudAccumulator, score_cloud, summarise
-from normalstitch.stitching.refine import RefineOptions
+from normalstitch.stitching.refine_options import RefineOptions
 from normalstitch.utils.timing import synced_clock
 
 log = logging.getLogger(__name__)

@@ -21,7 +21,7 @@ from normalstitch.data.shapes import CATEGORIES, Shape
 from normalstitch.data.sources import ShapeSource
 from normalstitch.geometry import InferencePatches
 from normalstitch.geometry.patch_members import check_patch_mode
-from normalstitch.stitching.refine import RefineOptions
+from normalstitch.stitching.refine_options import RefineOptions
 from normalstitch.utils.checks import integer_at_least, positive_number
 
 __all__ = ["PatchDataModule", "ShapeSource"]

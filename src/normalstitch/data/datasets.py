@@ -25,7 +25,8 @@ from normalstitch.geometry import (
     patches_reaching,
     sample_training_patches,
 )
-from normalstitch.stitching.refine import RefineOptions, refine_support
+from normalstitch.stitching.refine import refine_support
+from normalstitch.stitching.refine_options import RefineOptions
 
 __all__ = [
     "EpochBatchSampler",

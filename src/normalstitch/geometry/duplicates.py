@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["unique_rows", "unique_rows_naive"]
+__all__ = ["unique_rows"]
 
 
 def unique_rows(points: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:

@@ -7,7 +7,7 @@ from scipy.spatial import cKDTree
 
 from normalstitch.utils.checks import rows_of_three
 
-__all__ = ["build_tree", "knn", "knn_naive"]
+__all__ = ["build_tree", "knn"]
 
 
 def _check_points(name: str, points: np.ndarray) -> np.ndarray:

@@ -22,7 +22,7 @@ from scipy.sparse.csgraph import breadth_first_order, connected_components, mini
 from normalstitch.geometry.knn import build_tree
 from normalstitch.utils.checks import rows_of_three
 
-__all__ = ["ORIENT_MODES", "OrientOptions", "orient_normals", "orient_mst_naive"]
+__all__ = ["ORIENT_MODES", "OrientOptions", "orient_normals"]
 
 #: ``none`` keeps the signs; ``direction`` makes every normal face ``direction``
 #: (``up`` is +z); ``viewpoint`` makes them face a sensor position; ``mst`` propagates one

@@ -20,7 +20,6 @@ __all__ = [
     "PATCH_MODES",
     "check_patch_mode",
     "geodesic_patches_at",
-    "geodesic_patches_at_naive",
 ]
 
 #: How inference patch members are gathered around a centre: its K Euclidean nearest

@@ -19,7 +19,6 @@ from normalstitch.utils.checks import rows_of_three
 
 __all__ = [
     "normalize_patches",
-    "normalize_patches_naive",
     "sample_training_patches",
 ]
 

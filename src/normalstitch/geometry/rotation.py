@@ -11,7 +11,6 @@ from torch import Tensor
 
 __all__ = [
     "quaternion_to_matrix",
-    "quaternion_to_matrix_naive",
     "random_rotations",
 ]
 

@@ -9,7 +9,7 @@ import numpy as np
 
 from normalstitch.utils.checks import rows_of_three
 
-__all__ = ["farthest_point_sample", "farthest_point_sample_naive", "fps_start_index"]
+__all__ = ["farthest_point_sample", "fps_start_index"]
 
 
 def _check(points: np.ndarray, m: int, name: str) -> np.ndarray:

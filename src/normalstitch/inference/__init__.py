@@ -47,7 +47,7 @@ from normalstitch.inference.settings import (
     resolve_refine,
 )
 from normalstitch.predictor import NetworkColumns
-from normalstitch.stitching.refine import RefineOptions
+from normalstitch.stitching.refine_options import RefineOptions
 
 __all__ = [
     "COLLINEAR_TOLERANCE", "DEFAULT_BATCH_SIZE", "DEFAULT_CHECKPOINT", "PRECISIONS",

@@ -18,7 +18,7 @@ from pathlib import Path
 import torch
 
 from normalstitch.inference.settings import check_inference_settings
-from normalstitch.stitching.refine import RefineOptions
+from normalstitch.stitching.refine_options import RefineOptions
 
 #: Where the project's trained default model is shipped (inside the package).
 PRETRAINED_DIR = Path(__file__).resolve().parents[1] / "pretrained"

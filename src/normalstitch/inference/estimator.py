@@ -28,7 +28,7 @@ from normalstitch.inference.settings import (
 )
 from normalstitch.io.cloud import PointCloud
 from normalstitch.stitching import PatchStitcher
-from normalstitch.stitching.refine import RefineOptions
+from normalstitch.stitching.refine_options import RefineOptions
 from normalstitch.utils.timing import StageTimer
 
 log = logging.getLogger(__name__)

@@ -13,7 +13,7 @@ from typing import Any
 import torch
 
 from normalstitch.geometry.patch_members import check_patch_mode
-from normalstitch.stitching.refine import RefineOptions
+from normalstitch.stitching.refine_options import RefineOptions
 from normalstitch.utils.checks import integer_at_least, positive_number
 
 #: Patches per network call when neither the caller nor the checkpoint says (memory bound:

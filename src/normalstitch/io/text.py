@@ -232,7 +232,6 @@ __all__ = [
     "exact_text_format",
     "read_text_cloud",
     "read_text_matrix",
-    "read_text_matrix_naive",
     "write_text_cloud",
     "write_text_matrix",
 ]

@@ -5,7 +5,7 @@ from normalstitch.models.dgcnn import EdgeConv, ResidualDGCNN
 from normalstitch.models.experts import PlanarExperts
 from normalstitch.models.loss import PatchNormalLoss, expert_normal_loss, spatial_weights
 from normalstitch.models.module import NormalStitchModule
-from normalstitch.models.ops import feature_knn, feature_knn_naive
+from normalstitch.models.ops import feature_knn
 from normalstitch.models.patch_net import VARIANTS, PatchNet
 from normalstitch.models.qst import QuaternionSpatialTransformer
 
@@ -21,6 +21,5 @@ __all__ = [
     "ResidualDGCNN",
     "expert_normal_loss",
     "feature_knn",
-    "feature_knn_naive",
     "spatial_weights",
 ]

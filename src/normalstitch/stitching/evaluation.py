@@ -24,7 +24,7 @@ import torch
 from normalstitch.metrics import angle_errors_deg, category_table, pgp, rmse_deg
 from normalstitch.predictor import Column, Predictor
 from normalstitch.stitching.patch_stitcher import PatchStitcher
-from normalstitch.stitching.refine import RefineOptions
+from normalstitch.stitching.refine_options import RefineOptions
 from normalstitch.stitching.stitcher import STRATEGIES
 from normalstitch.utils.timing import synced_clock
 

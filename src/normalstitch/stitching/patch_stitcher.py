@@ -23,7 +23,8 @@ import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
-from normalstitch.stitching.refine import IncompleteSupportError, RefineOptions, refine_normals
+from normalstitch.stitching.refine import IncompleteSupportError, refine_normals
+from normalstitch.stitching.refine_options import RefineOptions
 from normalstitch.stitching.result import StitchResult
 from normalstitch.stitching.stitcher import STRATEGIES, Stitcher
 from normalstitch.stitching.weights import distance_weights

@@ -23,14 +23,11 @@ from normalstitch.geometry.fitting import (
     jet_or_plane,
     weighted_plane_fit,
 )
-from normalstitch.stitching.refine_options import REFINE_GATES, REFINE_MODES, RefineOptions
+from normalstitch.stitching.refine_options import RefineOptions
 from normalstitch.utils.checks import rows_of_three
 
 __all__ = [
-    "REFINE_GATES",  # the settings (refine_options.py), here too: refine's one import
-    "REFINE_MODES",
     "IncompleteSupportError",
-    "RefineOptions",
     "guided_fit",
     "refine_normals",
     "refine_support",
@@ -64,7 +61,7 @@ def guided_fit(
         neighbour_normals: (C, k, 3) the neighbours' current unit normals.
         tau: weight temperature.
         order: 1 (plane) or 2 (jet).
-        gate: which clean-surface statistic to return (:data:`REFINE_GATES`).
+        gate: which clean-surface statistic to return (:data:`~normalstitch.stitching.refine_options.REFINE_GATES`).
 
     Returns:
         normals: (C, 3) float32 unit fitted normals, signed to agree with ``normals_i``.
