@@ -3,8 +3,8 @@
 A predictor has ``columns(points, query_idx) -> list[Column]``: one :class:`Column` per
 method it computes from one look at the cloud. A baseline gives one (its ``.name``); the
 network gives one per stitching/refinement variant from a single network pass
-(:class:`NetworkColumns`, below). ``normalstitch.evaluate`` scores every
-column the same way, whichever kind made it.
+(:class:`NetworkColumns`, below). :mod:`normalstitch.stitching.evaluation` scores every
+column the same way, whichever kind made it, for ``evaluate`` and the training callback.
 """
 
 from __future__ import annotations

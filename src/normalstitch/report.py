@@ -116,7 +116,7 @@ def _baseline_columns(jobs: Sequence[Job]) -> list[tuple[str, dict[str, float | 
 
 def _ablation_column(job: Job) -> tuple[str, int]:
     """``(variant, feed-forward width)`` of a job: the width only counts where the variant
-    has the aggregation layer (``+experiment=ablation_authors``); 0 otherwise."""
+    has the aggregation layer (``+experiment=ablation ablation_column=full_authors``); 0 otherwise."""
     variant = str(job.get("model.net.variant"))
     use_attention = job.get("model.net.use_attention")
     has_attention = variant == "full" if use_attention is None else bool(use_attention)
