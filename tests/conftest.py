@@ -127,3 +127,21 @@ def load_script(relative: str):
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+def predict_config(**overrides):
+    """``conf/predict.yaml`` composed as the CLI composes it (Hydra's compose API: its
+    shared inference node included), with ``progress=false`` and ``overrides`` merged in
+    (paths may be ``Path``s)."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+    from omegaconf import OmegaConf
+
+    GlobalHydra.instance().clear()
+    try:
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+            cfg = compose("predict")
+    finally:
+        GlobalHydra.instance().clear()
+    values = {k: str(v) if isinstance(v, Path) else v for k, v in overrides.items()}
+    return OmegaConf.merge(cfg, {"progress": False}, values)

@@ -13,7 +13,7 @@ import pytest
 
 import normalstitch
 from normalstitch.io import read_point_cloud, write_point_cloud
-from tests.conftest import CONF_DIR, unit_sphere_points
+from tests.conftest import CONF_DIR, predict_config, unit_sphere_points
 
 
 def test_the_top_level_api_has_real_signatures_and_names():
@@ -96,10 +96,7 @@ def test_predict_runs_a_classical_baseline_by_name(tmp_path):
     pts = unit_sphere_points(2000)
     pts[5] = np.nan
     np.savetxt(tmp_path / "s.xyz", pts)
-    cfg = OmegaConf.load(CONF_DIR / "predict.yaml")
-    cfg = OmegaConf.merge(OmegaConf.masked_copy(cfg, [k for k in cfg if k not in ("defaults", "hydra")]),
-                          {"input": str(tmp_path / "s.xyz"), "output": str(tmp_path / "o.ply"),
-                           "method": "jet_k18", "progress": False})
+    cfg = predict_config(input=tmp_path / "s.xyz", output=tmp_path / "o.ply", method="jet_k18")
     summary = predict_file(cfg)
     assert summary["method"] == "jet_k18" and summary["dropped_non_finite"] == 1
     normals = read_point_cloud(tmp_path / "o.ply").normals
@@ -114,11 +111,7 @@ def test_predict_runs_a_classical_baseline_by_name(tmp_path):
 
 
 def _predict_cfg(tmp_path, **overrides):
-    from omegaconf import OmegaConf
-
-    cfg = OmegaConf.load(CONF_DIR / "predict.yaml")
-    cfg = OmegaConf.masked_copy(cfg, [k for k in cfg if k not in ("defaults", "hydra")])
-    return OmegaConf.merge(cfg, {"progress": False, **overrides})
+    return predict_config(**overrides)
 
 
 def test_pdal_naming_curvature_kept_dates_and_replaced_normals_said(tmp_path, caplog):

@@ -12,7 +12,7 @@ import pytest
 
 from normalstitch.data.synthetic import sphere
 from normalstitch.io import read_point_cloud, shared_data_dir, write_point_cloud
-from tests.conftest import ROOT
+from tests.conftest import predict_config
 
 MUG = "scans/table_scene_mug_stereo_textured.pcd"
 
@@ -29,14 +29,9 @@ def _cli(tmp_path: Path, *overrides: str) -> subprocess.CompletedProcess:
 
 def _predict(**overrides) -> dict:
     """``predict_file`` in this process (a subprocess costs ~10 s of imports per test)."""
-    from omegaconf import OmegaConf
-
     from normalstitch.predict import predict_file
 
-    cfg = OmegaConf.merge(OmegaConf.load(ROOT / "conf" / "predict.yaml"),
-                          {"device": "cpu", "progress": False},
-                          {k: str(v) if isinstance(v, Path) else v for k, v in overrides.items()})
-    return predict_file(cfg)
+    return predict_file(predict_config(device="cpu", **overrides))
 
 
 def _leftovers(folder: Path) -> list[str]:

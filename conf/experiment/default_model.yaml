@@ -51,8 +51,8 @@ stitch:
     threshold: 0.15
 trainer:
   max_epochs: 6
-  # float32: bf16 autocast is 1.3x *slower* than float32 on CPUs without AVX-512 BF16/AMX
-  # (3.9 vs 5 s per 32-patch step); use bf16-mixed on such CPUs and on GPUs
+  # float32: bf16 autocast is slower than float32 on CPUs without AVX-512 BF16/AMX
+  # (benchmarks/README.md); use bf16-mixed on CPUs that have them and on GPUs
   precision: 32
   log_every_n_steps: 20
   check_val_every_n_epoch: 1

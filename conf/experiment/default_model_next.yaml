@@ -1,8 +1,8 @@
 # @package _global_
 # The next run: the learned fit (issue 30). The shipped v3 network, frozen, with a jet fit
 # head on its per-point features (model.net.fit_head, docs/model.md). Only the head trains
-# (18,658 parameters; the backbone runs in eval mode without autograd: about 2 s per 32-patch
-# step on one busy thread, against ~3.7 s for a full step), starting from the hand-set
+# (18,658 parameters; the backbone runs in eval mode without autograd, about half the time
+# of a full step: benchmarks/README.md), starting from the hand-set
 # guided fit and jet gate it reproduces when untrained. v3's data mix, fresh seed 46. The
 # monitor: cow and homer in all six categories at the benchmark's 100,000 points, each
 # scored on a seeded sample of 32 of its evaluation points (data.val_scored_points): a

@@ -17,8 +17,8 @@ trainer:
 # Per-scale tables the presets pick from (the one home of sizes per scale):
 sizes:
   # the paper's rows at this scale: the same K ratios 4:2:1 from K=64, and half the paper's
-  # overlaps r = M K / N (6/12/16 on 2,048-point clouds, as the overlap above; K=128 costs
-  # about 3.5 s per training step on 2 cores)
+  # overlaps r = M K / N (6/12/16 on 2,048-point clouds, as the overlap above; K=128 was
+  # too slow on 2 cores: experiments/README.md)
   paper_grid:
     large: {patch_size: 64, num_patches: 192, val_num_patches: [192, 384]}
     medium: {patch_size: 32, num_patches: 384, val_num_patches: [384, 1024]}

@@ -16,12 +16,9 @@ refine:               # guided fit after stitching (normalstitch.stitching.refin
   order: 2            # auto's fit: 1 plane, 2 jet
   # auto's clean-surface statistic: `jet` = the lower quartile (gate_quantile) of the
   # neighbours' jet residuals, a local noise level that passes clean edges and curved parts;
-  # `plane` = the point's own plane-fit ratio sqrt(l0 / (l1 + l2)) (threshold 0.15 then; the
-  # default before 2026-12-16, and what checkpoints without the key use). Chosen on 5
-  # meshes/train clouds (angle-block none/low/med/gradient, cycloidal none; shipped-v1
-  # predictions): jet h0.08 was lower than plane h0.15 on every one (7.46/10.60/20.42/8.73/
-  # 29.48 against 7.90/11.19/20.48/9.14/30.68) and at most 0.01 worse than plain mean on the
-  # noisy ones; h0.1 made Low 0.34 worse (experiments/results/README.md).
+  # `plane` = the point's own plane-fit ratio sqrt(l0 / (l1 + l2)) (threshold 0.15 then; what
+  # checkpoints without the key use). jet at 0.08 was chosen on meshes/train clouds
+  # (experiments/results/README.md, "choose_refine").
   gate: jet
   gate_quantile: 0.25
   iterations: 1
