@@ -20,7 +20,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import breadth_first_order, connected_components, minimum_spanning_tree
 
 from normalstitch.geometry.knn import build_tree
-from normalstitch.utils.checks import rows_of_three
+from normalstitch.utils.checks import option_fields, rows_of_three
 
 __all__ = ["ORIENT_MODES", "OrientOptions", "orient_normals"]
 
@@ -71,17 +71,9 @@ class OrientOptions:
     @classmethod
     def from_config(cls, cfg) -> OrientOptions:
         """From a mode name, a mapping of fields, an :class:`OrientOptions` or None."""
-        if cfg is None:
-            return cls()
-        if isinstance(cfg, cls):
-            return cfg
-        if isinstance(cfg, str):
-            return cls(mode=cfg)
-        values = dict(cfg)
-        unknown = sorted(set(values) - set(cls.__dataclass_fields__))
-        if unknown:
-            raise ValueError(f"orient: unknown keys {unknown}; known: "
-                             f"{sorted(cls.__dataclass_fields__)}")
+        values = option_fields(cls, cfg, "orient")
+        if isinstance(values, cls):
+            return values
         for key in ("direction", "viewpoint"):
             if values.get(key) is not None:
                 values[key] = tuple(float(v) for v in values[key])

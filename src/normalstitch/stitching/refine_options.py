@@ -7,6 +7,8 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from typing import Any
 
+from normalstitch.utils.checks import option_fields
+
 __all__ = ["REFINE_GATES", "REFINE_MODES", "RefineOptions"]
 
 #: ``none``: stitched normals as they are; ``plane`` / ``jet``: the guided fit of that order at
@@ -77,19 +79,8 @@ class RefineOptions:
 
         Unknown keys are an error, so a misspelt setting is not silently ignored.
         """
-        if cfg is None:
-            return cls()
-        if isinstance(cfg, RefineOptions):
-            return cfg
-        if isinstance(cfg, str):
-            return cls(mode=cfg)
-        values = dict(cfg)
-        unknown = sorted(set(values) - set(cls.__dataclass_fields__))
-        if unknown:
-            raise ValueError(
-                f"refine: unknown keys {unknown}; known: {sorted(cls.__dataclass_fields__)}"
-            )
-        return cls(**values)
+        values = option_fields(cls, cfg, "refine")
+        return values if isinstance(values, cls) else cls(**values)
 
     def with_mode(self, mode: str | None) -> RefineOptions:
         """These settings with another mode (``None`` keeps this one)."""

@@ -69,3 +69,25 @@ def rows_of_three(
     if problem:
         raise ValueError(problem)
     return array
+
+
+def option_fields(cls: type, cfg: Any, name: str) -> dict[str, Any] | Any:
+    """The fields of a ``mode``-keyed settings dataclass given as a config value.
+
+    ``None`` -> ``{}`` (the defaults), a mode name -> ``{"mode": name}``, a mapping -> its
+    items, an instance of ``cls`` -> that instance itself (returned as is). Unknown keys are
+    an error naming ``name`` and the known fields, so a misspelt setting is not silently
+    ignored.
+    """
+    if cfg is None:
+        return {}
+    if isinstance(cfg, cls):
+        return cfg
+    if isinstance(cfg, str):
+        return {"mode": cfg}
+    values = dict(cfg)
+    known = sorted(cls.__dataclass_fields__)
+    unknown = sorted(set(values) - set(known))
+    if unknown:
+        raise ValueError(f"{name}: unknown keys {unknown}; known: {known}")
+    return values
