@@ -139,3 +139,39 @@ def test_public_api_lists_no_naive_reference():
         module = importlib.import_module(info.name)
         listed += [f"{info.name}.{n}" for n in getattr(module, "__all__", []) if n.endswith("_naive")]
     assert listed == []
+
+
+def test_no_import_cycle_between_modules():
+    """Module-level imports inside the package form no cycle (a package ``__init__`` may
+    import its own modules; imports under ``if TYPE_CHECKING:`` and inside functions are
+    not module-level)."""
+    import ast
+
+    src = Path(__file__).resolve().parents[1] / "src"
+    files = {".".join(p.with_suffix("").relative_to(src).parts).removesuffix(".__init__"): p
+             for p in (src / "normalstitch").rglob("*.py")}
+    graph: dict[str, set[str]] = {}
+    for name, path in files.items():
+        edges = graph.setdefault(name, set())
+        for node in ast.parse(path.read_text()).body:
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("normalstitch"):
+                for alias in node.names:
+                    full = f"{node.module}.{alias.name}"
+                    edges.add(full if full in files else node.module)
+            elif isinstance(node, ast.Import):
+                edges |= {a.name for a in node.names if a.name.startswith("normalstitch")}
+    state: dict[str, int] = {}
+
+    def visit(name: str, path: list[str]) -> None:
+        state[name] = 1
+        for other in sorted(graph.get(name, ())):
+            if other not in graph:
+                continue
+            assert state.get(other) != 1, " -> ".join([*path[path.index(other):], other])
+            if other not in state:
+                visit(other, [*path, other])
+        state[name] = 2
+
+    for name in sorted(graph):
+        if name not in state:
+            visit(name, [name])
