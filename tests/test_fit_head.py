@@ -98,9 +98,9 @@ def test_heavy_learned_corrections_cannot_underflow_the_weights():
 
 
 def _tiny_net(**kw):
-    return PatchNet(k=6, dilations=[1, 1, 2, 2], edge_channels=8, head_widths=[8, 8],
-                    qst_edge_widths=[8, 8], qst_point_width=16, qst_fc_widths=[16, 8],
-                    num_heads=2, **kw)
+    return PatchNet(**{"k": 6, "dilations": [1, 1, 2, 2], "edge_channels": 8, "head_widths": [8, 8],
+                       "qst_edge_widths": [8, 8], "qst_point_width": 16, "qst_fc_widths": [16, 8],
+                       "num_heads": 2, **kw})
 
 
 def test_a_frozen_backbone_stays_in_eval_mode_and_only_the_head_trains():
@@ -192,3 +192,32 @@ def test_the_flops_benchmark_measures_the_head_as_a_difference(tmp_path):
     # the head adds matrix products (its edge MLP and the 6x6 normal equations)
     assert on["mflops_per_patch_point"] > off["mflops_per_patch_point"] > 0
     assert on["mflops_per_cloud_point"] == pytest.approx(on["mflops_per_patch_point"] * on["overlap"])
+
+
+def test_the_head_reuses_the_backbones_coordinate_graph(monkeypatch):
+    """Inside PatchNet the head takes its neighbours from the first EdgeConv layer's
+    coordinate graph (computed once, on the rotated patch: the same nearest points) instead
+    of a kNN of its own, with the same result as its own kNN gives; a backbone graph too
+    small or dilated is not reused."""
+    import normalstitch.models.fit_head as fit_head_module
+
+    torch.manual_seed(0)
+    net = _tiny_net(k=8, fit_head="plane", fit_k=6).eval()
+    points = torch.tensor(unit_sphere_points(300)[None, :64] * 0.7, dtype=torch.float32)
+    with torch.no_grad():
+        shared = net(points)
+        out, feat, graph = net._network(points, None)
+        own = net.fit_head(points, feat, out["normal"])  # its own kNN
+    assert graph is not None and graph.shape[-1] == 8
+    cos = (shared["fit_normal"] * own["normal"]).sum(-1).abs().clamp(max=1.0)
+    assert torch.rad2deg(torch.acos(cos)).max() < 0.05
+
+    def no_knn(*args, **kwargs):
+        raise AssertionError("the head computed a kNN of its own")
+
+    monkeypatch.setattr(fit_head_module, "feature_knn_rows", no_knn)
+    with torch.no_grad():
+        net(points)  # reuses the graph
+        wide = _tiny_net(k=4, fit_head="plane", fit_k=6).eval()  # the backbone's graph has too few neighbours
+        with pytest.raises(AssertionError, match="kNN of its own"):
+            wide(points)

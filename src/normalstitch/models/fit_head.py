@@ -89,13 +89,16 @@ class FitHead(nn.Module):
             nn.init.zeros_(self.gate_features[2].weight)
             nn.init.zeros_(self.gate_features[2].bias)
 
-    def forward(self, points: Tensor, feat: Tensor, guide: Tensor) -> dict[str, Tensor]:
+    def forward(self, points: Tensor, feat: Tensor, guide: Tensor,
+                neighbours: Tensor | None = None) -> dict[str, Tensor]:
         """Fits every patch point's neighbourhood.
 
         Args:
             points: (B, K, 3) patch coordinates (any frame: the fit is rotation-equivariant).
             feat: (B, K, C) per-point network features.
             guide: (B, K, 3) unit normals to start from (the network's), in ``points``' frame.
+            neighbours: optional (B, K, k) indices of every point's ``k`` nearest patch points,
+                itself first (the backbone's coordinate graph); computed here when absent.
 
         Returns:
             ``candidate (B, K, 3)``: the last fit's unit normals, signed to agree with its
@@ -108,15 +111,17 @@ class FitHead(nn.Module):
         """
         work = points.float() if points.dtype not in (torch.float32, torch.float64) else points
         guide = guide.to(work.dtype)
-        idx = feature_knn_rows(work, min(self.k, work.shape[1]))  # (B, K, k), itself first
+        idx = feature_knn_rows(work, min(self.k, work.shape[1])) if neighbours is None else neighbours
         rel = gather_rows(work, idx) - work.unsqueeze(2)  # (B, K, k, 3)
         tiny = torch.finfo(work.dtype).tiny
         # unit RMS radius: every quantity below is of order one whatever the patch scale
         radius = rel.square().sum(-1).mean(-1).sqrt()
         rel = rel / radius.clamp_min(tiny)[..., None, None]
         feat = feat.to(work.dtype)
-        proj_i = self.point_i(feat)
-        proj_j = gather_rows(self.point_j(feat), idx)  # (B, K, k, H)
+        # the features' part of every edge's hidden layer, A f_i + B f_j + bias, is the same
+        # in every iteration: summed once
+        pair = self.point_i(feat).unsqueeze(2) + gather_rows(self.point_j(feat), idx)  # (B, K, k, H)
+        geometry_weight = self.geometry.weight.t()
         distance = rel.square().sum(-1).sqrt()
         current = guide
         for _ in range(self.iterations):
@@ -125,7 +130,10 @@ class FitHead(nn.Module):
             height = (rel * current.unsqueeze(2)).sum(-1).abs()
             agreement = (guide_j * current.unsqueeze(2)).sum(-1).abs()
             geometry = torch.stack([height, distance, agreement], dim=-1)
-            hidden = self.act(proj_i.unsqueeze(2) + proj_j + self.geometry(geometry))
+            # pair + G g_ij in one fused multiply-add over the flattened edges
+            hidden = torch.addmm(pair.reshape(-1, pair.shape[-1]), geometry.reshape(-1, 3),
+                                 geometry_weight).view_as(pair)
+            hidden = self.act(hidden)
             log_w = log_w + self.correction(hidden).squeeze(-1)
             # a fit is invariant to a common factor of its weights: shift by the maximum so
             # that no learned correction can underflow all of them

@@ -10,7 +10,7 @@ from normalstitch.models.attention import PointSelfAttention
 from normalstitch.models.dgcnn import EdgeConv, ResidualDGCNN
 from normalstitch.models.experts import PlanarExperts
 from normalstitch.models.fit_head import FIT_HEADS, FitHead
-from normalstitch.models.ops import at_least_float32
+from normalstitch.models.ops import at_least_float32, feature_knn_rows
 from normalstitch.models.qst import QuaternionSpatialTransformer
 
 __all__ = ["VARIANTS", "PatchNet", "check_points", "use_naive_edges"]
@@ -225,13 +225,14 @@ class PatchNet(nn.Module):
             check_points(points)
         if self.freeze_backbone:
             with torch.no_grad():
-                out, feat = self._network(points, qst_points)
+                out, feat, graph = self._network(points, qst_points)
         else:
-            out, feat = self._network(points, qst_points)
+            out, feat, graph = self._network(points, qst_points)
         if self.fit_head is None or not fit_head:
             return out
         with torch.autocast(device_type=points.device.type, enabled=False):
-            fit = self.fit_head(at_least_float32(points), feat, out["normal"])
+            neighbours = None if graph is None else graph[..., : self.fit_head.k]
+            fit = self.fit_head(at_least_float32(points), feat, out["normal"], neighbours)
         out["net_normal"] = out["normal"]
         out["normal"] = out["fit_normal"] = fit["normal"].to(out["net_normal"].dtype)
         out["fit_residual"], out["fit_fallback"] = fit["residual"], fit["fallback"]
@@ -241,9 +242,10 @@ class PatchNet(nn.Module):
         return out
 
     def _network(self, points: Tensor, qst_points: int | None | str
-                 ) -> tuple[dict[str, Tensor], Tensor]:
+                 ) -> tuple[dict[str, Tensor], Tensor, Tensor | None]:
         """QST, backbone, attention and experts: the output dict of :meth:`forward`
-        without the fit head, and the (B, K, C) per-point features."""
+        without the fit head, the (B, K, C) per-point features, and the first layer's
+        (B, K, k) coordinate graph where the fit head can reuse it (else None)."""
         batch = points.shape[0]
         if self.qst is not None:
             canonical, rotation = self.qst(points, qst_points)
@@ -251,7 +253,13 @@ class PatchNet(nn.Module):
             canonical = at_least_float32(points)
             rotation = torch.eye(3, device=points.device, dtype=canonical.dtype).expand(batch, 3, 3)
         # point rows (B, K, C) all the way through backbone and attention: no big permutes
-        feat = self.backbone.forward_rows(canonical)
+        first = self.backbone.layers[0]
+        graph = None
+        if self.fit_head is not None and first.dilation == 1 and first.k >= self.fit_head.k:
+            # the first layer's coordinate graph, built here once: its nearest neighbours
+            # are the fit head's too (a rotation changes no distance)
+            graph = feature_knn_rows(canonical, first.k)
+        feat = self.backbone.forward_rows(canonical, graph)
         if self.attention is not None:
             feat = self.attention(feat)
         experts, weights = self.experts(feat.transpose(1, 2))
@@ -270,4 +278,4 @@ class PatchNet(nn.Module):
             "experts": experts,
             "expert_weights": weights,
             "rotation": rotation,
-        }, feat
+        }, feat, graph
