@@ -53,6 +53,9 @@ class FileFormat:
             (LAS: over 32 bytes), so that ``predict`` can refuse them before the work.
         warn_left_out: ``(path, data, output suffix)``, warning of a record's fields that
             another format cannot hold (PLY list properties) when it is carried there.
+        count: path -> the file's number of points read from its header alone (LAS:
+            milliseconds for any size), for a progress total; None where that needs the
+            whole file.
     """
 
     name: str
@@ -67,6 +70,7 @@ class FileFormat:
     check_points: Callable[[Path, np.ndarray], None] | None = None
     check_names: Callable[[Path, list[str]], None] | None = None
     warn_left_out: Callable[[Path, Any, str], None] | None = None
+    count: Callable[[Path], int] | None = None
 
     def keeps_record(self, suffix: str) -> bool:
         """Whether writing to ``suffix`` (lower case) writes this format's records back

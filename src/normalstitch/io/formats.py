@@ -77,6 +77,21 @@ def read_point_cloud(path: str | os.PathLike) -> PointCloud:
     return file_format.read(path)
 
 
+def header_point_count(path: str | os.PathLike) -> int | None:
+    """The number of points of a file from its header alone, where its format has one
+    (:attr:`FileFormat.count`: LAS/LAZ), else None; None too for a file that cannot be
+    opened (reading it will say why). For progress totals, not for checks.
+    """
+    path = Path(path)
+    file_format = _READERS.get(path.suffix.lower())
+    if file_format is None or file_format.count is None:
+        return None
+    try:
+        return file_format.count(path)
+    except Exception:  # a missing or corrupt file: the reader reports it properly later
+        return None
+
+
 #: Longest file name (bytes) of the usual file systems (ext4, xfs, APFS, NTFS).
 _NAME_MAX = 255
 

@@ -336,10 +336,19 @@ def _point_count(las) -> int:
     return len(las.points)
 
 
+def las_header_count(path: Path) -> int:
+    """The point count of a LAS/LAZ header (no point is read or decompressed)."""
+    import laspy
+
+    with laspy.open(str(path)) as reader:
+        return int(reader.header.point_count)
+
+
 #: LAS/LAZ for the registry (the suffix decides compression): ``like=`` keeps the header,
 #: VLRs and every point record field.
 LAS = FileFormat(
     name="las", read_suffixes=(".las", ".laz"), write_suffixes=(".las", ".laz"), read=read_las,
     write=_write_las_cloud, write_like=write_las_like, attributes=las_attributes,
     rows=_point_count, check_points=check_las_points, check_names=check_las_field_names,
+    count=las_header_count,
 )

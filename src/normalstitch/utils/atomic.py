@@ -53,6 +53,25 @@ def _temporary(final: Path, suffix: str, stem: bool = False) -> tuple[int, str]:
     return tempfile.mkstemp(prefix=f".{name[:_TMP_NAME_CHARS]}.", suffix=suffix, dir=final.parent)
 
 
+def leftover_temporaries(path: str | os.PathLike) -> list[Path]:
+    """The temporary files that writes of ``path`` left behind when killed by SIGKILL (the
+    one signal no cleanup can follow): ``.<name>.<8 random>.tmp`` (:func:`atomic_write`)
+    and ``.<stem>.<8 random><suffix>`` (:func:`atomic_path`) beside it. They never replace
+    ``path``; a run that resumes removes them. Names truncated to the same 64 characters
+    match too, so only a caller that writes every such output may remove them.
+    """
+    import re
+
+    final = Path(path)
+    if not final.parent.is_dir():
+        return []
+    random = r"\.[a-z0-9_]{8}"  # mkstemp's random part
+    patterns = [re.escape(f".{final.name[:_TMP_NAME_CHARS]}") + random + r"\.tmp",
+                re.escape(f".{final.stem[:_TMP_NAME_CHARS]}") + random + re.escape(final.suffix)]
+    matches = re.compile("|".join(f"(?:{p})" for p in patterns)).fullmatch
+    return sorted(p for p in final.parent.iterdir() if p.name.startswith(".") and matches(p.name))
+
+
 @contextlib.contextmanager
 def atomic_write(path: str | os.PathLike, mode: str = "wb") -> Iterator:
     """Opens a temporary file beside ``path`` and renames it over ``path`` on success.
