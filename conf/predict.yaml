@@ -7,13 +7,21 @@ defaults:
   - override hydra/job_logging: stdout
   - _self_
 
-input: ???            # any format normalstitch.io reads (.xyz .txt .ply .off .obj .las .laz .pcd .npy .npz .pwn)
+input: ???            # any format normalstitch.io reads (.xyz .txt .ply .off .obj .las .laz .pcd .npy .npz .pwn);
+                      # many files (with output_dir=): a folder, a glob 'tiles/*.laz', @list.txt
+                      # (a path a line, relative to the list; # comments) or [a.laz,b.laz]
 output: ???           # .ply (x y z nx ny nz), .xyz/.txt (six columns), .npy, .npz, .pcd, .las/.laz
+output_dir: null      # many files: each output is output_dir/<input name> (folder created;
+                      # recursive=true keeps the subfolders); existing outputs are skipped
+format: null          # with output_dir: the outputs' format (ply, laz, pcd, ...); null: each input's own
+overwrite: false      # with output_dir: true redoes the files whose output exists (false: skipped, so a killed run resumes)
+recursive: false      # a folder input: true takes the files of its subfolders too
 method: network       # network, or a classical baseline by name: jet_k18, pca_k30, jet_medium, ... (<pca|jet>_k<count> or _small/_medium/_large)
 orient: none          # none | up | mst, or {mode: viewpoint, viewpoint: [x, y, z]} (a sensor
                       # position, file coordinates; default the origin), {mode: direction,
                       # direction: [0, 0, 1]}; mst: {mode: mst, neighbours: 10}
-progress: true         # a bar with the planned patch count and an ETA
+progress: true         # a bar with the planned patch count and an ETA (many files: one bar
+                       # over all, in points or bytes, with the current file)
 keep_attributes: true  # the output keeps the input's fields (LAS records and VLRs, PCD rgb
                        # and organisation, PLY properties and faces); false: a plain file
 confidence: false      # true: add a per-point `confidence` field in [0, 1] (candidate

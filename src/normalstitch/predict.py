@@ -1,10 +1,13 @@
-"""``python -m normalstitch.predict input=FILE output=FILE [ckpt=...]``: normals for any cloud."""
+"""``python -m normalstitch.predict input=FILE output=FILE [ckpt=...]``: normals for any cloud
+(``input=FOLDER|GLOB|@LIST output_dir=DIR``: for many, through :mod:`normalstitch.batch`)."""
 
 from __future__ import annotations
 
 import logging
 import signal
+import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,13 +23,24 @@ register_resolvers()
 log = logging.getLogger(__name__)
 
 
-def predict_file(cfg: DictConfig) -> dict:
+def predict_file(cfg: DictConfig, *, estimator=None,
+                 progress: Callable[[float], None] | None = None, quiet: bool = False) -> dict:
     """Reads ``cfg.input``, estimates normals, writes ``cfg.output`` atomically.
 
     Non-finite input points keep their row and get NaN normals (the count is reported).
     With ``keep_attributes`` the output keeps what the input had (every field, header and
     encoding when the format family is the same; the per-point fields otherwise, see
     ``write_point_cloud``); with ``confidence`` a per-point ``confidence`` field is added.
+
+    Args:
+        cfg: a ``conf/predict.yaml`` config with one input and one output file.
+        estimator: a :class:`~normalstitch.inference.NormalEstimator` to use (a run over
+            many files loads the model once: :func:`network_estimator`); None builds one
+            from ``cfg`` (network method only).
+        progress: called with the fraction of the file's patches done, in [0, 1], instead
+            of this file's own patch bar (a run over many files draws one bar for all).
+        quiet: log the summary at DEBUG, not INFO (a run over many files logs one short
+            line a file instead).
 
     Returns:
         A summary dict (points, dropped, patches, overlap, ms per point, output path).
@@ -46,21 +60,21 @@ def predict_file(cfg: DictConfig) -> dict:
     # LAS to LAS keeps the file's own extra dimensions; other inputs' fields must fit LAS
     carried = attributes if keep and cloud.record is not None and cloud.record.format != "las" else []
     check_field_names(dst, carried + (["confidence"] if cfg.get("confidence") else []))
-    method = str(cfg.get("method") or "network")
+    method = check_method(cfg)  # a bad name fails before the work
     with_confidence = bool(cfg.get("confidence", False))
     if method != "network":
-        from normalstitch.baselines import baseline_from_name, baseline_normals
+        from normalstitch.baselines import baseline_normals
 
-        baseline_from_name(method)  # a bad name fails before the work
-        if with_confidence:
-            raise ValueError(f"confidence=true needs the network (method=network), not {method}")
         t0 = time.perf_counter()
         normals = baseline_normals(method, cloud.points)
         report = _BaselineReport(len(cloud), int((~np.isfinite(normals).all(axis=1)).sum()),
                                  time.perf_counter() - t0)
         refine_mode = "none"
     else:
-        normals, report, refine_mode = _network_normals(cfg, cloud, src, with_confidence)
+        estimator = estimator if estimator is not None else network_estimator(cfg)
+        normals, report = _network_normals(cfg, estimator, cloud, src, with_confidence,
+                                           progress)
+        refine_mode = estimator.refine.mode
     if orient.mode != "none":
         # absolute coordinates: a viewpoint is given in the file's frame
         normals = orient_normals(cloud.absolute_points(), normals, orient)
@@ -91,7 +105,7 @@ def predict_file(cfg: DictConfig) -> dict:
         "orient": orient.mode,
         "kept_attributes": keep and cloud.record is not None,
     }
-    log.info("wrote %s", summary)
+    log.log(logging.DEBUG if quiet else logging.INFO, "wrote %s", summary)
     if report.num_dropped:
         log.warning(
             "%d points had NaN/inf coordinates; their rows carry NaN normals in %s",
@@ -116,17 +130,43 @@ def _say_what_is_replaced(cloud, attributes: list[str], dst: Path, naming: str,
                     cloud.path, ", ".join(replaced), dst)
 
 
-def _network_normals(cfg: DictConfig, cloud, src: Path, with_confidence: bool):
-    """The network's normals of ``cloud`` and the inference report (predict's default)."""
+def check_method(cfg: DictConfig) -> str:
+    """``cfg.method`` (``network`` or a baseline's name), refused now if it cannot run.
+
+    Raises:
+        ValueError: an unknown baseline, or ``confidence=true`` with a baseline.
+    """
+    method = str(cfg.get("method") or "network")
+    if method != "network":
+        from normalstitch.baselines import baseline_from_name
+
+        baseline_from_name(method)
+        if cfg.get("confidence"):
+            raise ValueError(f"confidence=true needs the network (method=network), not {method}")
+    return method
+
+
+def network_estimator(cfg: DictConfig):
+    """The :class:`~normalstitch.inference.NormalEstimator` of ``cfg`` (its ``ckpt`` read
+    once, its inference keys applied)."""
     from normalstitch.inference import NormalEstimator, load_model
 
-    estimator = NormalEstimator.from_config(load_model(cfg.ckpt, device=cfg.device or "cpu"), cfg)
+    return NormalEstimator.from_config(load_model(cfg.ckpt, device=cfg.device or "cpu"), cfg)
+
+
+def _network_normals(cfg: DictConfig, estimator, cloud, src: Path, with_confidence: bool,
+                     progress: Callable[[float], None] | None):
+    """The network's normals of ``cloud`` and the inference report (predict's default);
+    ``progress`` (a fraction) replaces the file's own patch bar when given."""
     # the total is the planned patch count, so the bar shows an ETA from the first chunk
-    bar = tqdm(desc=f"patches of {src.name}", unit="patch", disable=not cfg.progress)
+    bar = tqdm(desc=f"patches of {src.name}", unit="patch",
+               disable=progress is not None or not cfg.progress)
 
     def _progress(done: int, total: int) -> None:
         bar.total = total
         bar.update(done - bar.n)
+        if progress is not None:
+            progress(done / max(total, 1))
 
     try:
         result = estimator.predict(cloud.points, progress=_progress,
@@ -134,7 +174,7 @@ def _network_normals(cfg: DictConfig, cloud, src: Path, with_confidence: bool):
         normals, report = result[0], result[-1]  # the confidence rides in the report
     finally:
         bar.close()
-    return normals, report, estimator.refine.mode
+    return normals, report
 
 
 @dataclass
@@ -173,6 +213,14 @@ def main(cfg: DictConfig) -> None:
     for sig in (signal.SIGTERM, getattr(signal, "SIGHUP", None)):
         if sig is not None:
             signal.signal(sig, _terminate)
+    from normalstitch.batch import is_many
+
+    if is_many(cfg.input, cfg.get("output_dir")):
+        _predict_many(cfg)
+        return
+    if cfg.get("format"):
+        raise ValueError(f"format={cfg.format} names the outputs' format of an output_dir= run; "
+                         f"with output= its suffix decides ({cfg.output})")
     summary = predict_file(cfg)
     how = (f"{summary['patches']} patches, r={summary['overlap']}" if summary["method"] == "network"
            else summary["method"])
@@ -180,26 +228,47 @@ def main(cfg: DictConfig) -> None:
           f"{summary['ms_per_point']} ms/point)")
 
 
+def _predict_many(cfg: DictConfig) -> None:
+    """A folder, glob, list file or list of inputs into ``output_dir``: the closing
+    summary on stdout, exit status 1 when any file failed."""
+    from normalstitch.batch import run_config
+
+    try:
+        summary = run_config(cfg)
+    except (KeyboardInterrupt, SystemExit):
+        # every output written so far is complete: the same command goes on from there
+        print("normalstitch-predict: interrupted; run the same command again to resume "
+              "(finished outputs are skipped)", file=sys.stderr)
+        raise
+    print(summary.report())
+    if not summary.ok:
+        raise SystemExit(1)
+
+
 HELP_EXAMPLES = [
     "normalstitch-predict input=scan.laz output=scan_normals.laz",
     "normalstitch-predict input=scan.laz output=scan_normals.ply ckpt=fast orient=up",
     "normalstitch-predict input=frame.pcd output=frame.ply confidence=true refine=none",
+    "normalstitch-predict input=tiles/ output_dir=tiles_normals/       # every file; re-run to resume",
+    "normalstitch-predict input='scans/*.pcd' output_dir=out/ format=ply",
+    "normalstitch-predict input=@todo.txt output_dir=out/ method=jet_k18",
 ]
 
 
 def cli() -> None:
     """Console entry point: ``--help`` / ``-h`` explains every option (from
     ``conf/predict.yaml``'s comments); anything else runs the Hydra app."""
-    import sys
-
     if any(arg in ("--help", "-h") for arg in sys.argv[1:]):
         from normalstitch.utils.cli import config_help
 
         print(config_help(
-            "predict", "normalstitch-predict input=IN output=OUT [key=value ...]",
+            "predict", "normalstitch-predict input=IN output=OUT [key=value ...]\n"
+                       "       normalstitch-predict input=FOLDER|GLOB|@LIST output_dir=DIR [key=value ...]",
             "Estimates the normals of a point-cloud file with a trained patch-stitching model "
             "(the shipped default unless ckpt= names another) and writes them, with the "
-            "input's coordinates and fields, to the output file (format by suffix).",
+            "input's coordinates and fields, to the output file (format by suffix). Many "
+            "files go to output_dir= under their own names; outputs that exist are skipped, "
+            "so a killed run resumes; the exit status is 1 when any file failed.",
             HELP_EXAMPLES))
         return
     main()
