@@ -117,6 +117,17 @@ def need_meshes_train() -> Path:
     return root
 
 
+def need_shared(relative: str) -> Path:
+    """A file of the shared data folder (e.g. ``"scans/autzen_trim.laz"``), or skip the test
+    when it is absent."""
+    from normalstitch.io import shared_data_dir
+
+    root = shared_data_dir()
+    if root is None or not (root / relative).is_file():
+        pytest.skip(f"shared data {relative} not available (set NORMALSTITCH_SHARED_DATA)")
+    return root / relative
+
+
 def load_script(relative: str):
     """A script of the repository (``benchmarks/``, ``experiments/``: folders that are not
     packages) imported as a module, e.g. ``load_script("experiments/choose_refine.py")``."""

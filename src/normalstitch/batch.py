@@ -107,8 +107,9 @@ def expand_inputs(spec: Any, *, recursive: bool = False,
             ``#`` comments skipped); or a list of any of these but lists.
         recursive: folders are walked into their subfolders, whose structure the output
             names keep (``sub/a.laz``).
-        exclude: a folder whose files are never inputs (the output folder, so that a
-            resumed run inside its input folder does not read its own outputs).
+        exclude: a folder whose files are never inputs: the output folder, so that a
+            resumed run whose outputs lie in a subfolder of its input folder does not read
+            them (the input folder itself is not excluded).
 
     Returns:
         ``(input, output name)`` pairs, in order: the output name relative to the output
@@ -138,6 +139,8 @@ def _one(text: str, base: Path, recursive: bool,
     if path.is_dir():
         walk = path.rglob("*") if recursive else path.iterdir()
         skip = Path(exclude).resolve() if exclude is not None else None
+        if skip == path.resolve():
+            skip = None  # outputs beside their inputs: plan_jobs refuses those that clash
         found = sorted(p for p in walk if p.is_file()
                        and p.suffix.lower() in SUPPORTED_READ_SUFFIXES
                        and not any(part.startswith(".") for part in p.relative_to(path).parts)
@@ -381,12 +384,13 @@ def run_config(cfg) -> BatchSummary:
     from omegaconf import OmegaConf
 
     if not OmegaConf.is_missing(cfg, "output") and cfg.get("output") is not None:
-        raise ValueError(f"input={_shown(cfg.input)} names several files: give output_dir=DIR "
-                         "instead of output= (each output keeps its input's name; format= "
-                         "changes the suffix)")
+        raise ValueError(f"input={_shown(cfg.input)} is a folder, glob or list: give "
+                         "output_dir=DIR instead of output= (each output keeps its input's "
+                         "name; format= changes the suffix)")
     if not cfg.get("output_dir"):
-        raise ValueError(f"input={_shown(cfg.input)} names several files: give output_dir=DIR "
-                         "(each output keeps its input's name; format= changes the suffix)")
+        raise ValueError(f"input={_shown(cfg.input)} is a folder, glob or list: give "
+                         "output_dir=DIR (each output keeps its input's name; format= changes "
+                         "the suffix)")
     jobs = plan_jobs(expand_inputs(OmegaConf.to_object(cfg.input) if OmegaConf.is_list(cfg.input)
                                    else cfg.input,
                                    recursive=bool(cfg.get("recursive")), exclude=cfg.output_dir),
