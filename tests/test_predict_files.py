@@ -15,8 +15,9 @@ import numpy as np
 import pytest
 
 import normalstitch
-from normalstitch.batch import expand_inputs, plan_jobs, run_config
+from normalstitch.batch import plan_jobs, run_config
 from normalstitch.io import read_point_cloud, write_point_cloud
+from normalstitch.io.file_sets import expand_inputs
 from tests.conftest import need_shared, predict_config, unit_sphere_points
 from tests.test_predict import _cli, _leftovers
 

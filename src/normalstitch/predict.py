@@ -213,7 +213,7 @@ def main(cfg: DictConfig) -> None:
     for sig in (signal.SIGTERM, getattr(signal, "SIGHUP", None)):
         if sig is not None:
             signal.signal(sig, _terminate)
-    from normalstitch.batch import is_many
+    from normalstitch.io.file_sets import is_many
 
     if is_many(cfg.input, cfg.get("output_dir")):
         _predict_many(cfg)
