@@ -1,7 +1,8 @@
 """normalstitch: point-cloud normal estimation by patch stitching (Zhou et al.).
 
 The API in one import: :func:`estimate_normals`, :class:`NormalEstimator`,
-:func:`load_model`, :func:`read_point_cloud`, :func:`write_point_cloud`.
+:func:`load_model`, :func:`read_point_cloud`, :func:`write_point_cloud`, and
+:func:`estimate_tiled` for files larger than memory.
 """
 
 import os as _os
@@ -16,10 +17,15 @@ from normalstitch.utils.config import register_resolvers  # noqa: E402
 
 register_resolvers()
 
-from normalstitch.inference import NormalEstimator, estimate_normals, load_model  # noqa: E402
+from normalstitch.inference import (  # noqa: E402
+    NormalEstimator,
+    estimate_normals,
+    estimate_tiled,
+    load_model,
+)
 from normalstitch.io import read_point_cloud, write_point_cloud  # noqa: E402
 
 __version__ = "0.1.0"
 
-__all__ = ["NormalEstimator", "__version__", "estimate_normals", "load_model", "read_point_cloud",
-           "write_point_cloud"]
+__all__ = ["NormalEstimator", "__version__", "estimate_normals", "estimate_tiled", "load_model",
+           "read_point_cloud", "write_point_cloud"]

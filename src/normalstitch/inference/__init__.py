@@ -8,7 +8,9 @@ This is the one inference path: :func:`estimate_normals` (Python API), ``normals
 * :mod:`.inputs`: checking an input cloud (shape, NaN/inf, scale, collinear), merging its
   duplicates (and mapping results back to its rows), and its kind;
 * :mod:`.estimator`: :class:`NormalEstimator`, the patch -> network -> stitcher loop;
-  :class:`NetworkColumns` (the network as a predictor) is in :mod:`normalstitch.predictor`.
+  :class:`NetworkColumns` (the network as a predictor) is in :mod:`normalstitch.predictor`;
+* :mod:`.tiles` and :mod:`.tiled`: files larger than memory, :func:`estimate_tiled` (the
+  tile plan with halos, and the streaming passes over the file).
 """
 
 from __future__ import annotations
@@ -46,14 +48,16 @@ from normalstitch.inference.settings import (
     resolve_device,
     resolve_refine,
 )
+from normalstitch.inference.tiled import DEFAULT_MAX_POINTS_IN_MEMORY, estimate_tiled
 from normalstitch.predictor import NetworkColumns
 from normalstitch.stitching.refine_options import RefineOptions
 
 __all__ = [
-    "COLLINEAR_TOLERANCE", "DEFAULT_BATCH_SIZE", "DEFAULT_CHECKPOINT", "PRECISIONS",
+    "COLLINEAR_TOLERANCE", "DEFAULT_BATCH_SIZE", "DEFAULT_CHECKPOINT",
+    "DEFAULT_MAX_POINTS_IN_MEMORY", "PRECISIONS",
     "PRETRAINED_DIR", "SMALL_CLOUD_PATCH_SHARE", "UNIT_SCALE_RANGE", "CheckpointError",
     "InferenceReport", "NetworkColumns", "NoDefaultModelError", "NormalEstimator", "check_inference_settings",
-    "default_checkpoint", "estimate_normals", "load_model", "model_from_checkpoint",
+    "default_checkpoint", "estimate_normals", "estimate_tiled", "load_model", "model_from_checkpoint",
     "pretrained_names", "read_checkpoint", "resolve_checkpoint", "resolve_device",
     "resolve_refine", "validate_cloud",
 ]
