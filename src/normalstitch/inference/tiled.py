@@ -313,7 +313,7 @@ def _read_pass(source: _Source, files: _Files) -> tuple[_Frame, int, bool]:
     frame = _Frame.of_bounds(lo, hi, source.recenter)
     files.create("points", np.float32, (count, 3))
     for start in range(0, count, source.chunk_size):
-        absolute = np.array(files.map("abs")[start:start + source.chunk_size])
+        absolute = np.array(files.map("abs")[start:min(start + source.chunk_size, count)])
         out = files.map("points", "r+")
         out[start:start + absolute.shape[0]] = frame.points(absolute)
         del out
