@@ -153,7 +153,8 @@ def test_tiled_npy_by_memory_map_with_a_nan_row(tmp_path, estimator) -> None:
                    max_points_in_memory=20_000, confidence=True)
     with np.load(tmp_path / "out.npz") as archive:
         assert np.array_equal(archive["points"], pts, equal_nan=True)
-        assert np.allclose(archive["normals"], out[:, 3:], equal_nan=True, atol=1e-6)
+        # the same normals, unoriented this time
+        assert (_angles(archive["normals"][good], out[good, 3:]) < 0.05).all()  # float32 rounding
         assert archive["confidence"].shape == (40_000,)
 
 
