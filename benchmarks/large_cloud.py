@@ -18,6 +18,16 @@ refinement) is the checkpoint's own, so
 
 times a model exactly as it ships. ``--threads`` sets torch's intra-op threads (default: all
 cores), so a long run can leave a core free.
+
+``--tiled BUDGET`` writes the torus as a LAZ file (in ``--work-dir``, default a temporary
+folder) and runs ``normalstitch.inference.estimate_tiled`` on it with
+``max_points_in_memory=BUDGET``: streamed reading, the tile plan, the FPS layout, the
+tiles, the streaming LAZ writer, with the per-stage seconds and the peak RSS of the run
+(the LAZ writing before it is not timed; its memory is the array of the synthetic cloud,
+reported as ``rss_after_cloud_mib``)::
+
+    .venv/bin/python benchmarks/large_cloud.py --sizes 1000000 10000000 --fake-net \
+        --ckpt fast --tiled 2000000
 """
 
 from __future__ import annotations
@@ -85,6 +95,8 @@ def run_one(n: int, args: argparse.Namespace) -> dict:
         model = _model()
     if args.fake_net:
         model.predict_patches = _fake_predict
+    if args.tiled:
+        return _run_tiled(n, points, model, args, gen_s, rss_cloud)
     if not args.ckpt:  # an untrained model saves no inference settings of its own
         args.patch_size = args.patch_size or 256
         args.overlap = args.overlap or 12.0
@@ -110,6 +122,55 @@ def run_one(n: int, args: argparse.Namespace) -> dict:
     }
 
 
+def _run_tiled(n: int, points, model, args: argparse.Namespace, gen_s: float,
+               rss_cloud: float) -> dict:
+    """Writes the cloud as LAZ and estimates it in tiles (``--tiled``); returns the figures."""
+    import tempfile
+
+    import laspy
+    import numpy as np
+
+    from normalstitch.inference import NormalEstimator, estimate_tiled
+
+    folder = Path(args.work_dir or tempfile.mkdtemp(prefix="large_cloud_"))
+    folder.mkdir(parents=True, exist_ok=True)
+    src, dst = folder / f"torus_{n}.laz", folder / f"torus_{n}_normals.laz"
+    header = laspy.LasHeader(point_format=1, version="1.4")
+    header.scales, header.offsets = [1e-4] * 3, [0.0] * 3
+    with laspy.open(str(src), mode="w", header=header) as writer:
+        for start in range(0, n, 1_000_000):  # chunked, so the LAZ itself is streamed
+            rec = laspy.ScaleAwarePointRecord.zeros(min(1_000_000, n - start), header=header)
+            part = points[start:start + 1_000_000].astype(np.float64) * 100.0
+            rec.x, rec.y, rec.z = part[:, 0], part[:, 1], part[:, 2]
+            rec.intensity = np.arange(start, start + len(rec), dtype=np.int64) % 65535
+            writer.write_points(rec)
+    del points
+    settings = {} if args.ckpt else {"patch_size": args.patch_size or 256,
+                                     "overlap": args.overlap or 12.0}
+    for key, value in (("patch_size", args.patch_size), ("overlap", args.overlap)):
+        if value is not None:
+            settings[key] = value
+    estimator = NormalEstimator(model, batch_size=args.batch_size, device="cpu",
+                                qst_points=args.qst_points, precision=args.precision, **settings)
+    t1 = time.perf_counter()
+    summary = estimate_tiled(src, dst, estimator=estimator, max_points_in_memory=args.tiled,
+                             work_dir=folder)
+    total_s = time.perf_counter() - t1
+    if not args.work_dir:
+        src.unlink()
+        dst.unlink()
+        folder.rmdir()
+    return {
+        "points": n, "tiled": args.tiled, "fake_net": bool(args.fake_net), "ckpt": args.ckpt,
+        "tiles": summary["tiles"], "max_tile_points": summary["max_tile_points"],
+        "fps_patches": summary["fps_patches"], "patches_run": summary["patches_run"],
+        "halo": round(summary["halo"], 3), "generate_s": round(gen_s, 2),
+        "stage_s": summary["seconds"], "predict_s": round(total_s, 2),
+        "us_per_point": {k: round(1e6 * v / n, 2) for k, v in summary["seconds"].items()},
+        "rss_after_cloud_mib": round(rss_cloud), "peak_rss_mib": round(_rss_mb()),
+    }
+
+
 def main() -> None:
     """Parses arguments; the parent loops over sizes, each child runs one."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -127,6 +188,10 @@ def main() -> None:
                         help="default: the checkpoint's (32 untrained)")
     parser.add_argument("--threads", type=int, default=None,
                         help="torch threads (default: all cores)")
+    parser.add_argument("--tiled", type=int, default=None, metavar="BUDGET",
+                        help="write a LAZ and run estimate_tiled(max_points_in_memory=BUDGET)")
+    parser.add_argument("--work-dir", default=None,
+                        help="--tiled: folder of the LAZ files and temporaries (kept)")
     parser.add_argument("--child", type=int, default=None, help=argparse.SUPPRESS)
     parser.add_argument("--json", type=Path, default=None, help="also write the figures here")
     args = parser.parse_args()
@@ -138,7 +203,8 @@ def main() -> None:
         cmd = [sys.executable, __file__, "--child", str(n), "--batch-size", str(args.batch_size)]
         for flag, value in (("--patch-size", args.patch_size), ("--overlap", args.overlap),
                             ("--qst-points", args.qst_points), ("--precision", args.precision),
-                            ("--threads", args.threads)):
+                            ("--threads", args.threads), ("--tiled", args.tiled),
+                            ("--work-dir", args.work_dir)):
             if value is not None:
                 cmd += [flag, str(value)]
         if args.ckpt:
