@@ -2,7 +2,8 @@
 
 The API in one import: :func:`estimate_normals`, :class:`NormalEstimator`,
 :func:`load_model`, :func:`read_point_cloud`, :func:`write_point_cloud`, and
-:func:`estimate_files` for many files at once.
+:func:`estimate_files` for many files at once and :func:`estimate_tiled` for files
+larger than memory.
 """
 
 import os as _os
@@ -18,10 +19,16 @@ from normalstitch.utils.config import register_resolvers  # noqa: E402
 register_resolvers()
 
 from normalstitch.batch import estimate_files  # noqa: E402
-from normalstitch.inference import NormalEstimator, estimate_normals, load_model  # noqa: E402
+from normalstitch.inference import (  # noqa: E402
+    NormalEstimator,
+    estimate_normals,
+    estimate_tiled,
+    load_model,
+)
 from normalstitch.io import read_point_cloud, write_point_cloud  # noqa: E402
 
 __version__ = "0.1.0"
 
-__all__ = ["NormalEstimator", "__version__", "estimate_files", "estimate_normals", "load_model",
+__all__ = ["NormalEstimator", "__version__", "estimate_files", "estimate_normals",
+           "estimate_tiled", "load_model",
            "read_point_cloud", "write_point_cloud"]
