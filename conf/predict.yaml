@@ -29,6 +29,9 @@ confidence: false      # true: add a per-point `confidence` field in [0, 1] (can
 normal_names: default  # default (nx ny nz; PCD normal_x ...) | pdal (NormalX NormalY NormalZ, Curvature: PDAL's filters.normal)
 curvature: false       # true: add a per-point curvature field, the surface variation l0/(l0+l1+l2) as PDAL/CloudCompare
 curvature_neighbours: 16  # neighbours of that curvature
+max_points_in_memory: null  # a LAS/LAZ or .npy input with more points is streamed in spatial tiles with
+                       # halos (memory bounded by the tile, output in the input's order, every field
+                       # kept; docs/predict.md "Giant files in tiles"); null: read whole
 
 hydra:
   run:

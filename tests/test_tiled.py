@@ -177,3 +177,33 @@ def test_tiled_300k_with_the_shipped_network_within_a_tenth_of_a_degree(tmp_path
     out = laspy.read(str(tmp_path / "out.laz"))
     normals = np.stack([out.nx, out.ny, out.nz], axis=1)
     assert (_angles(normals, reference) < 0.1).mean() >= 0.999
+
+
+def test_predict_streams_a_file_larger_than_its_budget_in_tiles(tmp_path, estimator) -> None:
+    """``predict max_points_in_memory=N``: a LAS with more points goes through the tiles
+    (the same normals as the whole-file run, every field kept); a smaller one, or a format
+    the tiles do not stream, is read whole; options the tiles lack are refused up front."""
+    from normalstitch.predict import predict_file
+    from tests.conftest import predict_config
+
+    rng = np.random.default_rng(1)
+    las = _write_las(tmp_path / "scan.laz", _scan(40_000), rng)
+    tiled = predict_file(predict_config(input=tmp_path / "scan.laz", output=tmp_path / "t.laz",
+                                        max_points_in_memory=20_000), estimator=estimator)
+    whole = predict_file(predict_config(input=tmp_path / "scan.laz", output=tmp_path / "w.laz"),
+                         estimator=estimator)
+    assert tiled["tiles"] >= 2 and "tiles" not in whole
+    a, b = laspy.read(str(tmp_path / "t.laz")), laspy.read(str(tmp_path / "w.laz"))
+    normals = [np.stack([x.nx, x.ny, x.nz], axis=1) for x in (a, b)]
+    assert (_angles(*normals) < 0.1).mean() >= 0.999
+    for name in las.point_format.dimension_names:
+        assert np.array_equal(np.asarray(a[name]), np.asarray(las[name])), name
+    from normalstitch.predict import _larger_than
+
+    assert not _larger_than(tmp_path / "scan.laz", 50_000)  # within the budget: read whole
+    np.savetxt(tmp_path / "scan.xyz", _scan(100))
+    assert not _larger_than(tmp_path / "scan.xyz", 10)  # not a streamed format: read whole
+    with pytest.raises(ValueError, match="do not support curvature=true"):
+        predict_file(predict_config(input=tmp_path / "scan.laz", output=tmp_path / "c.laz",
+                                    max_points_in_memory=20_000, curvature=True),
+                     estimator=estimator)

@@ -53,6 +53,9 @@ def predict_file(cfg: DictConfig, *, estimator=None,
     src, dst = Path(cfg.input), Path(cfg.output)
     check_output_path(dst)  # a bad output fails now, not after the inference
     orient = OrientOptions.from_config(to_plain(cfg.get("orient")))
+    budget = cfg.get("max_points_in_memory")
+    if budget is not None and _larger_than(src, int(budget)):
+        return _predict_tiled(cfg, src, dst, estimator, int(budget), quiet)
     cloud = read_point_cloud(src)
     check_output_path(dst, cloud.points)  # NaN rows bound for LAS, before the work
     keep = bool(cfg.get("keep_attributes", True))
@@ -128,6 +131,52 @@ def _say_what_is_replaced(cloud, attributes: list[str], dst: Path, naming: str,
     if replaced:
         log.warning("%s already has %s; %s gets the new values in their place",
                     cloud.path, ", ".join(replaced), dst)
+
+
+def _larger_than(src: Path, budget: int) -> bool:
+    """Whether ``src`` is a file the tiled path streams (LAS/LAZ, ``.npy``) with more
+    points than ``budget``, from its header alone; other formats are read whole."""
+    from normalstitch.inference.tiled_files import TILED_SUFFIXES
+    from normalstitch.io.formats import header_point_count
+
+    suffix = src.suffix.lower()
+    if suffix not in TILED_SUFFIXES:
+        return False
+    if suffix == ".npy":
+        try:
+            count = int(np.load(src, mmap_mode="r").shape[0])
+        except Exception:  # unreadable: the reader says why
+            return False
+    else:
+        count = header_point_count(src)
+    return count is not None and count > budget
+
+
+def _predict_tiled(cfg: DictConfig, src: Path, dst: Path, estimator, budget: int,
+                   quiet: bool) -> dict:
+    """``src`` larger than ``max_points_in_memory``: streamed in tiles with halos
+    (:func:`~normalstitch.inference.estimate_tiled`), the output in the input's order."""
+    from normalstitch.inference import estimate_tiled
+
+    unsupported = [name for name, on in (
+        (f"method={cfg.get('method')}", check_method(cfg) != "network"),
+        ("curvature=true", bool(cfg.get("curvature"))),
+        (f"normal_names={cfg.get('normal_names')}",
+         str(cfg.get("normal_names") or "default") != "default")) if on]
+    if unsupported:
+        raise ValueError(f"{src}: more points than max_points_in_memory={budget}, so it is "
+                         f"estimated in tiles, which do not support {', '.join(unsupported)}; "
+                         "drop those options or raise max_points_in_memory")
+    estimator = estimator if estimator is not None else network_estimator(cfg)
+    summary = estimate_tiled(src, dst, estimator=estimator, max_points_in_memory=budget,
+                             orient=to_plain(cfg.get("orient")),
+                             confidence=bool(cfg.get("confidence", False)),
+                             keep_attributes=bool(cfg.get("keep_attributes", True)))
+    summary.update(method="network", patches=summary["patches_run"],
+                   overlap=round(summary["patches_run"] * estimator.patch_size
+                                 / max(summary["points"], 1), 2))
+    log.log(logging.DEBUG if quiet else logging.INFO, "wrote %s", summary)
+    return summary
 
 
 def check_method(cfg: DictConfig) -> str:
