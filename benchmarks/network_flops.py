@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/network_flops.py --ckpt default fast RUN/last.ckpt
     .venv/bin/python benchmarks/network_flops.py --ckpt HEAD.ckpt --threads 2 --json out.json
+    .venv/bin/python benchmarks/network_flops.py --ckpt HEAD.ckpt --threads 1 --cpu-time  # shared cores
 
 For every checkpoint: FLOPs per patch point of one forward pass (``torch.utils.flop_counter``:
 matrix products and convolutions, the bulk of the work; kNN top-k, gathers, maxima and the
@@ -33,14 +34,17 @@ def matmul_gflops(size: int = 2048, repeats: int = 3) -> float:
     return 2 * size**3 / best_of(lambda: a @ b, repeats) / 1e9
 
 
-def measure(ckpt: str, batch: int, repeats: int) -> list[dict]:
+def measure(ckpt: str, batch: int, repeats: int, cpu_time: bool = False) -> list[dict]:
     """One row per (checkpoint, head on/off): FLOPs and time per patch point."""
     import torch
     from torch.utils.flop_counter import FlopCounterMode
 
     from normalstitch.inference import load_model
+    import time
+
     from normalstitch.utils.timing import best_of
 
+    clock = time.process_time if cpu_time else time.perf_counter
     model = load_model(ckpt)
     inference = dict(model.hparams.get("inference") or {})
     k = int(inference.get("patch_size") or 256)
@@ -56,7 +60,7 @@ def measure(ckpt: str, batch: int, repeats: int) -> list[dict]:
         with FlopCounterMode(display=False) as counter:
             run()
         flops = counter.get_total_flops() / (batch * k)
-        seconds = best_of(run, repeats) / (batch * k)
+        seconds = best_of(run, repeats, clock) / (batch * k)
         rows.append({
             "checkpoint": Path(ckpt).stem if Path(ckpt).suffix else ckpt,
             "fit_head": head if len(heads) == 2 else None,
@@ -79,13 +83,16 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--threads", type=int, default=None, help="torch threads")
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--cpu-time", action="store_true",
+                    help="time by this process's CPU time (one thread on a shared machine)")
     args = ap.parse_args()
     import torch
 
     if args.threads:
         torch.set_num_threads(args.threads)
     reference = matmul_gflops()
-    rows = [row for ckpt in args.ckpt for row in measure(ckpt, args.batch, args.repeats)]
+    rows = [row for ckpt in args.ckpt
+            for row in measure(ckpt, args.batch, args.repeats, args.cpu_time)]
     print(f"machine: {platform.processor() or platform.machine()}, {torch.get_num_threads()} "
           f"threads, float32 matmul reference {reference:.1f} GFLOP/s")
     print(f"{'checkpoint':<16} {'head':>5} {'MFLOP/patch pt':>15} {'MFLOP/cloud pt':>15} "

@@ -49,13 +49,15 @@ class StageTimer:
             self.seconds[stage] += synced_clock(self.device) - start
 
 
-def best_of(fn, repeats: int) -> float:
+def best_of(fn, repeats: int, clock=time.perf_counter) -> float:
     """The fastest of ``repeats`` timed calls of ``fn()`` (seconds), after one untimed
-    warm-up call (allocations, oneDNN primitive caches, kernel selection)."""
+    warm-up call (allocations, oneDNN primitive caches, kernel selection). ``clock=
+    time.process_time`` counts this process's CPU time instead of the wall clock: on a
+    machine whose cores other jobs share, the only comparable figure (one thread)."""
     fn()
     best = float("inf")
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, clock() - t0)
     return best
