@@ -13,7 +13,7 @@ from normalstitch.data.protocol import keep_probability_naive  # noqa: F401
 from normalstitch.geometry.duplicates import unique_rows_naive  # noqa: F401
 from normalstitch.geometry.fitting import weighted_jet_fit_naive, weighted_plane_fit_naive  # noqa: F401
 from normalstitch.geometry.knn import knn_naive  # noqa: F401
-from normalstitch.geometry.orient import orient_mst_naive  # noqa: F401
+from normalstitch.geometry.orient import mst_graph_naive, orient_mst_naive  # noqa: F401
 from normalstitch.geometry.patch_members import geodesic_patches_at_naive  # noqa: F401
 from normalstitch.geometry.patch_sampling import normalize_patches_naive  # noqa: F401
 from normalstitch.geometry.rotation import quaternion_to_matrix_naive  # noqa: F401
@@ -28,4 +28,4 @@ from normalstitch.stitching.refine import guided_fit_naive  # noqa: F401
 from normalstitch.stitching.select import stitch_select_naive  # noqa: F401
 from normalstitch.stitching.weights import distance_weights_naive  # noqa: F401
 
-__all__ = ["angle_errors_deg_naive", "distance_weights_naive", "edge_conv_naive", "face_areas_normals_naive", "farthest_point_sample_naive", "feature_knn_naive", "finite_mask_naive", "geodesic_patches_at_naive", "guided_fit_naive", "jet_normals_naive", "keep_probability_naive", "knn_naive", "normalize_patches_naive", "orient_mst_naive", "pca_normals_naive", "quaternion_to_matrix_naive", "read_text_matrix_naive", "sample_mesh_naive", "stitch_mean_naive", "stitch_select_naive", "triangulate_polygons_naive", "unique_rows_naive", "weighted_jet_fit_naive", "weighted_plane_fit_naive"]
+__all__ = ["angle_errors_deg_naive", "distance_weights_naive", "edge_conv_naive", "face_areas_normals_naive", "farthest_point_sample_naive", "feature_knn_naive", "finite_mask_naive", "geodesic_patches_at_naive", "guided_fit_naive", "jet_normals_naive", "keep_probability_naive", "knn_naive", "mst_graph_naive", "normalize_patches_naive", "orient_mst_naive", "pca_normals_naive", "quaternion_to_matrix_naive", "read_text_matrix_naive", "sample_mesh_naive", "stitch_mean_naive", "stitch_select_naive", "triangulate_polygons_naive", "unique_rows_naive", "weighted_jet_fit_naive", "weighted_plane_fit_naive"]

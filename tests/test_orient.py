@@ -98,3 +98,53 @@ def test_mst_turns_open_terrain_up():
     sphere /= np.linalg.norm(sphere, axis=1, keepdims=True)
     out = orient_normals(sphere, sphere * np.where(rng.random(3000) < 0.5, -1, 1)[:, None], "mst")
     assert ((out * sphere).sum(axis=1) > 0).all()
+
+
+def _same_csr(a, b) -> bool:
+    return (np.array_equal(a.indptr, b.indptr) and np.array_equal(a.indices, b.indices)
+            and np.array_equal(a.data, b.data))
+
+
+@pytest.mark.parametrize("block", [1, 7, 1 << 16])
+def test_blocked_mst_graph_is_the_whole_cloud_one_bit_for_bit(block):
+    """The graph built a block of points at a time (bounded memory) is scipy's
+    ``G.maximum(G.T)`` entry for entry and so is its spanning forest, also where weights
+    tie (a creased sheet of exact normals), points repeat (a grid with copies: self-loops,
+    equal distances) and there are fewer points than neighbours."""
+    from scipy.sparse import coo_matrix
+
+    from normalstitch.geometry.knn import build_tree
+    from normalstitch.geometry.orient import (
+        _edge_weights,
+        _knn_graph,
+        _mst_graph,
+        _symmetric_graph,
+    )
+    from tests.reference import mst_graph_naive
+
+    rng = np.random.default_rng(6)
+    sphere, signed, _ = _sphere(800, 7)
+    u, v = rng.uniform(0, 1, 600), rng.uniform(-1, 1, 600)
+    left = u < 0.5
+    crease = np.where(left[:, None], np.stack([u - 0.5, v, np.zeros_like(u)], 1),
+                      np.stack([np.zeros_like(u), v, u - 0.5], 1))
+    crease_nrm = np.where(left[:, None], [0.0, 0.0, 1.0], [-1.0, 0.0, 0.0]).astype(np.float32)
+    grid = np.stack(np.meshgrid(*[np.arange(8.0)] * 2, np.arange(2.0)), -1).reshape(-1, 3)
+    grid = np.concatenate([grid, grid[:40]])
+    tiny = rng.random((6, 3))
+    clouds = [(sphere, signed), (crease, crease_nrm),
+              (grid, np.tile(np.float32([0, 0, 1]), (len(grid), 1))),
+              (tiny, rng.standard_normal((6, 3)).astype(np.float32))]
+    for pts, nrm in clouds:
+        for neighbours in (1, 10):
+            n = len(pts)
+            k = min(neighbours + 1, n)
+            _, idx = build_tree(pts).query(pts, k=k)
+            rows, cols = np.repeat(np.arange(n), k - 1), idx[:, 1:].ravel()
+            whole = coo_matrix((_edge_weights(pts, nrm, rows, cols), (rows, cols)),
+                               shape=(n, n)).tocsr()
+            graph = _symmetric_graph(*_knn_graph(pts, nrm, neighbours, block), block)
+            assert graph.indices.dtype == np.int32
+            assert _same_csr(graph, whole.maximum(whole.T))
+            assert _same_csr(_mst_graph(pts, nrm, neighbours, block),
+                             mst_graph_naive(pts, nrm, neighbours))

@@ -4,8 +4,9 @@ minimum spanning tree (Hoppe et al. 1992).
 Every mode only flips rows (``n`` or ``-n``); NaN rows stay NaN. The MST mode is
 vectorised end to end: a kNN graph weighted by ``1 - |n_i . n_j|`` plus how much the edge
 runs along the normals (so the tree stays on the surface instead of jumping across thin
-parts; scipy's ``minimum_spanning_tree``), one breadth-first order from a virtual root joined to every
-connected component's seed, and the sign of each point as the parity of "disagreeing"
+parts; scipy's ``minimum_spanning_tree``), built :data:`GRAPH_BLOCK` points at a time into
+int32/float64 arrays so that its memory stays near 0.5 kB a point (10M points fit in a few
+GB), one breadth-first order from a virtual root joined to every connected component's seed, and the sign of each point as the parity of "disagreeing"
 tree edges on its path to the root, computed by pointer jumping (``O(N log depth)`` numpy
 steps, no Python loop over points); finally each component is flipped if most of its
 normals face its centroid (a vote, robust where the seed's own normal is poor).
@@ -16,7 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.sparse import coo_matrix
+from scipy.sparse import coo_matrix, csr_matrix
 from scipy.sparse.csgraph import breadth_first_order, connected_components, minimum_spanning_tree
 
 from normalstitch.geometry.knn import build_tree
@@ -110,15 +111,16 @@ def orient_normals(points: np.ndarray, normals: np.ndarray,
     return np.where(flip[:, None], -nrm, nrm)
 
 
-def _mst_graph(pts: np.ndarray, nrm: np.ndarray, neighbours: int):
-    """The symmetric kNN graph's minimum spanning forest, weights
-    ``1 - |n_i.n_j| + (|n_i.d_ij| + |n_j.d_ij|) / 2`` with ``d_ij`` the unit edge direction."""
-    n = pts.shape[0]
-    k = min(neighbours + 1, n)
-    _, idx = build_tree(pts).query(pts, k=k, workers=-1)
-    idx = idx.reshape(n, k)[:, 1:]
-    rows = np.repeat(np.arange(n), k - 1)
-    cols = idx.ravel()
+#: ``mst``: points whose kNN queries and edge weights are computed at a time. Each row's
+#: temporaries are about 2 kB at 10 neighbours, so a block stays near 130 MB whatever the
+#: cloud's size; the graph itself is kept as int32 columns and float64 weights only.
+GRAPH_BLOCK = 1 << 16
+
+
+def _edge_weights(pts: np.ndarray, nrm: np.ndarray, rows: np.ndarray,
+                  cols: np.ndarray) -> np.ndarray:
+    """(E,) float64 weights ``1 - |n_i.n_j| + (|n_i.d_ij| + |n_j.d_ij|) / 2 + eps`` of the
+    edges ``rows[e] -> cols[e]``, with ``d_ij`` the unit edge direction."""
     ni, nj = nrm[rows].astype(np.float64), nrm[cols].astype(np.float64)
     dots = np.abs(np.einsum("nd,nd->n", ni, nj))
     # Hoppe's 1 - |n_i.n_j| alone prefers the edges across a thin part (the two sides'
@@ -128,8 +130,103 @@ def _mst_graph(pts: np.ndarray, nrm: np.ndarray, neighbours: int):
     step /= np.maximum(np.linalg.norm(step, axis=1, keepdims=True), 1e-300)
     across = 0.5 * (np.abs(np.einsum("nd,nd->n", ni, step))
                     + np.abs(np.einsum("nd,nd->n", nj, step)))
-    weights = 1.0 - np.minimum(dots, 1.0) + across + _EPS
-    graph = coo_matrix((weights, (rows, cols)), shape=(n, n)).tocsr()
+    return 1.0 - np.minimum(dots, 1.0) + across + _EPS
+
+
+def _knn_graph(pts: np.ndarray, nrm: np.ndarray, neighbours: int,
+               block: int) -> tuple[np.ndarray, np.ndarray]:
+    """Every point's ``neighbours`` nearest others and its edges' weights, ``block`` points
+    at a time: (N, K) int32 columns (nearest first) and (N, K) float64 weights."""
+    n = pts.shape[0]
+    k = min(neighbours + 1, n)
+    tree = build_tree(pts)
+    cols = np.empty((n, k - 1), dtype=np.int32)
+    weights = np.empty((n, k - 1), dtype=np.float64)
+    for start in range(0, n, block):
+        stop = min(start + block, n)
+        _, idx = tree.query(pts[start:stop], k=k, workers=-1)
+        idx = idx.reshape(stop - start, k)[:, 1:]  # the first is the point itself
+        rows = np.repeat(np.arange(start, stop), k - 1)
+        cols[start:stop] = idx
+        weights[start:stop] = _edge_weights(pts, nrm, rows, idx.ravel()).reshape(idx.shape)
+    return cols, weights
+
+
+def _symmetric_graph(cols: np.ndarray, weights: np.ndarray, block: int) -> csr_matrix:
+    """The undirected kNN graph as a canonical (sorted, duplicate-free) CSR matrix: the
+    edge ``i - j`` where ``j`` is among ``i``'s neighbours or ``i`` among ``j``'s, weighted
+    by the larger of the two directions' weights.
+
+    The same matrix as ``G.maximum(G.T)`` of the directed graph ``G`` (entry for entry, in
+    the same order, so the spanning tree breaks ties as before), built without ``G.T`` and
+    the binary operation's output buffer (twice the edges): an edge whose reverse is also a
+    kNN edge (mutual) keeps its slot with the larger weight, every other one adds its
+    reverse to the neighbour's row. ``weights`` (N, K) is overwritten.
+    """
+    n, width = cols.shape
+    mutual = np.empty((n, width), dtype=bool)
+    for start in range(0, n, block):
+        stop = min(start + block, n)
+        nbr = cols[start:stop]
+        # where row i appears among its neighbour j's columns (the reverse edge j -> i)
+        hit = cols[nbr] == np.arange(start, stop, dtype=np.int32)[:, None, None]
+        mutual[start:stop] = found = hit.any(axis=2)
+        back = weights[nbr, hit.argmax(axis=2)]
+        # in place: a slot already raised to max(w_ji, w_ij) reads back as the same max
+        np.maximum(weights[start:stop], back, out=weights[start:stop], where=found)
+    lonely = np.flatnonzero(~mutual.ravel())  # directed edges i -> j whose reverse is absent
+    del mutual
+    target = cols.ravel()[lonely]  # the row of the added reverse edge j -> i
+    extra = np.bincount(target, minlength=n)
+    total = n * width + lonely.size
+    index = np.int32 if max(total, n) < np.iinfo(np.int32).max else np.int64
+    indptr = np.zeros(n + 1, dtype=index)
+    np.cumsum(width + extra, out=indptr[1:])
+    indices = np.empty(total, dtype=index)
+    data = np.empty(total, dtype=np.float64)
+    for start in range(0, n, block):  # each row's own edges first ...
+        stop = min(start + block, n)
+        slot = (indptr[start:stop, None] + np.arange(width)).ravel()
+        indices[slot] = cols[start:stop].ravel()
+        data[slot] = weights[start:stop].ravel()
+    order = np.argsort(target, kind="stable")  # ... then the reverse edges it receives
+    target = target[order]
+    lonely = lonely[order]
+    del order
+    first = np.searchsorted(target, target)  # each one's rank among its row's additions
+    slot = indptr[target] + width + (np.arange(target.size) - first)
+    del first
+    indices[slot] = lonely // width
+    data[slot] = weights.ravel()[lonely]
+    graph = csr_matrix((data, indices, indptr), shape=(n, n))
+    graph.sort_indices()  # in place, row by row: the canonical order G.maximum(G.T) has
+    return graph
+
+
+def _mst_graph(pts: np.ndarray, nrm: np.ndarray, neighbours: int, block: int = GRAPH_BLOCK):
+    """The symmetric kNN graph's minimum spanning forest, weights
+    ``1 - |n_i.n_j| + (|n_i.d_ij| + |n_j.d_ij|) / 2`` with ``d_ij`` the unit edge direction.
+
+    Memory: the kNN queries and weights run ``block`` points at a time and the graph is
+    held as int32 indices and float64 weights, about 0.5 kB a point at 10 neighbours with
+    scipy's spanning tree (which may then overwrite the graph it was given).
+    """
+    cols, weights = _knn_graph(pts, nrm, neighbours, block)
+    graph = _symmetric_graph(cols, weights, block)
+    del cols, weights
+    return minimum_spanning_tree(graph, overwrite=True)
+
+
+def mst_graph_naive(pts: np.ndarray, nrm: np.ndarray, neighbours: int):
+    """Reference for :func:`_mst_graph`: the whole cloud's kNN graph at once (about 1.8 kB
+    a point at 10 neighbours), symmetrised by scipy's ``G.maximum(G.T)``."""
+    n = pts.shape[0]
+    k = min(neighbours + 1, n)
+    _, idx = build_tree(pts).query(pts, k=k, workers=-1)
+    idx = idx.reshape(n, k)[:, 1:]
+    rows = np.repeat(np.arange(n), k - 1)
+    cols = idx.ravel()
+    graph = coo_matrix((_edge_weights(pts, nrm, rows, cols), (rows, cols)), shape=(n, n)).tocsr()
     return minimum_spanning_tree(graph.maximum(graph.T))
 
 
