@@ -737,9 +737,9 @@ def test_a_patch_covering_much_of_a_small_cloud_warns_and_timings_exclude_nan_ro
 
 
 def test_an_open3d_cloud_comes_back_as_a_copy_with_normals(tiny_model, ball, monkeypatch):
-    """open3d does not install on this machine (its wheel needs libusb), so a stand-in with
-    open3d's module path and Vector3dVector checks the adapter: a copy, normals set, the
-    input untouched."""
+    """A stand-in with open3d's older module path (``open3d.cpu.pybind``, 0.17's; 0.20 has
+    ``open3d.pybind``) and Vector3dVector checks the adapter where open3d is not installed:
+    a copy, normals set, the input untouched (tests/test_open3d.py: the real package)."""
     import sys
     import types
 
