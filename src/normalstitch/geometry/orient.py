@@ -5,11 +5,12 @@ Every mode only flips rows (``n`` or ``-n``); NaN rows stay NaN. The MST mode is
 vectorised end to end: a kNN graph weighted by ``1 - |n_i . n_j|`` plus how much the edge
 runs along the normals (so the tree stays on the surface instead of jumping across thin
 parts; scipy's ``minimum_spanning_tree``), built :data:`GRAPH_BLOCK` points at a time into
-int32/float64 arrays so that its memory stays near 0.5 kB a point (10M points fit in a few
-GB), one breadth-first order from a virtual root joined to every connected component's seed, and the sign of each point as the parity of "disagreeing"
-tree edges on its path to the root, computed by pointer jumping (``O(N log depth)`` numpy
-steps, no Python loop over points); finally each component is flipped if most of its
-normals face its centroid (a vote, robust where the seed's own normal is poor).
+int32/float64 arrays so that it costs about 0.36 kB a point (3.5 GB at 10M points), one
+breadth-first order from a virtual root joined to every connected component's seed, and
+the sign of each point as the parity of "disagreeing" tree edges on its path to the root,
+computed by pointer jumping (``O(N log depth)`` numpy steps, no Python loop over points);
+finally each component is flipped if most of its normals face its centroid (a vote,
+robust where the seed's own normal is poor).
 """
 
 from __future__ import annotations
@@ -145,7 +146,7 @@ def _knn_graph(pts: np.ndarray, nrm: np.ndarray, neighbours: int,
     for start in range(0, n, block):
         stop = min(start + block, n)
         _, idx = tree.query(pts[start:stop], k=k, workers=-1)
-        idx = idx.reshape(stop - start, k)[:, 1:]  # the first is the point itself
+        idx = idx.reshape(stop - start, k)[:, 1:]  # the first: the point (or a copy of it)
         rows = np.repeat(np.arange(start, stop), k - 1)
         cols[start:stop] = idx
         weights[start:stop] = _edge_weights(pts, nrm, rows, idx.ravel()).reshape(idx.shape)
@@ -208,8 +209,9 @@ def _mst_graph(pts: np.ndarray, nrm: np.ndarray, neighbours: int, block: int = G
     ``1 - |n_i.n_j| + (|n_i.d_ij| + |n_j.d_ij|) / 2`` with ``d_ij`` the unit edge direction.
 
     Memory: the kNN queries and weights run ``block`` points at a time and the graph is
-    held as int32 indices and float64 weights, about 0.5 kB a point at 10 neighbours with
-    scipy's spanning tree (which may then overwrite the graph it was given).
+    held as int32 indices and float64 weights: about 0.36 kB a point at 10 neighbours with
+    scipy's spanning tree (which may overwrite the graph it is given), against 1.8 kB for
+    the whole cloud at once (:func:`mst_graph_naive`).
     """
     cols, weights = _knn_graph(pts, nrm, neighbours, block)
     graph = _symmetric_graph(cols, weights, block)
