@@ -36,12 +36,12 @@ def matmul_gflops(size: int = 2048, repeats: int = 3) -> float:
 
 def measure(ckpt: str, batch: int, repeats: int, cpu_time: bool = False) -> list[dict]:
     """One row per (checkpoint, head on/off): FLOPs and time per patch point."""
+    import time
+
     import torch
     from torch.utils.flop_counter import FlopCounterMode
 
     from normalstitch.inference import load_model
-    import time
-
     from normalstitch.utils.timing import best_of
 
     clock = time.process_time if cpu_time else time.perf_counter
