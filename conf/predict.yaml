@@ -2,10 +2,13 @@
 defaults:
   - paths: default
   - inference: default   # the settings shared with evaluate (conf/inference/default.yaml)
+  - _self_
+  # `trainer=ddp_cpu` (a training preset, conf/trainer/) replaces `trainer: null` below,
+  # so it comes after _self_
+  - trainer: null
   # the log goes to the terminal only, so that predict writes nothing but its output
   # (`hydra/job_logging=default hydra.run.dir=DIR` keeps a predict.log in DIR)
   - override hydra/job_logging: stdout
-  - _self_
 
 input: ???            # any format normalstitch.io reads (.xyz .txt .ply .off .obj .las .laz .pcd .npy .npz .pwn);
                       # many files (with output_dir=): a folder, a glob 'tiles/*.laz', @list.txt
@@ -32,6 +35,9 @@ curvature_neighbours: 16  # neighbours of that curvature
 max_points_in_memory: null  # a LAS/LAZ or .npy input with more points is streamed in spatial tiles with
                        # halos (memory bounded by the tile, output in the input's order, every field
                        # kept; docs/predict.md "Giant files in tiles"); null: read whole
+trainer: null          # with output_dir: ddp_cpu (2 CPU processes) | ddp (every GPU) | multinode | cpu:
+                       # the files split over Lightning's processes, the same outputs and summary;
+                       # null: one process (docs/predict.md "More than one process")
 
 hydra:
   run:

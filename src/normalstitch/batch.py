@@ -12,7 +12,7 @@ from __future__ import annotations
 import logging
 import os
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -42,12 +42,15 @@ class BatchSummary:
         skipped: the jobs whose output existed (``overwrite=False``).
         failed: ``(job, reason)`` of each file that failed, its reason the error message.
         seconds: wall time of the whole run, model loading included.
+        rank: this process's global rank in a run over several (``trainer=``); only rank 0
+            reports, the others hold the same summary.
     """
 
     written: list[dict] = field(default_factory=list)
     skipped: list[Job] = field(default_factory=list)
     failed: list[tuple[Job, str]] = field(default_factory=list)
     seconds: float = 0.0
+    rank: int = 0
 
     @property
     def ok(self) -> bool:
@@ -143,64 +146,98 @@ def run_jobs(cfg, jobs: Sequence[Job], *, overwrite: bool = False,
         logged, and the next file goes on; ``KeyboardInterrupt``/``SystemExit`` stop the run
         (the atomic writers leave no partial output).
     """
-    from omegaconf import OmegaConf, open_dict
     from tqdm import tqdm
     from tqdm.contrib.logging import logging_redirect_tqdm
 
     from normalstitch.io.formats import header_point_count
-    from normalstitch.predict import check_method, network_estimator, predict_file
-    from normalstitch.utils.atomic import leftover_temporaries
-    from normalstitch.utils.cli import USER_ERRORS
 
     t0 = time.perf_counter()
-    summary = BatchSummary()
-    todo = []
-    for job in jobs:
-        (todo if overwrite or not job.output.exists() else summary.skipped).append(job)
-    if summary.skipped:
-        log.info("%d of %d outputs exist and are skipped (overwrite=true redoes them)",
-                 len(summary.skipped), len(jobs))
-    base = cfg.copy()
-    with open_dict(base):
-        base.input, base.output, base.progress = None, None, False
-    # what would fail every file fails once, now: the method, the model, the output folder
-    method = check_method(base)
-    estimator = network_estimator(base) if todo and method == "network" else None
-    for folder in sorted({job.output.parent for job in todo}):
-        folder.mkdir(parents=True, exist_ok=True)
+    summary, todo = split_existing(jobs, overwrite)
+    base, estimator = prepare_run(cfg, todo)
     sizes, unit = _work_sizes(todo, header_point_count)
-    debug = os.environ.get("HYDRA_FULL_ERROR") == "1" or os.environ.get("NORMALSTITCH_DEBUG") == "1"
     bar = tqdm(total=sum(sizes), unit=unit, unit_scale=True, disable=not progress or not todo,
                unit_divisor=1024 if unit == "B" else 1000, dynamic_ncols=True)
     done = 0  # the bar's units of the files finished
     with logging_redirect_tqdm(), bar:
         for k, (job, size) in enumerate(zip(todo, sizes), start=1):
             bar.set_description(f"{k}/{len(todo)} {job.input.name}")
-            for stale in leftover_temporaries(job.output):  # of a run killed by SIGKILL
-                log.info("removing %s, left by an interrupted run", stale)
-                stale.unlink(missing_ok=True)
 
             def _advance(fraction: float, start: int = done, size: int = size) -> None:
                 bar.update(max(start + round(fraction * size) - bar.n, 0))
 
-            file_cfg = OmegaConf.merge(base, {"input": str(job.input), "output": str(job.output)})
-            started = time.perf_counter()
-            try:
-                written = predict_file(file_cfg, estimator=estimator, progress=_advance,
-                                       quiet=True)
+            written, reason = run_job(base, job, estimator, _advance)
+            if written is not None:
                 summary.written.append(written)
-                log.info("%s -> %s: %d points, %.1f s", job.input, job.output,
-                         written["points"], time.perf_counter() - started)
-            except Exception as exc:
-                if debug:
-                    raise
-                reason = str(exc) if isinstance(exc, USER_ERRORS) else f"{type(exc).__name__}: {exc}"
+            else:
                 summary.failed.append((job, reason))
-                log.error("%s failed: %s", job.input, reason)
             done += size
             bar.update(done - bar.n)
     summary.seconds = time.perf_counter() - t0
     return summary
+
+
+def split_existing(jobs: Sequence[Job], overwrite: bool) -> tuple[BatchSummary, list[Job]]:
+    """A summary holding the jobs whose output exists (skipped unless ``overwrite``) and
+    the jobs still to do, in order."""
+    summary, todo = BatchSummary(), []
+    for job in jobs:
+        (todo if overwrite or not job.output.exists() else summary.skipped).append(job)
+    if summary.skipped:
+        log.info("%d of %d outputs exist and are skipped (overwrite=true redoes them)",
+                 len(summary.skipped), len(jobs))
+    return summary, todo
+
+
+def prepare_run(cfg, todo: Sequence[Job], device: str | None = None):
+    """The per-file base config and the estimator (None for a baseline or nothing to do),
+    the output folders created: what would fail every file fails once, now.
+
+    Args:
+        device: where the network runs (a rank's own GPU); None: ``cfg.device``.
+    """
+    from omegaconf import open_dict
+
+    from normalstitch.predict import check_method, network_estimator
+
+    base = cfg.copy()
+    with open_dict(base):
+        base.input, base.output, base.progress = None, None, False
+        base.pop("trainer", None)
+        if device is not None:
+            base.device = device
+    method = check_method(base)
+    estimator = network_estimator(base) if todo and method == "network" else None
+    for folder in sorted({job.output.parent for job in todo}):
+        folder.mkdir(parents=True, exist_ok=True)
+    return base, estimator
+
+
+def run_job(base, job: Job, estimator, progress=None) -> tuple[dict | None, str | None]:
+    """``predict_file`` on one job: ``(its summary, None)``, or ``(None, the reason)`` when
+    it raised an ``Exception`` (re-raised with ``HYDRA_FULL_ERROR=1`` or
+    ``NORMALSTITCH_DEBUG=1``). A temporary file an earlier killed run left is removed."""
+    from omegaconf import OmegaConf
+
+    from normalstitch.predict import predict_file
+    from normalstitch.utils.atomic import leftover_temporaries
+    from normalstitch.utils.cli import USER_ERRORS
+
+    for stale in leftover_temporaries(job.output):  # of a run killed by SIGKILL
+        log.info("removing %s, left by an interrupted run", stale)
+        stale.unlink(missing_ok=True)
+    file_cfg = OmegaConf.merge(base, {"input": str(job.input), "output": str(job.output)})
+    started = time.perf_counter()
+    try:
+        written = predict_file(file_cfg, estimator=estimator, progress=progress, quiet=True)
+    except Exception as exc:
+        if os.environ.get("HYDRA_FULL_ERROR") == "1" or os.environ.get("NORMALSTITCH_DEBUG") == "1":
+            raise
+        reason = str(exc) if isinstance(exc, USER_ERRORS) else f"{type(exc).__name__}: {exc}"
+        log.error("%s failed: %s", job.input, reason)
+        return None, reason
+    log.info("%s -> %s: %d points, %.1f s", job.input, job.output, written["points"],
+             time.perf_counter() - started)
+    return written, None
 
 
 def _work_sizes(jobs: Sequence[Job], count) -> tuple[list[int], str]:
@@ -221,6 +258,7 @@ def estimate_files(
     overwrite: bool = False,
     recursive: bool = False,
     progress: bool = True,
+    trainer: str | Mapping[str, Any] | None = None,
     **settings: Any,
 ) -> BatchSummary:
     """Estimates the normals of many files, each written to ``output_dir`` with its name.
@@ -239,7 +277,13 @@ def estimate_files(
         format: the outputs' format (``"ply"``, ``"laz"``, ...); None keeps each input's.
         overwrite: redo the files whose output exists.
         recursive: folders are walked into their subfolders (the outputs keep them).
-        progress: one bar over the job with an ETA.
+        progress: one bar over the job with an ETA (with ``trainer``: Lightning's, over
+            rank 0's files).
+        trainer: None: in this process; a preset of ``conf/trainer/`` (``"ddp_cpu"``,
+            ``"ddp"``, ``"multinode"``, ``"cpu"``) or a dict of ``lightning.pytorch.Trainer``
+            keys: the files split over Lightning's ranks
+            (:func:`~normalstitch.batch_lightning.run_jobs_lightning`; several processes
+            need a script, whose command line Lightning starts again per rank).
         **settings: any other key of ``predict`` (``python -m normalstitch.predict --help``),
             e.g. ``method="jet_k18"``, ``orient="up"``, ``confidence=True``, ``device="cpu"``.
 
@@ -262,7 +306,7 @@ def estimate_files(
     cfg = OmegaConf.merge(cfg, {**settings, "ckpt": None if checkpoint is None else str(checkpoint)})
     jobs = plan_jobs(expand_inputs(inputs, recursive=recursive, exclude=output_dir),
                      output_dir, format)
-    return run_jobs(cfg, jobs, overwrite=overwrite, progress=progress)
+    return _run(cfg, jobs, trainer, overwrite=overwrite, progress=progress)
 
 
 def predict_defaults():
@@ -298,8 +342,17 @@ def run_config(cfg) -> BatchSummary:
                                    else cfg.input,
                                    recursive=bool(cfg.get("recursive")), exclude=cfg.output_dir),
                      cfg.output_dir, cfg.get("format"))
-    return run_jobs(cfg, jobs, overwrite=bool(cfg.get("overwrite")),
-                    progress=bool(cfg.get("progress", True)))
+    return _run(cfg, jobs, cfg.get("trainer"), overwrite=bool(cfg.get("overwrite")),
+                progress=bool(cfg.get("progress", True)))
+
+
+def _run(cfg, jobs: Sequence[Job], trainer, **kwargs) -> BatchSummary:
+    """The in-process loop, or with a ``trainer`` preset Lightning's ranks."""
+    if trainer is None:
+        return run_jobs(cfg, jobs, **kwargs)
+    from normalstitch.batch_lightning import run_jobs_lightning
+
+    return run_jobs_lightning(cfg, jobs, trainer=trainer, **kwargs)
 
 
 def _shown(spec: Any) -> str:

@@ -289,6 +289,8 @@ def _predict_many(cfg: DictConfig) -> None:
         print("normalstitch-predict: interrupted; run the same command again to resume "
               "(finished outputs are skipped)", file=sys.stderr)
         raise
+    if summary.rank != 0:  # a run over several processes: rank 0 reports for all
+        return
     print(summary.report())
     if not summary.ok:
         raise SystemExit(1)

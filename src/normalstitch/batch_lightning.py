@@ -1,0 +1,202 @@
+"""Many files over several processes or machines: ``predict input=... output_dir=DIR
+trainer=ddp_cpu|ddp|multinode`` and ``estimate_files(..., trainer=...)``. Lightning starts
+the processes and splits the work: the predict dataset is the planned jobs still to do (one
+item a file), each rank takes every world-size-th one with no padding (no file is written by
+two ranks), loads the model once on its own device and runs the one-process path's
+``run_job`` (so each output is byte for byte what a one-process run writes); at the end every
+rank's results are gathered, in job order, into the :class:`~normalstitch.batch.BatchSummary`
+that rank 0 reports. The plan (names, skips) is made by rank 0 and broadcast, so the ranks
+cannot disagree about it.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+import warnings
+from collections.abc import Iterator, Mapping, Sequence
+from typing import Any
+
+import lightning as L
+import torch
+from torch.utils.data import DataLoader, Sampler
+
+from normalstitch.batch import BatchSummary, Job, prepare_run, run_job, split_existing
+
+log = logging.getLogger(__name__)
+
+#: Trainer keys the predict path sets whatever the preset says: the presets are the training
+#: ones, and a predict run writes nothing but its outputs (no logs, no checkpoints), runs
+#: the estimator at its own ``precision`` (an autocast around it would change the normals)
+#: and has no BatchNorm of its own to synchronise.
+_PREDICT_TRAINER = {"logger": False, "enable_checkpointing": False,
+                    "enable_model_summary": False, "precision": "32-true",
+                    "sync_batchnorm": False, "use_distributed_sampler": False,
+                    "callbacks": [], "plugins": None}
+
+
+class _RankSampler(Sampler[int]):
+    """Indices ``rank, rank + world, ...``: every item on exactly one rank, none repeated
+    (Lightning's own predict sampler refuses a rank with nothing to do)."""
+
+    def __init__(self, count: int, rank: int, world: int):
+        self.indices = list(range(rank, count, world))
+
+    def __iter__(self) -> Iterator[int]:
+        return iter(self.indices)
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+
+class JobsDataModule(L.LightningDataModule):
+    """The jobs still to do as the predict dataset; one batch is one job's index."""
+
+    def __init__(self, jobs: Sequence[Job], overwrite: bool):
+        super().__init__()
+        self.jobs, self.overwrite = list(jobs), overwrite
+        self.skipped: list[Job] = []
+        self.todo: list[Job] = []
+
+    def setup(self, stage: str) -> None:
+        # rank 0's view of which outputs exist is everyone's: a rank started later must
+        # not see an output another rank has just written as "skipped"
+        summary, todo = split_existing(self.jobs, self.overwrite)
+        plan = [summary.skipped, todo] if self.trainer.is_global_zero else None
+        self.skipped, self.todo = self.trainer.strategy.broadcast(plan, src=0)
+
+    def predict_dataloader(self) -> DataLoader:
+        sampler = _RankSampler(len(self.todo), self.trainer.global_rank, self.trainer.world_size)
+        return DataLoader(range(len(self.todo)), batch_size=1, sampler=sampler,
+                          collate_fn=_only)
+
+
+def _only(items: list[int]) -> int:
+    """A batch of one job is its index."""
+    return items[0]
+
+
+class JobsModule(L.LightningModule):
+    """Runs the one-process path's ``run_job`` on each index the rank is given."""
+
+    def __init__(self, cfg):
+        super().__init__()
+        self.cfg = cfg
+        self.base = self.estimator = None
+
+    def on_predict_start(self) -> None:
+        dm: JobsDataModule = self.trainer.datamodule
+        self.base, estimator = prepare_run(self.cfg, dm.todo, device=_rank_device(self.cfg, self.device))
+        # a plain attribute, not a submodule: Lightning must not move or wrap the network
+        self.__dict__["estimator"] = estimator
+
+    def predict_step(self, index, batch_idx: int = 0) -> tuple[int, dict | None, str | None]:
+        job = self.trainer.datamodule.todo[int(index)]
+        written, reason = run_job(self.base, job, self.estimator)
+        return int(index), written, reason
+
+
+def _rank_device(cfg, device: torch.device) -> str | None:
+    """The rank's device for the network: its own GPU where Lightning gave it one (device=
+    null or cuda would put every rank on the first), else ``cfg.device``."""
+    if device.type == "cuda" and str(cfg.get("device") or "cuda") == "cuda":
+        return str(device)
+    return None
+
+
+def trainer_settings(trainer: str | Mapping[str, Any]) -> dict:
+    """A trainer preset's keys: ``trainer`` a name of ``conf/trainer/`` (``ddp_cpu``,
+    ``ddp``, ``multinode``, ``cpu``, ...; its ``defaults`` chain followed) or the keys
+    themselves (a mapping of ``lightning.pytorch.Trainer`` arguments).
+
+    Raises:
+        ValueError: a name with no preset (the message lists them).
+    """
+    from importlib.resources import files
+
+    from omegaconf import OmegaConf
+
+    if isinstance(trainer, Mapping) or OmegaConf.is_config(trainer):
+        node = OmegaConf.create(OmegaConf.to_container(trainer) if OmegaConf.is_config(trainer)
+                                else dict(trainer))
+        return _resolved(node)
+    folder = files("normalstitch.conf").joinpath("trainer")
+    names = sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".yaml"))
+    if str(trainer) not in names:
+        raise ValueError(f"trainer={trainer}: no such preset; choose one of {', '.join(names)} "
+                         "(conf/trainer/), or give the Trainer's keys as a dict")
+
+    def _load(name: str):
+        node = OmegaConf.create(folder.joinpath(f"{name}.yaml").read_text())
+        parents = [_load(str(d)) for d in node.pop("defaults", [])]
+        return OmegaConf.merge(*parents, node) if parents else node
+
+    return _resolved(_load(str(trainer)))
+
+
+def _resolved(node) -> dict:
+    from omegaconf import OmegaConf
+
+    # the training presets' run folder (${paths.output_dir}) means nothing here: predict
+    # writes no logs or checkpoints (removed unresolved: there is no `paths` node)
+    keys = OmegaConf.to_container(node, resolve=False)
+    keys.pop("default_root_dir", None)
+    return OmegaConf.to_container(OmegaConf.create(keys), resolve=True)
+
+
+def make_trainer(trainer: str | Mapping[str, Any], progress: bool) -> L.Trainer:
+    """The ``lightning.pytorch.Trainer`` of a preset (see :func:`trainer_settings`), with
+    the predict run's fixed keys (:data:`_PREDICT_TRAINER`); ``progress``: Lightning's bar
+    over rank 0's files."""
+    import hydra.utils
+
+    settings = trainer_settings(trainer)
+    settings.setdefault("_target_", "lightning.pytorch.Trainer")
+    settings.update(_PREDICT_TRAINER, enable_progress_bar=progress)
+    # the training presets' keys a predict run has no use for stay harmless (max_epochs...)
+    return hydra.utils.instantiate(settings, _convert_="all")
+
+
+def run_jobs_lightning(cfg, jobs: Sequence[Job], *, trainer: str | Mapping[str, Any],
+                       overwrite: bool = False, progress: bool = True) -> BatchSummary:
+    """:func:`~normalstitch.batch.run_jobs` through ``Trainer.predict`` on the ranks of
+    ``trainer`` (see :func:`trainer_settings`).
+
+    Lightning's multi-process strategies start the other ranks as copies of this command
+    line (``start_method: popen`` in ``ddp_cpu``) or take them from the cluster (torchrun,
+    SLURM), so from Python this belongs in a script, not in a notebook.
+
+    Returns:
+        On every rank, the whole run's :class:`BatchSummary` (``written`` and ``failed`` in
+        job order); its ``rank`` says which process this is (only rank 0 reports).
+    """
+    t0 = time.perf_counter()
+    # the jobs are strings and dicts, not tensors: Lightning's hints about workers and
+    # batch sizes do not apply
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", ".*does not have many workers.*")
+        warnings.filterwarnings("ignore", ".*batch_size.*")
+        runner = make_trainer(trainer, progress)
+        data = JobsDataModule(jobs, overwrite)
+        results = runner.predict(JobsModule(cfg), datamodule=data, return_predictions=True) or []
+    gathered = _gather(list(results), runner.world_size)
+    summary = BatchSummary(skipped=list(data.skipped), rank=runner.global_rank)
+    for index, written, reason in sorted(gathered, key=lambda r: r[0]):
+        if written is not None:
+            summary.written.append(written)
+        else:
+            summary.failed.append((data.todo[index], reason))
+    summary.seconds = time.perf_counter() - t0
+    return summary
+
+
+def _gather(results: list, world: int) -> list:
+    """Every rank's ``(index, written, reason)`` on every rank (the process group outlives
+    ``Trainer.predict``)."""
+    import torch.distributed as dist
+
+    if world == 1 or not (dist.is_available() and dist.is_initialized()):
+        return results
+    everyone: list = [None] * world
+    dist.all_gather_object(everyone, results)
+    return [r for part in everyone for r in part]
