@@ -76,5 +76,5 @@ def test_ddp_cpu_two_processes(tmp_path):
     assert _counts(summaries[0]) == _counts(one.stdout.strip().splitlines()[-2]) \
         == "7 files: 6 written (1,800 points), 0 skipped, 1 failed"
     assert two.stdout.count("FAILED") == 1
-    # both ranks worked: each logs the files it wrote
-    assert "train_ddp_process_1" in two.stdout + two.stderr or two.stderr.count(" -> ") >= 6
+    # two ranks joined (the split itself: test_rank_sampler_splits_without_padding)
+    assert "MEMBER: 2/2" in two.stdout + two.stderr, two.stdout + two.stderr
