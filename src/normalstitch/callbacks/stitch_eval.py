@@ -204,18 +204,13 @@ class StitchEvalCallback(L.Callback):
         self.accumulate(outputs, self._shapes(trainer, stage), pl_module.device, set_id,
                         num_sets)
 
-    def accumulate(
-        self,
-        outputs: Any,
-        shapes: Sequence[Any],
-        device: torch.device | str = "cpu",
-        set_id: torch.Tensor | None = None,
-        num_sets: int | None = None,
-    ) -> None:
-        """Feeds one batch of step outputs into the per-(set, shape) stitchers
-        (:meth:`CloudAccumulator.add <normalstitch.stitching.evaluation.CloudAccumulator.add>`:
-        the keys and shapes of ``outputs``, the errors)."""
-        self._accumulator.add(outputs, shapes, device, set_id, num_sets)
+    @property
+    def accumulate(self):
+        """Feeds one batch of step outputs into the per-(set, shape) stitchers: the
+        accumulator's :meth:`CloudAccumulator.add
+        <normalstitch.stitching.evaluation.CloudAccumulator.add>` (its arguments, the keys
+        and shapes of ``outputs``, the errors)."""
+        return self._accumulator.add
 
     def evaluate(
         self, shapes: Sequence[Any], set_id: int = 0
