@@ -75,7 +75,7 @@ def _large_cloud_args(**kw):
     import argparse
 
     args = dict(patch_size=None, overlap=None, batch_size=64, fake_net=False, ckpt=None,
-                qst_points=None, precision=None, threads=1)
+                qst_points=None, precision=None, threads=1, tiled=None)
     return argparse.Namespace(**{**args, **kw})
 
 
