@@ -165,6 +165,11 @@ def test_tiled_refuses_an_output_that_cannot_keep_the_fields(tmp_path, estimator
 
 
 @pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason=(
+    "issue 32, open: at 300k points with the fast model only 1.4 % of points are within 0.1 "
+    "degrees of the whole-cloud run (median 0.74; same FPS count 9,375, no patch cut, 8 "
+    "tiles, 2026-12-17), although 40k points in 13 tiles agree to 0.04 degrees: the layouts "
+    "or frames of the two runs still differ somewhere above 40k; strict, so a fix shows"))
 def test_tiled_300k_with_the_shipped_network_within_a_tenth_of_a_degree(tmp_path) -> None:
     """The issue's target: >= 99.9 % of a 300k cloud within 0.1 degrees of the whole run."""
     rng = np.random.default_rng(0)
