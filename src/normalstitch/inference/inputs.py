@@ -45,6 +45,36 @@ def caller_stacklevel() -> int:
     return level
 
 
+def unit_frame(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, float]:
+    """The frame :func:`validate_cloud` puts a cloud in, from its float64 bounds: points go
+    to ``(p - shift) / scale`` (a tiled run streams them there the same way).
+
+    Args:
+        lo, hi: (3,) the finite points' smallest and largest coordinates.
+
+    Returns:
+        ``(shift (3,), scale)``: the bounding-box centre, and 1.0 or the extent (for clouds
+        whose extent is outside :data:`UNIT_SCALE_RANGE`).
+
+    Raises:
+        ValueError: all points coincide, or the extent overflows float64.
+    """
+    # halves first: (lo + hi) and (hi - lo) overflow float64 near 1e308
+    shift = lo / 2.0 + hi / 2.0
+    extent = float((hi / 2.0 - lo / 2.0).max()) * 2.0
+    if extent == 0.0:
+        raise ValueError("All points of the cloud coincide: normals are undefined.")
+    if not math.isfinite(extent):
+        raise ValueError("The cloud's extent overflows float64 (coordinates near 1e308): "
+                         "rescale it first.")
+    # Normals do not depend on scale, but float32 does: squared distances overflow above
+    # ~1e19 and underflow below ~1e-19, and out there plausible-looking but wrong normals
+    # came back. Such clouds are scaled to unit extent in float64 first; ordinary ones are
+    # left bit-identical.
+    inside = UNIT_SCALE_RANGE[0] <= extent <= UNIT_SCALE_RANGE[1]
+    return shift, 1.0 if inside else extent
+
+
 def validate_cloud(points: np.ndarray, patch_size: int) -> tuple[np.ndarray, np.ndarray]:
     """Checks a cloud and returns its finite points, centred, as float32.
 
@@ -91,21 +121,10 @@ def validate_cloud(points: np.ndarray, patch_size: int) -> tuple[np.ndarray, np.
             f"The cloud has {pts.shape[0]} finite points, fewer than the patch size "
             f"{patch_size}; pass a smaller patch_size (at most {pts.shape[0]})."
         )
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
-    # halves first: (lo + hi) and (hi - lo) overflow float64 near 1e308
-    pts = pts - (lo / 2.0 + hi / 2.0)
-    extent = float((hi / 2.0 - lo / 2.0).max()) * 2.0
-    if extent == 0.0:
-        raise ValueError("All points of the cloud coincide: normals are undefined.")
-    if not math.isfinite(extent):
-        raise ValueError("The cloud's extent overflows float64 (coordinates near 1e308): "
-                         "rescale it first.")
-    if not UNIT_SCALE_RANGE[0] <= extent <= UNIT_SCALE_RANGE[1]:
-        # Normals do not depend on scale, but float32 does: squared distances overflow
-        # above ~1e19 and underflow below ~1e-19, and out there plausible-looking but wrong
-        # normals came back. Such clouds are scaled to unit extent in float64 first;
-        # ordinary ones are left bit-identical.
-        pts = pts / extent
+    shift, scale = unit_frame(pts.min(axis=0), pts.max(axis=0))
+    pts = pts - shift
+    if scale != 1.0:
+        pts = pts / scale
     # Collinear clouds have no surface, so no normal: the spread orthogonal to the main axis
     # is then negligible against the extent.
     sample = pts[:: max(1, pts.shape[0] // 200_000)]

@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from normalstitch.inference.inputs import UNIT_SCALE_RANGE
-from normalstitch.io.cloud import LARGE_COORDINATE
+from normalstitch.inference.inputs import unit_frame
+from normalstitch.io.cloud import recentring_offset
 from normalstitch.io.errors import io_error
 from normalstitch.utils.atomic import atomic_path
 
@@ -86,17 +86,11 @@ class Frame:
     def of_bounds(cls, lo: np.ndarray, hi: np.ndarray, recenter: bool) -> Frame:
         """From the finite rows' float64 bounds (rounding is monotone, so the bounds of the
         float32 points are the rounded bounds)."""
-        if not recenter:
-            recenter = bool(max(np.abs(lo).max(), np.abs(hi).max()) > LARGE_COORDINATE)
-        centre = 0.5 * (lo + hi) if recenter else np.zeros(3)
+        centre = recentring_offset(lo, hi, True if recenter else None)
         lo32 = (lo - centre).astype(np.float32).astype(np.float64)
         hi32 = (hi - centre).astype(np.float32).astype(np.float64)
-        shift = lo32 / 2.0 + hi32 / 2.0
-        extent = float((hi32 / 2.0 - lo32 / 2.0).max()) * 2.0
-        if extent == 0.0:
-            raise ValueError("All points of the cloud coincide: normals are undefined.")
-        inside = UNIT_SCALE_RANGE[0] <= extent <= UNIT_SCALE_RANGE[1]
-        return cls(centre, shift, 1.0 if inside else extent)
+        shift, scale = unit_frame(lo32, hi32)  # what validate_cloud does with the float32 points
+        return cls(centre, shift, scale)
 
     def points(self, absolute: np.ndarray) -> np.ndarray:
         """(C, 3) float64 absolute -> float32 estimator coordinates."""

@@ -303,6 +303,15 @@ def float32_exact(points: np.ndarray) -> bool:
     return bool(np.array_equal(cast, pts[finite]))
 
 
+def recentring_offset(lo: np.ndarray, hi: np.ndarray, recenter: bool | None) -> np.ndarray:
+    """(3,) float64 offset a cloud with finite bounds ``lo``, ``hi`` (3,) is stored
+    relative to (:func:`to_float32_points`): the bounding-box centre when ``recenter``
+    (None: when an absolute coordinate exceeds :data:`LARGE_COORDINATE`), else zeros."""
+    if recenter is None:
+        recenter = bool(max(np.abs(lo).max(), np.abs(hi).max()) > LARGE_COORDINATE)
+    return 0.5 * (lo + hi) if recenter else np.zeros(3, dtype=np.float64)
+
+
 def to_float32_points(
     points: np.ndarray, recenter: bool | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -325,10 +334,7 @@ def to_float32_points(
     finite = np.isfinite(pts).all(axis=1)
     if finite.any():
         good = pts[finite]
-        if recenter is None:
-            recenter = bool(np.abs(good).max() > LARGE_COORDINATE)
-        if recenter:
-            offset = 0.5 * (good.min(axis=0) + good.max(axis=0))
+        offset = recentring_offset(good.min(axis=0), good.max(axis=0), recenter)
         reach = float(np.abs(good - offset).max())
         if reach > np.finfo(np.float32).max:
             # a plain cast turns these into inf, which every later step calls "NaN/inf"
