@@ -242,7 +242,7 @@ def run_job(base, job: Job, estimator, progress=None) -> tuple[dict | None, str 
 
 def _work_sizes(jobs: Sequence[Job], count) -> tuple[list[int], str]:
     """Each job's share of the progress bar and its unit: points when every input's header
-    gives its count (LAS/LAZ), else file sizes in bytes (a fair proxy across formats)."""
+    gives its count (LAS/LAZ, .npy), else file sizes in bytes (a fair proxy across formats)."""
     counts = [count(job.input) for job in jobs]
     if all(c is not None for c in counts):
         return [int(c) for c in counts], "point"

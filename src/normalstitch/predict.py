@@ -139,16 +139,9 @@ def _larger_than(src: Path, budget: int) -> bool:
     from normalstitch.inference.tiled_files import TILED_SUFFIXES
     from normalstitch.io.formats import header_point_count
 
-    suffix = src.suffix.lower()
-    if suffix not in TILED_SUFFIXES:
+    if src.suffix.lower() not in TILED_SUFFIXES:
         return False
-    if suffix == ".npy":
-        try:
-            count = int(np.load(src, mmap_mode="r").shape[0])
-        except Exception:  # unreadable: the reader says why
-            return False
-    else:
-        count = header_point_count(src)
+    count = header_point_count(src)
     return count is not None and count > budget
 
 

@@ -182,8 +182,13 @@ def _split(path: Path, array: np.ndarray, name: str) -> PointCloud:
 
 
 #: ``.npy`` for the registry: one (N, 3) or (N, 6) array, no named fields.
+def npy_header_count(path: Path) -> int:
+    """The row count of an ``.npy`` header (the array is memory-mapped, not read)."""
+    return int(np.load(path, mmap_mode="r", allow_pickle=False).shape[0])
+
+
 NPY = FileFormat(name="npy", read_suffixes=(".npy",), write_suffixes=(".npy",), read=read_npy,
-                 write=_write_npy_cloud, named_fields=False)
+                 write=_write_npy_cloud, named_fields=False, count=npy_header_count)
 #: ``.npz`` for the registry: ``points``, ``normals``, ``offset`` and every field as a key;
 #: its other per-point arrays are read as :data:`~normalstitch.io.cloud.COLUMNS` records.
 NPZ = FileFormat(name="npz", read_suffixes=(".npz",), write_suffixes=(".npz",), read=read_npz,

@@ -53,7 +53,7 @@ class FileFormat:
             (LAS: over 32 bytes), so that ``predict`` can refuse them before the work.
         warn_left_out: ``(path, data, output suffix)``, warning of a record's fields that
             another format cannot hold (PLY list properties) when it is carried there.
-        count: path -> the file's number of points read from its header alone (LAS:
+        count: path -> the file's number of points read from its header alone (LAS, .npy:
             milliseconds for any size), for a progress total; None where that needs the
             whole file.
     """

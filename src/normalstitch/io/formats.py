@@ -79,8 +79,9 @@ def read_point_cloud(path: str | os.PathLike) -> PointCloud:
 
 def header_point_count(path: str | os.PathLike) -> int | None:
     """The number of points of a file from its header alone, where its format has one
-    (:attr:`FileFormat.count`: LAS/LAZ), else None; None too for a file that cannot be
-    opened (reading it will say why). For progress totals, not for checks.
+    (:attr:`FileFormat.count`: LAS/LAZ, .npy), else None; None too for a file that cannot be
+    opened (reading it will say why). For progress totals and the choice of the tiled path,
+    not for checks.
     """
     path = Path(path)
     file_format = _READERS.get(path.suffix.lower())
