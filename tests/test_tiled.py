@@ -158,6 +158,51 @@ def test_tiled_npy_by_memory_map_with_a_nan_row(tmp_path, estimator) -> None:
         assert archive["confidence"].shape == (40_000,)
 
 
+def test_tiled_merges_exact_duplicates_as_the_whole_cloud_run(tmp_path, estimator) -> None:
+    """Copies (a few scattered, and one group larger than a patch) are merged before the
+    farthest point sample, as the whole-cloud run merges them: the same FPS layout, and
+    every copy gets its first copy's normal and confidence."""
+    rng = np.random.default_rng(3)
+    pts, _ = torus(40_000, rng)
+    pts = pts + rng.normal(scale=0.002, size=pts.shape)
+    pts[rng.choice(40_000, 40, replace=False)] = pts[rng.choice(40_000, 40, replace=False)]
+    pts[1000:1300] = pts[5]  # 300 copies of one point: more than a patch
+    np.save(tmp_path / "cloud.npy", pts)
+    summary = estimate_tiled(tmp_path / "cloud.npy", tmp_path / "out.npz", estimator=estimator,
+                             max_points_in_memory=20_000, confidence=True)
+    assert summary["tiles"] >= 2 and summary["merged_duplicates"] >= 300
+    reference, report = estimator.predict(pts, return_confidence=True)[::2]
+    assert summary["fps_patches"] == report.num_patches
+    with np.load(tmp_path / "out.npz") as archive:
+        normals, confidence = archive["normals"], archive["confidence"]
+    assert (_angles(normals, reference) < 0.1).mean() >= 0.999
+    assert np.allclose(confidence, report.confidence, atol=1e-4)
+    assert np.array_equal(normals[1000:1300], np.repeat(normals[5:6], 300, axis=0))
+
+
+def test_tiled_centres_per_tile_bound_the_sample_and_keep_the_accuracy(tmp_path) -> None:
+    """``centres="tiles"`` (what clouds above WHOLE_CLOUD_FPS_MAX_POINTS get): a farthest
+    point sample per tile core, at the whole cloud's overlap; a different layout, so the
+    normals are not the whole-cloud run's, but as accurate against the true normals."""
+    rng = np.random.default_rng(4)
+    pts, true = torus(40_000, rng)
+    pts = pts + rng.normal(scale=0.002, size=pts.shape)
+    np.save(tmp_path / "cloud.npy", pts)
+    estimator = NormalEstimator(load_model("fast", device="cpu"), device="cpu", refine="none")
+    kwargs = dict(estimator=estimator, max_points_in_memory=20_000)
+    whole = estimate_tiled(tmp_path / "cloud.npy", tmp_path / "w.npy", centres="whole", **kwargs)
+    tiles = estimate_tiled(tmp_path / "cloud.npy", tmp_path / "t.npy", centres="tiles", **kwargs)
+    assert whole["centres"] == "whole" and tiles["centres"] == "tiles" and tiles["tiles"] >= 2
+    # the same overlap up to one patch per tile
+    assert abs(tiles["fps_patches"] - whole["fps_patches"]) <= tiles["tiles"]
+    a, b = np.load(tmp_path / "w.npy")[:, 3:], np.load(tmp_path / "t.npy")[:, 3:]
+    assert (_angles(a, b) < 0.1).mean() < 0.9  # a different layout ...
+    rms = [np.sqrt(np.mean(_angles(x, true) ** 2)) for x in (a, b)]
+    assert rms[1] < rms[0] + 0.3, rms  # ... as accurate (degrees)
+    with pytest.raises(ValueError, match="centres must be one of"):
+        estimate_tiled(tmp_path / "cloud.npy", tmp_path / "x.npy", centres="grid", **kwargs)
+
+
 def test_tiled_refuses_an_output_that_cannot_keep_the_fields(tmp_path, estimator) -> None:
     np.save(tmp_path / "cloud.npy", np.zeros((10, 3)))
     with pytest.raises(PointCloudError, match=r"\.npy or \.npz"):
@@ -168,19 +213,15 @@ def test_tiled_refuses_an_output_that_cannot_keep_the_fields(tmp_path, estimator
 def test_tiled_300k_with_the_shipped_network_within_a_tenth_of_a_degree(tmp_path) -> None:
     """The issue's target: >= 99.9 % of a 300k cloud within 0.1 degrees of the whole run.
 
-    The cloud has no exact duplicate on the LAS millimetre grid: the whole-cloud run merges
-    duplicates before its farthest point sample and the tiled run does not yet (issue 32),
-    and two merged points of 300k change the whole FPS layout (1.4 % within 0.1 degrees with
-    the 2 that this torus has on the grid)."""
+    On the LAS millimetre grid this torus has 2 exact duplicates, which both runs merge
+    before their farthest point sample (without that, the layouts differ: 1.4 %)."""
     rng = np.random.default_rng(0)
     pts = _scan(300_000)
-    grid = np.round(pts / 0.001).astype(np.int64)
-    pts = pts[np.sort(np.unique(grid, axis=0, return_index=True)[1])]
     _write_las(tmp_path / "scan.laz", pts, rng)
     estimator = NormalEstimator(load_model("fast", device="cpu"), device="cpu")
     summary = estimate_tiled(tmp_path / "scan.laz", tmp_path / "out.laz", estimator=estimator,
                              max_points_in_memory=100_000)
-    assert summary["tiles"] >= 4
+    assert summary["tiles"] >= 4 and summary["merged_duplicates"] == 2
     reference, _ = estimator.predict(read_point_cloud(tmp_path / "scan.laz").points)
     out = laspy.read(str(tmp_path / "out.laz"))
     normals = np.stack([out.nx, out.ny, out.nz], axis=1)

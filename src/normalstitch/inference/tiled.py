@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 import os
 import tempfile
 import time
@@ -28,6 +29,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from normalstitch.geometry.duplicates import unique_rows
 from normalstitch.geometry.knn import build_tree
 from normalstitch.geometry.orient import OrientOptions, orient_normals
 from normalstitch.geometry.patch_members import _members_at, check_patch_mode
@@ -66,6 +68,11 @@ DEFAULT_MAX_POINTS_IN_MEMORY = 2_000_000
 _SAMPLE = 100_000
 #: How many times a tile's halo is widened (x1.5) when one of its patches leaves it.
 _WIDEN_TRIES = 3
+#: Largest cloud whose patch centres are the farthest point sample of the whole cloud
+#: (``centres="auto"``): that sample holds the distinct points and fpsample's structures,
+#: about 40 bytes a point (0.8 GB here); larger clouds are sampled tile by tile.
+WHOLE_CLOUD_FPS_MAX_POINTS = 20_000_000
+_CENTRE_LAYOUTS = ("auto", "whole", "tiles")
 
 
 def estimate_tiled(
@@ -80,14 +87,17 @@ def estimate_tiled(
     keep_attributes: bool = True,
     chunk_size: int = 1_000_000,
     work_dir: str | os.PathLike | None = None,
+    centres: str = "auto",
     **settings: Any,
 ) -> dict[str, Any]:
     """Estimates the normals of a LAS/LAZ or ``.npy`` file tile by tile, streaming.
 
     Memory is bounded by the tile (``max_points_in_memory`` core + halo points) and one
-    chunk, plus the whole-cloud farthest point sample (about 80 bytes a point while it
-    runs: the coordinates and fpsample's tree) that makes the patch layout the whole-cloud
-    run's. Temporary files (about 60 bytes a point) go to ``work_dir``.
+    chunk, plus, up to :data:`WHOLE_CLOUD_FPS_MAX_POINTS` points, the whole-cloud farthest
+    point sample (about 40 bytes a point while it runs: the coordinates and fpsample's
+    tree) that makes the patch layout the whole-cloud run's. Temporary files (about 70
+    bytes a point) go to ``work_dir``. Exact duplicate points are merged as the
+    whole-cloud run merges them (estimated once, every copy gets the normal).
 
     Args:
         input_path: ``.las``, ``.laz`` or ``.npy`` ((N, 3) or (N, 6)).
@@ -110,13 +120,20 @@ def estimate_tiled(
             (False is refused, so a caller asking for a plain file hears it).
         chunk_size: points per read/write chunk.
         work_dir: folder of the temporary files (default: beside the output).
+        centres: the patch centres: ``whole`` the whole cloud's farthest point sample
+            (the whole-cloud run's patches, exactly), ``tiles`` a farthest point sample of
+            each tile's core with the same overlap (memory bounded by the tile at any
+            size; a different layout, so normals differ from the whole-cloud run's by
+            about as much as two seeds do), ``auto`` whole up to
+            :data:`WHOLE_CLOUD_FPS_MAX_POINTS` points, else tiles.
         **settings: :class:`~normalstitch.inference.NormalEstimator` arguments
             (``patch_size overlap batch_size strategy refine device seed ...``).
 
     Returns:
-        A summary: points, dropped (non-finite) rows, tiles, halo, patch radius, patches
-        (the FPS layout's and those run, halos counted twice), patches cut by a halo
-        (0 unless the halo had to be widened too often), seconds per stage, ms per point.
+        A summary: points, dropped (non-finite) rows, merged duplicates, tiles, halo,
+        patch radius, the centre layout, patches (the FPS layout's and those run, halos
+        counted twice), patches cut by a halo (0 unless the halo had to be widened too
+        often), seconds per stage, ms per point.
 
     Raises:
         PointCloudError: unreadable input, or an output suffix the input's family cannot
@@ -127,6 +144,9 @@ def estimate_tiled(
 
     src, dst = Path(input_path), Path(output_path)
     options = OrientOptions.from_config(orient)
+    if centres not in _CENTRE_LAYOUTS:
+        raise ValueError(f"estimate_tiled: centres must be one of {', '.join(_CENTRE_LAYOUTS)}, "
+                         f"got {centres!r}")
     if not keep_attributes:
         raise ValueError("estimate_tiled always keeps the input's fields "
                          "(keep_attributes=False is not supported in tiles)")
@@ -156,8 +176,20 @@ def estimate_tiled(
                              f"size {estimator.patch_size}.")
         with timer("plan"):
             plan = _plan(files, num_finite, estimator, max_points_in_memory, chunk_size)
+        with timer("duplicates"):
+            duplicates = _mark_duplicates(files, plan, chunk_size)
+        num_distinct = num_finite - duplicates
+        if num_distinct < estimator.patch_size:
+            raise ValueError(f"The cloud has {num_distinct} distinct finite points, fewer than "
+                             f"the patch size {estimator.patch_size}; pass a smaller patch_size "
+                             f"(at most {num_distinct}).")
+        layout = centres if centres != "auto" else (
+            "whole" if num_distinct <= WHOLE_CLOUD_FPS_MAX_POINTS else "tiles")
         with timer("fps"):
-            centres = _fps_centres(files, num_finite, estimator)
+            if layout == "whole":
+                centres = _fps_centres(files, num_finite, num_distinct, plan, estimator)
+            else:
+                centres = _tile_fps_centres(files, num_distinct, plan, estimator)
         stats = {"patches_run": 0, "patches_cut": 0, "coverage_patches": 0, "flipped": 0,
                  "max_tile_points": 0}
         files.create("normals", np.float32, (num_finite, 3), fill=np.nan)
@@ -173,8 +205,9 @@ def estimate_tiled(
     total = time.perf_counter() - t_start
     return {
         "input": str(src), "output": str(dst), "points": source.num_points,
-        "dropped_non_finite": source.num_points - num_finite, "tiles": len(plan["tiles"]),
-        "halo": plan["halo"], "patch_radius": plan["radius"],
+        "dropped_non_finite": source.num_points - num_finite,
+        "merged_duplicates": int(duplicates), "tiles": len(plan["tiles"]),
+        "halo": plan["halo"], "patch_radius": plan["radius"], "centres": layout,
         "patch_size": estimator.patch_size, "fps_patches": int(centres.size),
         "patches_run": stats["patches_run"], "coverage_patches": stats["coverage_patches"],
         "patches_cut": stats["patches_cut"], "tiles_flipped": stats["flipped"],
@@ -226,16 +259,106 @@ def _plan(files: WorkFiles, n: int, estimator: Any, budget: int, chunk: int) -> 
             "halo": float(halo), "radius": float(radius)}
 
 
-def _fps_centres(files: WorkFiles, n: int, estimator: Any) -> np.ndarray:
+def _mark_duplicates(files: WorkFiles, plan: dict[str, Any], chunk: int) -> int:
+    """Finds the exact duplicates of the cloud as the whole-cloud run does
+    (:func:`~normalstitch.geometry.duplicates.unique_rows` on the float32 frame) and, if
+    there are any, writes ``rep``: (N,) the cell-order position of each point's first copy
+    (its own position for a distinct point). Copies are bit-identical, so they share a
+    histogram cell, and within a cell the points keep their input order: runs of whole
+    cells are deduplicated one at a time. Returns the number of copies beyond the first."""
+    starts = plan["starts"]
+    duplicates, first_cell = 0, 0
+    while first_cell < starts.size - 1:
+        # the whole cells that fit in one chunk (at least one cell)
+        last = int(np.searchsorted(starts, starts[first_cell] + chunk, side="right")) - 1
+        last = min(max(last, first_cell + 1), starts.size - 1)
+        lo, hi = int(starts[first_cell]), int(starts[last])
+        first_cell = last
+        if hi == lo:
+            continue
+        keep, inverse = unique_rows(np.asarray(files.map("cells")[lo:hi]))
+        if keep is None:
+            continue
+        if not duplicates:
+            files.create("rep", np.int64, (int(starts[-1]),))
+            for start in range(0, int(starts[-1]), chunk):
+                rep = files.map("rep", "r+")
+                rep[start:start + chunk] = np.arange(start, min(start + chunk, rep.shape[0]))
+                del rep
+        rep = files.map("rep", "r+")
+        rep[lo:hi] = lo + keep[inverse]
+        del rep
+        duplicates += (hi - lo) - keep.size
+    plan["duplicates"] = duplicates
+    return duplicates
+
+
+def _distinct(files: WorkFiles, pos: np.ndarray, plan: dict[str, Any]) -> np.ndarray:
+    """(P,) bool: which of these cell-order positions hold a point's first copy."""
+    if not plan.get("duplicates"):
+        return np.ones(pos.shape[0], bool)
+    return np.asarray(files.map("rep")[pos]) == pos
+
+
+def _fps_centres(files: WorkFiles, n: int, num_distinct: int, plan: dict[str, Any],
+                 estimator: Any) -> np.ndarray:
     """(M,) sorted cell-order positions of the whole cloud's FPS centres: the points the
-    whole-cloud run centres its patches on (same frame, same seed)."""
-    m = inference_patch_count(n, estimator.patch_size, estimator.num_patches,
+    whole-cloud run centres its patches on (same frame, same seed, the same distinct
+    points in the same order)."""
+    m = inference_patch_count(num_distinct, estimator.patch_size, estimator.num_patches,
                               None if estimator.num_patches else estimator.overlap,
                               "estimate_tiled")
-    pts = np.array(files.map("points"))
-    rows = farthest_point_sample(pts, m, seed=estimator.seed)
+    pts = files.read("points")  # a plain read: no file pages resident beside the copy
+    rows = None
+    if plan.get("duplicates"):
+        # the first copies in input order, as unique_rows keeps them
+        first = np.zeros(n, bool)
+        for start in range(0, n, 1 << 22):
+            rep = np.asarray(files.map("rep")[start:start + (1 << 22)])
+            slots = np.arange(start, start + rep.size)
+            first[np.asarray(files.map("order")[start:start + rep.size])[rep == slots]] = True
+        rows = np.flatnonzero(first)
+        del first
+        pts = pts[rows]
+    picked = np.sort(farthest_point_sample(pts, m, seed=estimator.seed))
     del pts
-    return np.sort(np.asarray(files.map("pos")[np.sort(rows)]))
+    if rows is not None:
+        picked = rows[picked]
+    return np.sort(np.asarray(files.map("pos")[picked]))
+
+
+def _tile_fps_centres(files: WorkFiles, num_distinct: int, plan: dict[str, Any],
+                      estimator: Any) -> np.ndarray:
+    """(M,) sorted cell-order positions of the tile-by-tile centre layout: a farthest point
+    sample of each tile's distinct core points, ``ceil(r n_core / K)`` of them (or the
+    tile's share of ``num_patches``), so the overlap is the whole cloud's and memory is
+    bounded by the tile. Each tile's sample starts from a point fixed by the seed."""
+    k = estimator.patch_size
+    picked = []
+    cells = files.map("cells")
+    for tile in plan["tiles"]:
+        runs = _core_runs(tile, plan)
+        pos = np.concatenate([np.arange(s, e) for s, e in runs])
+        distinct = _distinct(files, pos, plan)
+        pos = pos[distinct]
+        if not pos.size:
+            continue
+        if estimator.num_patches:
+            m = round(estimator.num_patches * pos.size / num_distinct)
+        else:
+            m = math.ceil(estimator.overlap * pos.size / k)
+        m = min(max(m, 1), pos.size)
+        pts = np.concatenate([cells[s:e] for s, e in runs])[distinct]
+        picked.append(pos[farthest_point_sample(pts, m, seed=estimator.seed)])
+    del cells
+    return np.sort(np.concatenate(picked))
+
+
+def _core_runs(tile: Tile, plan: dict[str, Any]) -> list[tuple[int, int]]:
+    """A tile's core as runs ``[start, end)`` of cell-order positions, one per X cell row."""
+    i0, i1, j0, j1 = tile.cells
+    gy, starts = plan["shape"][1], plan["starts"]
+    return [(int(starts[i * gy + j0]), int(starts[i * gy + j1])) for i in range(i0, i1)]
 
 
 def _gather(tile: Tile, plan: dict[str, Any], files: WorkFiles, halo: float
@@ -272,10 +395,12 @@ def _run_tile(tile: Tile, plan: dict[str, Any], centres: np.ndarray, files: Work
     for attempt in range(_WIDEN_TRIES + 1):
         with timer("gather"):
             pts, pos, core = _gather(tile, plan, files, halo)
+            distinct = _distinct(files, pos, plan)
         box = dataclasses.replace(tile, halo=(tile.core[0] - halo, tile.core[1] + halo,
                                               tile.core[2] - halo, tile.core[3] + halo))
         normals, conf, needed, cut, run, cover = _estimate_tile(
-            pts, pos, core, centres, box, estimator, with_confidence, timer)
+            pts[distinct], pos[distinct], core[distinct], centres, box, estimator,
+            with_confidence, timer)
         if not cut or attempt == _WIDEN_TRIES:
             break
         log.info("a patch left the halo of tile %s: widening it to %.3g", tile.cells, halo * 1.5)
@@ -283,6 +408,13 @@ def _run_tile(tile: Tile, plan: dict[str, Any], centres: np.ndarray, files: Work
     if cut:
         log.warning("tile %s: %d patches still reach beyond its halo; their core points may "
                     "differ slightly from a whole-cloud run", tile.cells, cut)
+    if not distinct.all():
+        # every copy gets its first copy's results (a copy shares its first copy's cell, so
+        # the first copy was gathered too); orientation then sees every copy, as whole
+        with timer("gather"):
+            first = np.searchsorted(pos[distinct], np.asarray(files.map("rep")[pos]))
+        normals, needed = normals[first], needed[first]
+        conf = conf[first] if conf is not None else None
     stats["patches_cut"] += cut
     stats["patches_run"] += run
     stats["coverage_patches"] += cover

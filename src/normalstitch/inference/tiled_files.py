@@ -117,6 +117,10 @@ class WorkFiles:
                 mm[start:start + (1 << 20)] = fill
         del mm
 
+    def read(self, name: str) -> np.ndarray:
+        """A whole array file, read into memory (no file pages left mapped)."""
+        return np.load(self.folder / f"{name}.npy")
+
     def map(self, name: str, mode: str = "r") -> np.memmap:
         """A memory map of an array file, to be dropped after one chunk or tile."""
         return np.load(self.folder / f"{name}.npy", mmap_mode=mode)
