@@ -15,7 +15,7 @@ import numpy as np
 
 from normalstitch.geometry import build_inference_patches, build_tree, knn, normalize_patches
 from normalstitch.geometry.patch_members import _center_first
-from normalstitch.geometry.patch_sets import _coverage_patches
+from normalstitch.geometry.patch_sets import coverage_patches
 from normalstitch.geometry.sampling import farthest_point_sample
 
 
@@ -57,7 +57,7 @@ def main() -> None:
     def coverage_fix() -> np.ndarray:
         covered = np.zeros(len(pts), bool)
         covered[idx.ravel()] = True
-        extra = [i for _, i in _coverage_patches(pts, covered, k, tree, a.seed)]
+        extra = [i for _, i in coverage_patches(pts, covered, k, tree, a.seed)]
         return np.concatenate([idx, *extra])
 
     t_fix, patch_idx = _best(coverage_fix, a.repeats)

@@ -20,6 +20,7 @@ __all__ = [
     "PATCH_MODES",
     "check_patch_mode",
     "geodesic_patches_at",
+    "members_at",
 ]
 
 #: How inference patch members are gathered around a centre: its K Euclidean nearest
@@ -165,10 +166,16 @@ def geodesic_patches_at_naive(
     return out
 
 
-def _members_at(
+def members_at(
     points: np.ndarray, centers: np.ndarray, k: int, tree: cKDTree, mode: str
 ) -> np.ndarray:
-    """(M, K) patch members around ``centers`` in ``mode`` (:data:`PATCH_MODES`)."""
+    """(M, K) patch members around ``centers`` in ``mode`` (:data:`PATCH_MODES`): the one
+    member rule of every inference patch set, whole-cloud or tiled.
+
+    Args:
+        points: (N, 3) cloud; centers: (M,) indices into it; k: K members; tree: the
+        cloud's cKDTree; mode: ``euclidean`` or ``geodesic``.
+    """
     if mode == "geodesic":
         return geodesic_patches_at(points, centers, k, tree)
     return _patches_at(points, centers, k, tree)

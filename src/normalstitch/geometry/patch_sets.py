@@ -20,9 +20,9 @@ from scipy.spatial import cKDTree
 from normalstitch.geometry.knn import build_tree
 from normalstitch.geometry.patch_members import (
     _duplicate_patches,
-    _members_at,
     _patches_at,
     check_patch_mode,
+    members_at,
 )
 from normalstitch.geometry.patch_sampling import _check_cloud, normalize_patches
 from normalstitch.geometry.sampling import farthest_point_sample
@@ -30,6 +30,7 @@ from normalstitch.geometry.sampling import farthest_point_sample
 __all__ = [
     "InferencePatches",
     "build_inference_patches",
+    "coverage_patches",
     "iter_inference_patches",
     "iter_patch_chunks",
     "patches_reaching",
@@ -121,7 +122,7 @@ def _cover_round(
         if c.size:
             return c, dup_idx
     if mode != "euclidean":
-        idx = _members_at(points, cand, k, tree, mode)
+        idx = members_at(points, cand, k, tree, mode)
     pos = np.full(points.shape[0], -1, np.int64)
     pos[cand] = np.arange(m_c)
     member = pos[idx]  # candidate rank of every patch member, -1 for non-candidates
@@ -215,15 +216,15 @@ def iter_inference_patches(
     covered = np.zeros(n, bool)
     for start in range(0, m, chunk_size):
         centers = fps_centers[start : start + chunk_size]
-        idx = _members_at(points, centers, k, tree, patch_mode)
+        idx = members_at(points, centers, k, tree, patch_mode)
         covered[idx.ravel()] = True
         yield centers, idx
-    for c, idx in _coverage_patches(points, covered, k, tree, seed, patch_mode):
+    for c, idx in coverage_patches(points, covered, k, tree, seed, patch_mode):
         for start in range(0, c.shape[0], chunk_size):
             yield c[start : start + chunk_size], idx[start : start + chunk_size]
 
 
-def _coverage_patches(
+def coverage_patches(
     points: np.ndarray, covered: np.ndarray, k: int, tree: cKDTree, seed: int,
     mode: str = "euclidean",
 ) -> Iterator[tuple[np.ndarray, np.ndarray]]:
@@ -246,7 +247,7 @@ def _coverage_patches(
             c, idx = _cover_round(points, uncovered, k, tree, seed + rounds + 1, mode)
         else:
             # always completes: every patch contains its own centre
-            c, idx = uncovered, _members_at(points, uncovered, k, tree, mode)
+            c, idx = uncovered, members_at(points, uncovered, k, tree, mode)
         covered[idx.ravel()] = True
         rounds += 1
         yield c.astype(np.int64, copy=False), idx.astype(np.int64, copy=False)

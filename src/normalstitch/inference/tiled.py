@@ -32,9 +32,9 @@ import torch
 from normalstitch.geometry.duplicates import unique_rows
 from normalstitch.geometry.knn import build_tree
 from normalstitch.geometry.orient import OrientOptions, orient_normals
-from normalstitch.geometry.patch_members import _members_at, check_patch_mode
+from normalstitch.geometry.patch_members import check_patch_mode, members_at
 from normalstitch.geometry.patch_sampling import normalize_patches
-from normalstitch.geometry.patch_sets import _coverage_patches, inference_patch_count
+from normalstitch.geometry.patch_sets import coverage_patches, inference_patch_count
 from normalstitch.geometry.sampling import farthest_point_sample
 from normalstitch.inference.tiled_files import (
     TILED_SUFFIXES,
@@ -475,7 +475,7 @@ def _estimate_tile(pts: np.ndarray, pos: np.ndarray, core: np.ndarray, centres: 
     for start in range(0, local.size, batch):
         with timer("patches"):
             c = local[start:start + batch]
-            idx = _members_at(pts, c, k, tree, estimator.patch_mode)
+            idx = members_at(pts, c, k, tree, estimator.patch_mode)
             reach = needed[idx].any(axis=1)
             c, idx = c[reach], idx[reach]
             covered[idx.ravel()] = True
@@ -486,7 +486,7 @@ def _estimate_tile(pts: np.ndarray, pos: np.ndarray, core: np.ndarray, centres: 
             run(c, idx)
     fps_done = done
     # points no FPS patch covers (rare): coverage rounds among this tile's needed points
-    for c, idx in _coverage_patches(pts, covered, k, tree, estimator.seed, estimator.patch_mode):
+    for c, idx in coverage_patches(pts, covered, k, tree, estimator.seed, estimator.patch_mode):
         for start in range(0, c.size, batch):
             run(c[start:start + batch], idx[start:start + batch])
     with timer("refine"):
