@@ -20,11 +20,13 @@ times a model exactly as it ships. ``--threads`` sets torch's intra-op threads (
 cores), so a long run can leave a core free.
 
 ``--tiled BUDGET`` writes the torus as a LAZ file (in ``--work-dir``, default a temporary
-folder) and runs ``normalstitch.inference.estimate_tiled`` on it with
-``max_points_in_memory=BUDGET``: streamed reading, the tile plan, the FPS layout, the
-tiles, the streaming LAZ writer, with the per-stage seconds and the peak RSS of the run
-(the LAZ writing before it is not timed; its memory is the array of the synthetic cloud,
-reported as ``rss_after_cloud_mib``)::
+folder), generated and written one million points at a time (each chunk a torus of its
+own seed, so the cloud is never held), and runs ``normalstitch.inference.estimate_tiled``
+on it with ``max_points_in_memory=BUDGET``: streamed reading, the tile plan, duplicates,
+the centre layout (whole-cloud FPS up to 20M points, per tile above), the tiles, the
+streaming LAZ writer, with the per-stage seconds and the peak RSS of the run (the LAZ
+writing before it is timed as ``generate_s``, its memory reported as
+``rss_after_cloud_mib``)::
 
     .venv/bin/python benchmarks/large_cloud.py --sizes 1000000 10000000 --fake-net \
         --ckpt fast --tiled 2000000
@@ -80,10 +82,13 @@ def run_one(n: int, args: argparse.Namespace) -> dict:
 
     torch.set_num_threads(args.threads or os.cpu_count() or 1)
     t0 = time.perf_counter()
-    rng = np.random.default_rng(0)
-    points, _ = torus(n, rng)
-    diag = float(np.linalg.norm(points.max(0) - points.min(0)))
-    points = (points + rng.normal(scale=1e-3 * diag, size=points.shape)).astype(np.float32)
+    if args.tiled:  # the cloud is generated and written a chunk at a time, never held
+        points = None
+    else:
+        rng = np.random.default_rng(0)
+        points, _ = torus(n, rng)
+        diag = float(np.linalg.norm(points.max(0) - points.min(0)))
+        points = (points + rng.normal(scale=1e-3 * diag, size=points.shape)).astype(np.float32)
     gen_s = time.perf_counter() - t0
     rss_cloud = _rss_mb()
 
@@ -122,9 +127,26 @@ def run_one(n: int, args: argparse.Namespace) -> dict:
     }
 
 
+_CHUNK = 1_000_000
+
+
+def _torus_chunk(start: int, n: int):
+    """Points ``start .. start + 1M`` of the benchmark's noisy torus, generated on their own
+    (seeded by the chunk), so a 50M-point cloud is written without ever being held."""
+    import numpy as np
+
+    from normalstitch.data.synthetic import torus
+
+    rng = np.random.default_rng([0, start // _CHUNK])
+    points, _ = torus(min(_CHUNK, n - start), rng)
+    diag = float(np.linalg.norm(points.max(0) - points.min(0)))
+    return points + rng.normal(scale=1e-3 * diag, size=points.shape)
+
+
 def _run_tiled(n: int, points, model, args: argparse.Namespace, gen_s: float,
                rss_cloud: float) -> dict:
-    """Writes the cloud as LAZ and estimates it in tiles (``--tiled``); returns the figures."""
+    """Writes the cloud as LAZ, one generated chunk at a time (``points`` is None: the peak
+    memory is the tiled run's own), and estimates it in tiles (``--tiled``)."""
     import tempfile
 
     import laspy
@@ -137,14 +159,16 @@ def _run_tiled(n: int, points, model, args: argparse.Namespace, gen_s: float,
     src, dst = folder / f"torus_{n}.laz", folder / f"torus_{n}_normals.laz"
     header = laspy.LasHeader(point_format=1, version="1.4")
     header.scales, header.offsets = [1e-4] * 3, [0.0] * 3
+    t0 = time.perf_counter()
     with laspy.open(str(src), mode="w", header=header) as writer:
-        for start in range(0, n, 1_000_000):  # chunked, so the LAZ itself is streamed
-            rec = laspy.ScaleAwarePointRecord.zeros(min(1_000_000, n - start), header=header)
-            part = points[start:start + 1_000_000].astype(np.float64) * 100.0
+        for start in range(0, n, _CHUNK):
+            rec = laspy.ScaleAwarePointRecord.zeros(min(_CHUNK, n - start), header=header)
+            part = _torus_chunk(start, n) * 100.0
             rec.x, rec.y, rec.z = part[:, 0], part[:, 1], part[:, 2]
             rec.intensity = np.arange(start, start + len(rec), dtype=np.int64) % 65535
             writer.write_points(rec)
-    del points
+    gen_s = time.perf_counter() - t0
+    rss_cloud = _rss_mb()
     settings = {} if args.ckpt else {"patch_size": args.patch_size or 256,
                                      "overlap": args.overlap or 12.0}
     for key, value in (("patch_size", args.patch_size), ("overlap", args.overlap)):
@@ -163,6 +187,7 @@ def _run_tiled(n: int, points, model, args: argparse.Namespace, gen_s: float,
     return {
         "points": n, "tiled": args.tiled, "fake_net": bool(args.fake_net), "ckpt": args.ckpt,
         "tiles": summary["tiles"], "max_tile_points": summary["max_tile_points"],
+        "centres": summary["centres"], "merged_duplicates": summary["merged_duplicates"],
         "fps_patches": summary["fps_patches"], "patches_run": summary["patches_run"],
         "halo": round(summary["halo"], 3), "generate_s": round(gen_s, 2),
         "stage_s": summary["seconds"], "predict_s": round(total_s, 2),
