@@ -209,6 +209,11 @@ def test_experiment_fast_dev_run(compose_cfg, name):
     )
     metrics = train(cfg)
     assert "val/rmse_avg" in metrics
+    if name == "ablation":  # and its fit-head column (the learned fit's ablation row)
+        cfg = compose_cfg(f"+experiment={name}", "ablation_column=full_fit", *TINY,
+                          "trainer.fast_dev_run=true", "logger=[]")
+        cfg.paths.output_dir = cfg.paths.log_dir = str(Path(cfg.paths.output_dir) / "full_fit")
+        assert "val/rmse_avg" in train(cfg)
     if name == "patch_sweep":
         # the tiny row of conf/scale/tiny.yaml: K=32 stitched with M=24 and M=48
         assert "val/rmse_avg@M24" in metrics and "val/rmse_avg@M48" in metrics

@@ -255,6 +255,27 @@ def test_ablation_authors_reports_both_aggregation_layers_side_by_side(tmp_path)
     assert average.split("|")[2:6] == [" 12.50 ", " 13.50 ", " 14.50 ", " 15.50 "]
 
 
+def test_ablation_reports_the_fit_head_beside_the_same_network_without(tmp_path):
+    # +experiment=ablation ablation_column=full,full_fit (issue 30's ablation row)
+    for i, head in enumerate(["none", "jet"]):
+        cfg = {"model": {"net": {"variant": "full", "feedforward_dim": 0, "fit_head": head}}}
+        _hydra_job(tmp_path, i, cfg, [], [_val_row(12.0 - i, 1)])
+    table = build_report(load_jobs(tmp_path)).split("## Ablation")[1].split("##")[0]
+    header = next(ln for ln in table.splitlines() if ln.startswith("| Category"))
+    assert header == ("| Category | Multi-Branch + Aggregation | "
+                      "Multi-Branch + Aggregation + jet fit head |")
+    average = next(ln for ln in table.splitlines() if ln.startswith("| Average"))
+    assert average.split("|")[2:4] == [" 14.50 ", " 13.50 "]
+
+
+def test_ablation_preset_has_the_fit_head_column(compose_cfg):
+    fit = compose_cfg("+experiment=ablation", "ablation_column=full_fit")
+    assert (fit.model.net.variant, fit.model.net.fit_head) == ("full", "jet")
+    assert fit.model.net.feedforward_dim == 0 and not fit.model.net.freeze_backbone
+    for column in ("basic", "multi_branch", "full", "full_authors"):
+        assert compose_cfg("+experiment=ablation", f"ablation_column={column}").model.net.fit_head == "none"
+
+
 def test_ablation_preset_has_the_authors_column(compose_cfg):
     cfg = compose_cfg("+experiment=ablation", "ablation_column=full_authors")
     assert cfg.model.net.variant == "full" and cfg.model.net.feedforward_dim == 2048

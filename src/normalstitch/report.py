@@ -64,7 +64,7 @@ def ablation_table(jobs: Sequence[Job]) -> str | None:
     Jobs with the same variant (e.g. several seeds) are averaged and the column says ``n=``.
     Returns ``None`` when fewer than two variants are present.
     """
-    by_variant: dict[tuple[str, int], list[dict[str, float | None]]] = {}
+    by_variant: dict[tuple[str, int, str], list[dict[str, float | None]]] = {}
     for job in jobs:
         variant = job.get("model.net.variant")
         if variant is None or not job.metrics:
@@ -75,13 +75,15 @@ def ablation_table(jobs: Sequence[Job]) -> str | None:
         return None
     known = list(VARIANT_LABELS)
     order = sorted(by_variant, key=lambda c: (known.index(c[0]) if c[0] in known else len(known),
-                                              c[0], c[1]))
+                                              c[0], c[1], c[2] != "none", c[2]))
     header = ["Category"]
     for v in order:
         n = len(by_variant[v])
         label = VARIANT_LABELS.get(v[0], v[0])
         if v[1]:  # the aggregation layer with a feed-forward block, as the authors' code
             label += f" (authors' layer, FF {v[1]})"
+        if v[2] != "none":  # the learned fit on the per-point features (issue 30)
+            label += f" + {v[2]} fit head"
         header.append(label + (f" (n={n})" if n > 1 else ""))
     baselines = _baseline_columns(jobs)
     header += [label for label, _ in baselines]
@@ -114,15 +116,16 @@ def _baseline_columns(jobs: Sequence[Job]) -> list[tuple[str, dict[str, float | 
     return []
 
 
-def _ablation_column(job: Job) -> tuple[str, int]:
-    """``(variant, feed-forward width)`` of a job: the width only counts where the variant
-    has the aggregation layer (``+experiment=ablation ablation_column=full_authors``); 0 otherwise."""
+def _ablation_column(job: Job) -> tuple[str, int, str]:
+    """``(variant, feed-forward width, fit head)`` of a job: the width only counts where the
+    variant has the aggregation layer (``+experiment=ablation ablation_column=full_authors``);
+    0 otherwise; the fit head is ``model.net.fit_head`` (``none`` when absent)."""
     variant = str(job.get("model.net.variant"))
     use_attention = job.get("model.net.use_attention")
     has_attention = variant == "full" if use_attention is None else bool(use_attention)
     width = job.get("model.net.feedforward_dim")
     width = int(width) if has_attention and width is not None else 0
-    return variant, width
+    return variant, width, str(job.get("model.net.fit_head") or "none")
 
 
 def _patch_columns(
