@@ -9,20 +9,33 @@ sort, so each tile reads a few contiguous runs). The patch centres are the farth
 sample of the whole cloud, exactly the whole-cloud run's (same seed); every tile then runs
 the patches that reach its core (and the refinement's support of it), members found in its
 core + halo points, so core points get the candidates, stitch and refinement of the
-whole-cloud run. Normals go to a temporary (N, 3) file tile by tile and the output is
-written in the input's order, chunk by chunk, with every field of the input kept, then
-renamed into place. Design, memory and orientation across tiles: docs/predict.md, "Giant
-files in tiles".
-"""
+whole-cloud run. The output is written in the input's order, chunk by chunk, with every
+field of the input kept, then renamed into place.
 
+The run is three stages, one code path for one process and for Lightning's ranks
+(:func:`~normalstitch.batch_lightning.run_tiles_lightning`):
+
+1. *prepare* (:func:`prepare_tiles`, one process): the passes above into a work folder;
+   the small :class:`TiledPlan` describes it (broadcast to the other ranks);
+2. *tiles* (:class:`TileRunner`, any process, any order): each tile's core results (and,
+   for ``mst``, its own signs on the points it shares) to a file of its own;
+3. *assemble* (:func:`assemble_tile` in plan order, then :func:`finish_tiled`, one
+   process): the tiles' results into the (N, 3) normals file, an mst tile flipped by the
+   sequential parity rule, then the output.
+
+Design, memory and orientation across tiles: docs/predict.md, "Giant files in tiles".
+"""
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import math
 import os
+import shutil
 import tempfile
 import time
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -59,7 +72,8 @@ from normalstitch.utils.timing import StageTimer
 
 log = logging.getLogger(__name__)
 
-__all__ = ["DEFAULT_MAX_POINTS_IN_MEMORY", "TILED_SUFFIXES", "estimate_tiled"]
+__all__ = ["DEFAULT_MAX_POINTS_IN_MEMORY", "TILED_SUFFIXES", "TileRunner", "TiledPlan",
+           "assemble_tile", "estimate_tiled", "finish_tiled", "prepare_tiles", "remove_work"]
 
 #: Default tile budget (core + halo points): about 0.3 KB a point while a tile is
 #: estimated (tree, stitcher, refinement), so some 600 MB per tile.
@@ -75,6 +89,49 @@ WHOLE_CLOUD_FPS_MAX_POINTS = 20_000_000
 _CENTRE_LAYOUTS = ("auto", "whole", "tiles")
 
 
+@dataclasses.dataclass
+class TiledPlan:
+    """A prepared tiled run (:func:`prepare_tiles`): what the tile and assemble stages of
+    any process need, small and picklable (rank 0 makes it and broadcasts it); the big
+    arrays stay in ``folder``.
+
+    Attributes:
+        src, dst: the input and output paths.
+        folder: the work folder of this run (every rank reads it, so on a filesystem they
+            all see).
+        chunk_size: points per read/write chunk.
+        options: the orientation.
+        confidence: whether a ``confidence`` field is written.
+        frame: the estimator's float32 frame (orientation works in absolute coordinates).
+        grid: the tiles (``tiles``: list of :class:`~.tiles.Tile`), the histogram's
+            ``shape``, ``lo``, ``hi`` and ``starts`` ((cells + 1,) cell-order position of
+            each cell's first point), ``halo``, ``radius``, ``duplicates``.
+        num_points, num_finite, duplicates: rows of the input, finite rows, copies merged.
+        layout: the centre layout used (``whole`` or ``tiles``).
+        fps_patches: patch centres of that layout.
+        patch_size: the estimator's K.
+    """
+
+    src: str
+    dst: str
+    folder: str
+    chunk_size: int
+    options: OrientOptions
+    confidence: bool
+    frame: Frame
+    grid: dict[str, Any]
+    num_points: int
+    num_finite: int
+    duplicates: int
+    layout: str
+    fps_patches: int
+    patch_size: int
+
+    @property
+    def tiles(self) -> list[Tile]:
+        return self.grid["tiles"]
+
+
 def estimate_tiled(
     input_path: str | os.PathLike,
     output_path: str | os.PathLike,
@@ -88,6 +145,7 @@ def estimate_tiled(
     chunk_size: int = 1_000_000,
     work_dir: str | os.PathLike | None = None,
     centres: str = "auto",
+    trainer: str | Mapping[str, Any] | None = None,
     **settings: Any,
 ) -> dict[str, Any]:
     """Estimates the normals of a LAS/LAZ or ``.npy`` file tile by tile, streaming.
@@ -98,6 +156,13 @@ def estimate_tiled(
     tree) that makes the patch layout the whole-cloud run's. Temporary files (about 70
     bytes a point) go to ``work_dir``. Exact duplicate points are merged as the
     whole-cloud run merges them (estimated once, every copy gets the normal).
+
+    The run has three stages, the same in one process and over several: *prepare*
+    (:func:`prepare_tiles`: read pass, plan, duplicates, centres; one process), *tiles*
+    (:class:`TileRunner`: each tile's results to its own file; with ``trainer`` the tiles
+    are dealt out over the ranks) and *assemble* (:func:`assemble_tile` in plan order, then
+    :func:`finish_tiled` writes the output; one process), so the output does not depend
+    on how many processes ran the tiles.
 
     Args:
         input_path: ``.las``, ``.laz`` or ``.npy`` ((N, 3) or (N, 6)).
@@ -112,20 +177,27 @@ def estimate_tiled(
         max_points_in_memory: the most points a tile holds, halo included.
         orient: as in ``estimate_normals``. ``up``, ``direction`` and ``viewpoint`` are
             per point, so tiles change nothing; ``mst`` runs per tile and each tile is
-            flipped where most of its overlap with the tiles done before disagrees
-            (parity propagated through the halos).
+            flipped where most of its overlap with the tiles before it in the plan
+            disagrees (parity propagated through the halos).
         confidence: add a per-point ``confidence`` field (LAS extra dimension, ``.npz``
             key; ``.npy`` holds six columns only and leaves it out).
         keep_attributes: must be True: a tiled output always keeps the input's fields
             (False is refused, so a caller asking for a plain file hears it).
         chunk_size: points per read/write chunk.
-        work_dir: folder of the temporary files (default: beside the output).
+        work_dir: folder of the temporary files (default: beside the output); with ranks
+            on several machines it must be on a filesystem they all see.
         centres: the patch centres: ``whole`` the whole cloud's farthest point sample
             (the whole-cloud run's patches, exactly), ``tiles`` a farthest point sample of
             each tile's core with the same overlap (memory bounded by the tile at any
             size; a different layout, so normals differ from the whole-cloud run's by
             about as much as two seeds do), ``auto`` whole up to
             :data:`WHOLE_CLOUD_FPS_MAX_POINTS` points, else tiles.
+        trainer: None: every stage in this process; a preset of ``conf/trainer/``
+            (``"ddp_cpu"``, ``"ddp"``, ``"multinode"``, ``"cpu"``) or a dict of
+            ``lightning.pytorch.Trainer`` keys: the tiles split over Lightning's ranks
+            (:func:`~normalstitch.batch_lightning.run_tiles_lightning`; several processes
+            need a script, whose command line Lightning starts again per rank). The
+            output is byte for byte the one-process run's.
         **settings: :class:`~normalstitch.inference.NormalEstimator` arguments
             (``patch_size overlap batch_size strategy refine device seed ...``).
 
@@ -133,7 +205,10 @@ def estimate_tiled(
         A summary: points, dropped (non-finite) rows, merged duplicates, tiles, halo,
         patch radius, the centre layout, patches (the FPS layout's and those run, halos
         counted twice), patches cut by a halo (0 unless the halo had to be widened too
-        often), seconds per stage, ms per point.
+        often), tiles flipped, seconds per stage (the tile stages summed over the ranks),
+        ms per point, ``ranks`` (processes that ran tiles) and ``rank`` (this process's
+        global rank). With ``trainer`` every rank returns rank 0's summary (with its own
+        ``rank``), once the output is written.
 
     Raises:
         PointCloudError: unreadable input, or an output suffix the input's family cannot
@@ -162,22 +237,55 @@ def estimate_tiled(
         raise ValueError(f"estimate_tiled: pass settings to the estimator, not both "
                          f"(got {sorted(settings)})")
     check_patch_mode(estimator.patch_mode, "estimate_tiled: patch_mode")
-    source = StreamSource(src, chunk_size)
+    source = StreamSource(src, chunk_size)  # every rank: a missing input fails here, at once
+    prepare = functools.partial(
+        prepare_tiles, source, dst, estimator, max_points_in_memory=max_points_in_memory,
+        options=options, confidence=confidence, work_dir=work_dir, centres=centres)
+    if trainer is not None:
+        from normalstitch.batch_lightning import run_tiles_lightning
+
+        return run_tiles_lightning(prepare, estimator, trainer=trainer)
+    started = time.perf_counter()
     timer = StageTimer(estimator.device)
-    t_start = time.perf_counter()
-    folder = Path(work_dir) if work_dir is not None else (dst.parent if str(dst.parent) else Path("."))
-    folder.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(prefix=".normalstitch-tiles-", dir=folder) as tmp:
-        files = WorkFiles(Path(tmp))
+    plan = prepare(timer=timer)
+    try:
+        runner = TileRunner(plan, estimator)
+        stats, flipped = [], 0
+        for number in range(len(plan.tiles)):
+            stats.append(runner.run(number))
+            # at once, in plan order (what several ranks do after all their tiles): the
+            # tile's file goes, so the work folder is no larger than before the stages
+            flipped += assemble_tile(plan, number, timer)
+            log.info("tile %d/%d done (%d points in memory)", number + 1, len(plan.tiles),
+                     stats[-1]["points"])
+        return finish_tiled(plan, stats, flipped, timer, started)
+    finally:
+        remove_work(plan)
+
+
+def prepare_tiles(source: StreamSource, dst: Path, estimator: Any, *, max_points_in_memory: int,
+                  options: OrientOptions, confidence: bool, work_dir: str | os.PathLike | None,
+                  centres: str, timer: StageTimer) -> TiledPlan:
+    """Stage 1, in one process (rank 0): a new work folder in ``work_dir`` (default: the
+    output's folder) holding the frame's points, the cells' bucketing, the duplicates'
+    ``rep``, ``centres`` ((M,) sorted cell-order positions of the patch centres) and the
+    NaN-filled ``normals`` (N, 3) and ``confidence`` (N,) that :func:`assemble_tile`
+    fills. The folder is removed if this raises; else by :func:`remove_work`."""
+    base = Path(work_dir) if work_dir is not None else dst.parent
+    base.mkdir(parents=True, exist_ok=True)
+    folder = Path(tempfile.mkdtemp(prefix=".normalstitch-tiles-", dir=base))
+    try:
+        files = WorkFiles(folder)
+        chunk_size = source.chunk_size
         with timer("read"):
             frame, num_finite, _ = read_pass(source, files)
         if num_finite < estimator.patch_size:
             raise ValueError(f"The cloud has {num_finite} finite points, fewer than the patch "
                              f"size {estimator.patch_size}.")
         with timer("plan"):
-            plan = _plan(files, num_finite, estimator, max_points_in_memory, chunk_size)
+            grid = _plan(files, num_finite, estimator, max_points_in_memory, chunk_size)
         with timer("duplicates"):
-            duplicates = _mark_duplicates(files, plan, chunk_size)
+            duplicates = _mark_duplicates(files, grid, chunk_size)
         num_distinct = num_finite - duplicates
         if num_distinct < estimator.patch_size:
             raise ValueError(f"The cloud has {num_distinct} distinct finite points, fewer than "
@@ -187,34 +295,129 @@ def estimate_tiled(
             "whole" if num_distinct <= WHOLE_CLOUD_FPS_MAX_POINTS else "tiles")
         with timer("fps"):
             if layout == "whole":
-                centres = _fps_centres(files, num_finite, num_distinct, plan, estimator)
+                picked = _fps_centres(files, num_finite, num_distinct, grid, estimator)
             else:
-                centres = _tile_fps_centres(files, num_distinct, plan, estimator)
-        stats = {"patches_run": 0, "patches_cut": 0, "coverage_patches": 0, "flipped": 0,
-                 "max_tile_points": 0}
+                picked = _tile_fps_centres(files, num_distinct, grid, estimator)
+        np.save(folder / "centres.npy", picked)
         files.create("normals", np.float32, (num_finite, 3), fill=np.nan)
         if confidence:
             files.create("confidence", np.float32, (num_finite,), fill=np.nan)
-        for number, tile in enumerate(plan["tiles"]):
-            _run_tile(tile, plan, centres, files, estimator, frame, options, confidence,
-                      timer, stats)
-            log.info("tile %d/%d done (%d points in memory)", number + 1, len(plan["tiles"]),
-                     stats["last_tile_points"])
-        with timer("write"):
-            write_output(source, files, dst, confidence, chunk_size)
-    total = time.perf_counter() - t_start
+    except BaseException:
+        shutil.rmtree(folder, ignore_errors=True)
+        raise
+    return TiledPlan(src=str(source.path), dst=str(dst), folder=str(folder),
+                     chunk_size=chunk_size, options=options, confidence=bool(confidence),
+                     frame=frame, grid=grid, num_points=source.num_points,
+                     num_finite=num_finite, duplicates=int(duplicates), layout=layout,
+                     fps_patches=int(picked.size), patch_size=int(estimator.patch_size))
+
+
+class TileRunner:
+    """Stage 2 in one process: runs tiles of a plan, in any order, each into its own file
+    of the work folder (``tile_NNNNNN.npz``: ``pos`` (C,) the core points' cell-order
+    positions, ``normals`` (C, 3) and ``confidence`` (C,) there, and for ``orient=mst``
+    ``shared_pos`` (S,) / ``shared_normals`` (S, 3), the tile's own mst normals on the
+    points it shares with other tiles; no two processes write one file). The sign of an
+    mst tile is left to :func:`assemble_tile`, which needs the tiles before it."""
+
+    def __init__(self, plan: TiledPlan, estimator: Any) -> None:
+        self.plan, self.estimator = plan, estimator
+        self.files = WorkFiles(Path(plan.folder))
+        self.centres = self.files.read("centres")
+
+    def run(self, number: int) -> dict[str, Any]:
+        """Runs tile ``number`` of the plan; returns its counts (``patches_run``,
+        ``patches_cut``, ``coverage_patches``, ``points`` in memory) and ``seconds`` per
+        stage."""
+        timer = StageTimer(self.estimator.device)
+        stats = _run_tile(number, self.plan, self.centres, self.files, self.estimator, timer)
+        stats["seconds"] = dict(timer.seconds)
+        return stats
+
+
+def assemble_tile(plan: TiledPlan, number: int, timer: StageTimer) -> bool:
+    """Stage 3, in one process, called for the tiles in plan order: tile ``number``'s file
+    into the ``normals`` (and ``confidence``) of the work folder, then removed. An mst tile
+    is flipped as a whole when most of the points it shares with tiles already assembled
+    (earlier in the plan: the others are still NaN) disagree with their normals: the rule
+    of a sequential run, whatever order or process ran the tiles. Returns whether it was
+    flipped."""
+    files, path = WorkFiles(Path(plan.folder)), _tile_path(plan.folder, number)
+    with timer("assemble"):
+        with np.load(path) as part:
+            pos, normals = part["pos"], part["normals"]
+            flip = _parity_flip(files, part["shared_pos"], part["shared_normals"])
+            out = files.map("normals", "r+")
+            out[pos] = -normals if flip else normals
+            del out
+            if plan.confidence:
+                out = files.map("confidence", "r+")
+                out[pos] = part["confidence"]
+                del out
+        path.unlink()
+    return flip
+
+
+def finish_tiled(plan: TiledPlan, stats: list[dict[str, Any]], flipped: int,
+                 timer: StageTimer, started: float, ranks: int = 1) -> dict[str, Any]:
+    """The output, from the assembled normals (after every tile's :func:`assemble_tile`),
+    and the run's summary (``stats``: every tile's :meth:`TileRunner.run` result; their
+    seconds are added to ``timer``'s, ``started``: the run's ``time.perf_counter()``)."""
+    with timer("write"):
+        write_output(StreamSource(Path(plan.src), plan.chunk_size), WorkFiles(Path(plan.folder)),
+                     Path(plan.dst), plan.confidence, plan.chunk_size)
+    seconds = dict(timer.seconds)
+    for tile in stats:
+        for stage, value in tile["seconds"].items():
+            seconds[stage] = seconds.get(stage, 0.0) + value
+    total = time.perf_counter() - started
+    grid = plan.grid
     return {
-        "input": str(src), "output": str(dst), "points": source.num_points,
-        "dropped_non_finite": source.num_points - num_finite,
-        "merged_duplicates": int(duplicates), "tiles": len(plan["tiles"]),
-        "halo": plan["halo"], "patch_radius": plan["radius"], "centres": layout,
-        "patch_size": estimator.patch_size, "fps_patches": int(centres.size),
-        "patches_run": stats["patches_run"], "coverage_patches": stats["coverage_patches"],
-        "patches_cut": stats["patches_cut"], "tiles_flipped": stats["flipped"],
-        "max_tile_points": stats["max_tile_points"], "orient": options.mode,
-        "seconds": {k: round(v, 3) for k, v in timer.seconds.items()},
-        "ms_per_point": round(1e3 * total / source.num_points, 5),
+        "input": plan.src, "output": plan.dst, "points": plan.num_points,
+        "dropped_non_finite": plan.num_points - plan.num_finite,
+        "merged_duplicates": plan.duplicates, "tiles": len(plan.tiles),
+        "halo": grid["halo"], "patch_radius": grid["radius"], "centres": plan.layout,
+        "patch_size": plan.patch_size, "fps_patches": plan.fps_patches,
+        "patches_run": sum(s["patches_run"] for s in stats),
+        "coverage_patches": sum(s["coverage_patches"] for s in stats),
+        "patches_cut": sum(s["patches_cut"] for s in stats), "tiles_flipped": int(flipped),
+        "max_tile_points": max((s["points"] for s in stats), default=0),
+        "orient": plan.options.mode,
+        "seconds": {k: round(v, 3) for k, v in seconds.items()},
+        "ms_per_point": round(1e3 * total / plan.num_points, 5),
+        "ranks": int(ranks), "rank": 0,
     }
+
+
+def remove_work(plan: TiledPlan) -> None:
+    """Removes the run's work folder (rank 0, when the run ends, well or not)."""
+    shutil.rmtree(plan.folder, ignore_errors=True)
+
+
+def _tile_path(folder: str | Path, number: int) -> Path:
+    return Path(folder) / f"tile_{number:06d}.npz"
+
+
+def _save_tile(folder: str | Path, number: int, **arrays: np.ndarray) -> None:
+    """A tile's results, renamed into place when complete (a reader never sees half)."""
+    path = _tile_path(folder, number)
+    part = path.with_name(path.stem + ".part")
+    with open(part, "wb") as handle:
+        np.savez(handle, **arrays)
+    os.replace(part, path)
+
+
+def _parity_flip(files: WorkFiles, pos: np.ndarray, normals: np.ndarray) -> bool:
+    """Whether a tile's (S, 3) mst ``normals`` at its shared cell-order positions ``pos``
+    disagree, by majority, with the normals already assembled there (NaN: not yet)."""
+    if not pos.size:
+        return False
+    written = np.asarray(files.map("normals")[pos])
+    known = np.isfinite(written).all(axis=1)
+    if not known.any():
+        return False
+    agree = np.einsum("nd,nd->n", normals[known], written[known])
+    return bool((agree < 0).sum() > (agree >= 0).sum())
 
 
 def _plan(files: WorkFiles, n: int, estimator: Any, budget: int, chunk: int) -> dict[str, Any]:
@@ -259,14 +462,14 @@ def _plan(files: WorkFiles, n: int, estimator: Any, budget: int, chunk: int) -> 
             "halo": float(halo), "radius": float(radius)}
 
 
-def _mark_duplicates(files: WorkFiles, plan: dict[str, Any], chunk: int) -> int:
+def _mark_duplicates(files: WorkFiles, grid: dict[str, Any], chunk: int) -> int:
     """Finds the exact duplicates of the cloud as the whole-cloud run does
     (:func:`~normalstitch.geometry.duplicates.unique_rows` on the float32 frame) and, if
     there are any, writes ``rep``: (N,) the cell-order position of each point's first copy
     (its own position for a distinct point). Copies are bit-identical, so they share a
     histogram cell, and within a cell the points keep their input order: runs of whole
     cells are deduplicated one at a time. Returns the number of copies beyond the first."""
-    starts = plan["starts"]
+    starts = grid["starts"]
     duplicates, first_cell = 0, 0
     while first_cell < starts.size - 1:
         # the whole cells that fit in one chunk (at least one cell)
@@ -289,18 +492,18 @@ def _mark_duplicates(files: WorkFiles, plan: dict[str, Any], chunk: int) -> int:
         rep[lo:hi] = lo + keep[inverse]
         del rep
         duplicates += (hi - lo) - keep.size
-    plan["duplicates"] = duplicates
+    grid["duplicates"] = duplicates
     return duplicates
 
 
-def _distinct(files: WorkFiles, pos: np.ndarray, plan: dict[str, Any]) -> np.ndarray:
+def _distinct(files: WorkFiles, pos: np.ndarray, grid: dict[str, Any]) -> np.ndarray:
     """(P,) bool: which of these cell-order positions hold a point's first copy."""
-    if not plan.get("duplicates"):
+    if not grid.get("duplicates"):
         return np.ones(pos.shape[0], bool)
     return np.asarray(files.map("rep")[pos]) == pos
 
 
-def _fps_centres(files: WorkFiles, n: int, num_distinct: int, plan: dict[str, Any],
+def _fps_centres(files: WorkFiles, n: int, num_distinct: int, grid: dict[str, Any],
                  estimator: Any) -> np.ndarray:
     """(M,) sorted cell-order positions of the whole cloud's FPS centres: the points the
     whole-cloud run centres its patches on (same frame, same seed, the same distinct
@@ -310,7 +513,7 @@ def _fps_centres(files: WorkFiles, n: int, num_distinct: int, plan: dict[str, An
                               "estimate_tiled")
     pts = files.read("points")  # a plain read: no file pages resident beside the copy
     rows = None
-    if plan.get("duplicates"):
+    if grid.get("duplicates"):
         # the first copies in input order, as unique_rows keeps them
         first = np.zeros(n, bool)
         for start in range(0, n, 1 << 22):
@@ -327,7 +530,7 @@ def _fps_centres(files: WorkFiles, n: int, num_distinct: int, plan: dict[str, An
     return np.sort(np.asarray(files.map("pos")[picked]))
 
 
-def _tile_fps_centres(files: WorkFiles, num_distinct: int, plan: dict[str, Any],
+def _tile_fps_centres(files: WorkFiles, num_distinct: int, grid: dict[str, Any],
                       estimator: Any) -> np.ndarray:
     """(M,) sorted cell-order positions of the tile-by-tile centre layout: a farthest point
     sample of each tile's distinct core points, ``ceil(r n_core / K)`` of them (or the
@@ -336,10 +539,10 @@ def _tile_fps_centres(files: WorkFiles, num_distinct: int, plan: dict[str, Any],
     k = estimator.patch_size
     picked = []
     cells = files.map("cells")
-    for tile in plan["tiles"]:
-        runs = _core_runs(tile, plan)
+    for tile in grid["tiles"]:
+        runs = _core_runs(tile, grid)
         pos = np.concatenate([np.arange(s, e) for s, e in runs])
-        distinct = _distinct(files, pos, plan)
+        distinct = _distinct(files, pos, grid)
         pos = pos[distinct]
         if not pos.size:
             continue
@@ -354,24 +557,24 @@ def _tile_fps_centres(files: WorkFiles, num_distinct: int, plan: dict[str, Any],
     return np.sort(np.concatenate(picked))
 
 
-def _core_runs(tile: Tile, plan: dict[str, Any]) -> list[tuple[int, int]]:
+def _core_runs(tile: Tile, grid: dict[str, Any]) -> list[tuple[int, int]]:
     """A tile's core as runs ``[start, end)`` of cell-order positions, one per X cell row."""
     i0, i1, j0, j1 = tile.cells
-    gy, starts = plan["shape"][1], plan["starts"]
+    gy, starts = grid["shape"][1], grid["starts"]
     return [(int(starts[i * gy + j0]), int(starts[i * gy + j1])) for i in range(i0, i1)]
 
 
-def _gather(tile: Tile, plan: dict[str, Any], files: WorkFiles, halo: float
+def _gather(tile: Tile, grid: dict[str, Any], files: WorkFiles, halo: float
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A tile's points: (P, 3) float32 coordinates, (P,) their cell-order positions and
     (P,) bool core mask (by cell, so every point is in exactly one core)."""
-    gx, gy = plan["shape"]
-    width = (plan["hi"][:2] - plan["lo"][:2]) / np.array([gx, gy])
+    gx, gy = grid["shape"]
+    width = (grid["hi"][:2] - grid["lo"][:2]) / np.array([gx, gy])
     reach = np.ceil(halo / np.maximum(width, 1e-12)).astype(int)
     i0, i1, j0, j1 = tile.cells
     a0, a1 = max(i0 - reach[0], 0), min(i1 + reach[0], gx)
     b0, b1 = max(j0 - reach[1], 0), min(j1 + reach[1], gy)
-    starts = plan["starts"]
+    starts = grid["starts"]
     runs = [(starts[i * gy + b0], starts[i * gy + b1]) for i in range(a0, a1)]  # per row
     cells = files.map("cells")
     pts = np.concatenate([cells[s:e] for s, e in runs]).astype(np.float32)
@@ -387,20 +590,21 @@ def _gather(tile: Tile, plan: dict[str, Any], files: WorkFiles, halo: float
     return pts[keep], pos[keep], core[keep]
 
 
-def _run_tile(tile: Tile, plan: dict[str, Any], centres: np.ndarray, files: WorkFiles,
-              estimator: Any, frame: Frame, options: OrientOptions, with_confidence: bool,
-              timer: StageTimer, stats: dict[str, int]) -> None:
-    """Estimates one tile and writes its core points' normals (and confidence)."""
-    halo = plan["halo"]
+def _run_tile(number: int, plan: TiledPlan, centres: np.ndarray, files: WorkFiles,
+              estimator: Any, timer: StageTimer) -> dict[str, int]:
+    """Estimates tile ``number`` and saves its core points' results (see
+    :class:`TileRunner`); returns its patch counts and points in memory."""
+    grid, tile = plan.grid, plan.tiles[number]
+    halo = grid["halo"]
     for attempt in range(_WIDEN_TRIES + 1):
         with timer("gather"):
-            pts, pos, core = _gather(tile, plan, files, halo)
-            distinct = _distinct(files, pos, plan)
+            pts, pos, core = _gather(tile, grid, files, halo)
+            distinct = _distinct(files, pos, grid)
         box = dataclasses.replace(tile, halo=(tile.core[0] - halo, tile.core[1] + halo,
                                               tile.core[2] - halo, tile.core[3] + halo))
         normals, conf, needed, cut, run, cover = _estimate_tile(
             pts[distinct], pos[distinct], core[distinct], centres, box, estimator,
-            with_confidence, timer)
+            plan.confidence, timer)
         if not cut or attempt == _WIDEN_TRIES:
             break
         log.info("a patch left the halo of tile %s: widening it to %.3g", tile.cells, halo * 1.5)
@@ -415,24 +619,16 @@ def _run_tile(tile: Tile, plan: dict[str, Any], centres: np.ndarray, files: Work
             first = np.searchsorted(pos[distinct], np.asarray(files.map("rep")[pos]))
         normals, needed = normals[first], needed[first]
         conf = conf[first] if conf is not None else None
-    stats["patches_cut"] += cut
-    stats["patches_run"] += run
-    stats["coverage_patches"] += cover
-    stats["last_tile_points"] = int(pts.shape[0])
-    stats["max_tile_points"] = max(stats["max_tile_points"], int(pts.shape[0]))
     with timer("orient"):
-        if options.mode != "none":
-            normals, flipped = _orient_tile(pts, pos, core, needed, normals, frame, options,
-                                            files)
-            stats["flipped"] += int(flipped)
+        normals, shared = _orient_tile(pts, core, needed, normals, plan.frame, plan.options)
     with timer("write"):
-        out = files.map("normals", "r+")
-        out[pos[core]] = normals[core]
-        del out
-        if with_confidence:
-            out = files.map("confidence", "r+")
-            out[pos[core]] = conf[core]
-            del out
+        arrays = {"pos": pos[core], "normals": normals[core],
+                  "shared_pos": pos[shared], "shared_normals": normals[shared]}
+        if plan.confidence:
+            arrays["confidence"] = conf[core]
+        _save_tile(plan.folder, number, **arrays)
+    return {"patches_run": run, "patches_cut": cut, "coverage_patches": cover,
+            "points": int(pts.shape[0])}
 
 
 @torch.inference_mode()
@@ -495,26 +691,22 @@ def _estimate_tile(pts: np.ndarray, pos: np.ndarray, core: np.ndarray, centres: 
     return normals, conf, needed, cut, done, done - fps_done
 
 
-def _orient_tile(pts: np.ndarray, pos: np.ndarray, core: np.ndarray, needed: np.ndarray,
-                 normals: np.ndarray, frame: Frame, options: OrientOptions, files: WorkFiles
-                 ) -> tuple[np.ndarray, bool]:
-    """Signs of a tile: per point for up/direction/viewpoint; ``mst`` over its needed
-    points, then flipped as a whole when most of the points it shares with tiles already
-    written (its needed points outside its core) disagree with them."""
+def _orient_tile(pts: np.ndarray, core: np.ndarray, needed: np.ndarray, normals: np.ndarray,
+                 frame: Frame, options: OrientOptions) -> tuple[np.ndarray, np.ndarray]:
+    """Signs of a tile on its own: per point (final) for up/direction/viewpoint; ``mst``
+    over its needed points (core + refinement support).
+
+    Returns:
+        The (P, 3) normals and the local indices of the points whose mst signs decide the
+        tile's parity in :func:`assemble_tile`: the points it shares with other tiles (its
+        needed points outside its core; empty for the other modes).
+    """
+    nothing = np.zeros(0, np.int64)
+    if options.mode == "none":
+        return normals, nothing
     out = normals.copy()
     rows = np.flatnonzero(needed if options.mode == "mst" else core)
     out[rows] = orient_normals(frame.absolute(pts[rows]), normals[rows], options)
     if options.mode != "mst":
-        return out, False
-    shared = np.flatnonzero(needed & ~core)
-    if not shared.size:
-        return out, False
-    written = np.asarray(files.map("normals")[pos[shared]])
-    known = np.isfinite(written).all(axis=1)
-    if not known.any():
-        return out, False
-    agree = np.einsum("nd,nd->n", out[shared[known]], written[known])
-    flip = bool((agree < 0).sum() > (agree >= 0).sum())
-    return (-out if flip else out), flip
-
-
+        return out, nothing
+    return out, np.flatnonzero(needed & ~core)
