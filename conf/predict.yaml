@@ -35,9 +35,12 @@ curvature_neighbours: 16  # neighbours of that curvature
 max_points_in_memory: null  # a LAS/LAZ or .npy input with more points is streamed in spatial tiles with
                        # halos (memory bounded by the tile, output in the input's order, every field
                        # kept; docs/predict.md "Giant files in tiles"); null: read whole
-trainer: null          # with output_dir: ddp_cpu (2 CPU processes) | ddp (every GPU) | multinode | cpu:
-                       # the files split over Lightning's processes, the same outputs and summary;
-                       # null: one process (docs/predict.md "More than one process")
+work_dir: null         # the tiles' temporary files (about 70 bytes a point); null: beside the output;
+                       # with trainer=multinode a folder every machine sees
+trainer: null          # ddp_cpu (2 CPU processes) | ddp (every GPU) | multinode | cpu: with output_dir
+                       # the files, with a file above max_points_in_memory its tiles, split over
+                       # Lightning's processes, the same outputs and summary; null: one process
+                       # (docs/predict.md "More than one process")
 
 hydra:
   run:

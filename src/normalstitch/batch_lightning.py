@@ -1,20 +1,34 @@
-"""Many files over several processes or machines: ``predict input=... output_dir=DIR
-trainer=ddp_cpu|ddp|multinode`` and ``estimate_files(..., trainer=...)``. Lightning starts
-the processes and splits the work: the predict dataset is the planned jobs still to do (one
-item a file), each rank takes every world-size-th one with no padding (no file is written by
-two ranks), loads the model once on its own device and runs the one-process path's
-``run_job`` (so each output is byte for byte what a one-process run writes); at the end every
-rank's results are gathered, in job order, into the :class:`~normalstitch.batch.BatchSummary`
-that rank 0 reports. The plan (names, skips) is made by rank 0 and broadcast, so the ranks
-cannot disagree about it.
+"""Predict over several processes or machines with Lightning (``trainer=ddp_cpu|ddp|
+multinode``): the files of a many-file run, or the tiles of one giant file.
+
+Many files (``predict input=... output_dir=DIR trainer=...``, ``estimate_files(...,
+trainer=...)``): Lightning starts the processes and splits the work: the predict dataset is
+the planned jobs still to do (one item a file), each rank takes every world-size-th one with
+no padding (no file is written by two ranks), loads the model once on its own device and
+runs the one-process path's ``run_job`` (so each output is byte for byte what a one-process
+run writes); at the end every rank's results are gathered, in job order, into the
+:class:`~normalstitch.batch.BatchSummary` that rank 0 reports. The plan (names, skips) is
+made by rank 0 and broadcast, so the ranks cannot disagree about it.
+
+Tiles of one file (``predict input=big.laz output=... max_points_in_memory=N trainer=...``,
+``estimate_tiled(..., trainer=...)``): rank 0 prepares the run (read pass, plan,
+duplicates, centres: :func:`~normalstitch.inference.tiled.prepare_tiles`) into a work
+folder every rank sees and broadcasts the :class:`~normalstitch.inference.tiled.TiledPlan`;
+the predict dataset is the tiles, dealt out as the files are; each rank writes each of its
+tiles' results to a file of its own; after the gather rank 0 assembles them in plan order
+(the mst parity rule of a one-process run) and writes the output, which is byte for byte
+the one-process run's.
 """
 
 from __future__ import annotations
 
+import copy
+import dataclasses
+import datetime
 import logging
 import time
 import warnings
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import Any
 
 import lightning as L
@@ -190,13 +204,175 @@ def run_jobs_lightning(cfg, jobs: Sequence[Job], *, trainer: str | Mapping[str, 
     return summary
 
 
-def _gather(results: list, world: int) -> list:
-    """Every rank's ``(index, written, reason)`` on every rank (the process group outlives
-    ``Trainer.predict``)."""
+def _gather(results: list, world: int, group=None) -> list:
+    """Every rank's ``(index, ...)`` results on every rank (the process group outlives
+    ``Trainer.predict``); ``group``: the process group (None: the default one)."""
     import torch.distributed as dist
 
     if world == 1 or not (dist.is_available() and dist.is_initialized()):
         return results
     everyone: list = [None] * world
-    dist.all_gather_object(everyone, results)
+    dist.all_gather_object(everyone, results, group=group)
     return [r for part in everyone for r in part]
+
+
+#: How long the other ranks wait for rank 0 while it works alone: its read pass, plan and
+#: farthest point sample before the tiles, its assembly and output after them (an hour or
+#: more for a billion points, past the default group's 30 minutes).
+_RANK0_WAIT = datetime.timedelta(days=7)
+
+
+@dataclasses.dataclass
+class _Failed:
+    """What rank 0 broadcasts instead of the plan or the summary when it failed, so the
+    other ranks raise at once instead of waiting for a collective that never comes."""
+
+    reason: str
+
+
+def _waiting_group(world: int):
+    """A gloo process group with a long timeout (:data:`_RANK0_WAIT`) for the waits on
+    rank 0, as Lightning's own ``_InfiniteBarrier`` makes one; None in one process. Every
+    rank must call it (creating a group is collective)."""
+    import torch.distributed as dist
+
+    if world == 1 or not (dist.is_available() and dist.is_initialized()):
+        return None
+    return dist.new_group(backend="gloo", timeout=_RANK0_WAIT)
+
+
+def _from_rank0(obj: Any, failure: BaseException | None, group, what: str) -> Any:
+    """Rank 0's ``obj`` on every rank (``group`` None: this process alone). Where rank 0
+    failed (``failure``), the others get a :class:`_Failed` and raise a ``RuntimeError``
+    (``what`` names the step), and rank 0 raises ``failure`` itself."""
+    import torch.distributed as dist
+
+    sent = _Failed(f"{type(failure).__name__}: {failure}") if failure is not None else obj
+    if group is not None:
+        box = [sent]
+        dist.broadcast_object_list(box, src=0, group=group)
+        sent = box[0]
+    if failure is not None:
+        raise failure
+    if isinstance(sent, _Failed):
+        raise RuntimeError(f"rank 0 failed {what}: {sent.reason}")
+    return sent
+
+
+class TilesDataModule(L.LightningDataModule):
+    """The tiles of one tiled run as the predict dataset; one batch is one tile's number.
+
+    Args:
+        prepare: called with ``timer=`` on rank 0 only, returns the
+            :class:`~normalstitch.inference.tiled.TiledPlan` (a bound
+            :func:`~normalstitch.inference.tiled.prepare_tiles`).
+        timer: rank 0's stage timer (the prepare stages).
+    """
+
+    def __init__(self, prepare: Callable[..., Any], timer):
+        super().__init__()
+        self.prepare, self.timer = prepare, timer
+        self.plan = self.group = None
+
+    def setup(self, stage: str) -> None:
+        self.group = _waiting_group(self.trainer.world_size)
+        plan = failure = None
+        if self.trainer.is_global_zero:
+            try:
+                plan = self.prepare(timer=self.timer)
+            except Exception as exc:  # told to the other ranks, then raised here
+                failure = exc
+        self.plan = _from_rank0(plan, failure, self.group, "to prepare the tiles")
+
+    def predict_dataloader(self) -> DataLoader:
+        sampler = _RankSampler(len(self.plan.tiles), self.trainer.global_rank,
+                               self.trainer.world_size)
+        return DataLoader(range(len(self.plan.tiles)), batch_size=1, sampler=sampler,
+                          collate_fn=_only)
+
+
+class TilesModule(L.LightningModule):
+    """Runs one tile per index (:class:`~normalstitch.inference.tiled.TileRunner`), its
+    results to its own file in the work folder; returns ``(number, its counts)``."""
+
+    def __init__(self, estimator):
+        super().__init__()
+        # plain attributes, not submodules: Lightning must not move or wrap the network
+        self.__dict__["estimator"] = estimator
+        self.__dict__["runner"] = None
+
+    def on_predict_start(self) -> None:
+        from normalstitch.inference.tiled import TileRunner
+
+        plan = self.trainer.datamodule.plan
+        self.__dict__["runner"] = TileRunner(plan, _estimator_on(self.estimator, self.device))
+
+    def predict_step(self, index, batch_idx: int = 0) -> tuple[int, dict]:
+        number = int(index)
+        stats = self.runner.run(number)
+        log.info("tile %d/%d done on rank %d (%d points in memory)", number + 1,
+                 len(self.runner.plan.tiles), self.trainer.global_rank, stats["points"])
+        return number, stats
+
+
+def _estimator_on(estimator, device: torch.device):
+    """The estimator on the rank's own GPU where Lightning gave it one and the estimator
+    runs on CUDA (a model loaded before the ranks started sits on the first GPU, for
+    every rank); else as it is. The copy shares the (moved) network."""
+    if device.type != "cuda" or estimator.device.type != "cuda" or estimator.device == device:
+        return estimator
+    moved = copy.copy(estimator)
+    moved.device, moved.model = device, estimator.model.to(device)
+    return moved
+
+
+def run_tiles_lightning(prepare: Callable[..., Any], estimator, *,
+                        trainer: str | Mapping[str, Any], progress: bool = False) -> dict:
+    """The stages of :func:`~normalstitch.inference.estimate_tiled` with the tiles split
+    over the ranks of ``trainer`` (see :func:`trainer_settings`) by ``Trainer.predict``.
+
+    Rank 0 prepares (``prepare(timer=...)``, in the datamodule's ``setup``) and broadcasts
+    the plan; rank r runs tiles r, r + W, ...; the per-tile counts are gathered; rank 0
+    assembles the tiles in plan order, writes the output and removes the work folder; the
+    summary is broadcast. The work folder must be one every rank sees (the output's folder
+    or ``work_dir``: on several machines a shared filesystem).
+
+    Returns:
+        On every rank, rank 0's summary (its counts summed over the tiles of every rank,
+        ``seconds`` per stage summed over the ranks, ``ranks`` the world size), with this
+        process's ``rank``; it returns once the output is written.
+    """
+    from normalstitch.inference.tiled import assemble_tile, finish_tiled, remove_work
+    from normalstitch.utils.timing import StageTimer
+
+    started = time.perf_counter()
+    timer = StageTimer(estimator.device)
+    runner = None
+    data = TilesDataModule(prepare, timer)
+    try:
+        # the tiles are numbers, not tensors: Lightning's hints about workers and batch
+        # sizes do not apply
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", ".*does not have many workers.*")
+            warnings.filterwarnings("ignore", ".*batch_size.*")
+            runner = make_trainer(trainer, progress)
+            results = runner.predict(TilesModule(estimator), datamodule=data,
+                                     return_predictions=True) or []
+        # all_gather is also the barrier: every tile's file is written after it
+        gathered = sorted(_gather(list(results), runner.world_size, data.group),
+                          key=lambda r: r[0])
+        summary = failure = None
+        if runner.is_global_zero:
+            try:
+                flipped = sum(assemble_tile(data.plan, number, timer)
+                              for number in range(len(data.plan.tiles)))
+                summary = finish_tiled(data.plan, [stats for _, stats in gathered], flipped,
+                                       timer, started, ranks=runner.world_size)
+            except Exception as exc:  # told to the other ranks, then raised here
+                failure = exc
+        summary = _from_rank0(summary, failure, data.group, "to assemble the tiles")
+    finally:
+        # data.plan is set once rank 0 prepared it (then runner exists)
+        if data.plan is not None and runner.is_global_zero:
+            remove_work(data.plan)
+    return {**summary, "rank": runner.global_rank}

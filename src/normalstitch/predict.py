@@ -56,6 +56,11 @@ def predict_file(cfg: DictConfig, *, estimator=None,
     budget = cfg.get("max_points_in_memory")
     if budget is not None and _larger_than(src, int(budget)):
         return _predict_tiled(cfg, src, dst, estimator, int(budget), quiet)
+    if cfg.get("trainer") is not None:
+        # no Trainer is made, so Lightning starts no other process: one rank does it all
+        log.warning("trainer= splits the files of an output_dir= run, or the tiles of a "
+                    "LAS/LAZ or .npy file with more points than max_points_in_memory; %s is "
+                    "estimated whole, in this one process", src)
     cloud = read_point_cloud(src)
     check_output_path(dst, cloud.points)  # NaN rows bound for LAS, before the work
     keep = bool(cfg.get("keep_attributes", True))
@@ -148,7 +153,9 @@ def _larger_than(src: Path, budget: int) -> bool:
 def _predict_tiled(cfg: DictConfig, src: Path, dst: Path, estimator, budget: int,
                    quiet: bool) -> dict:
     """``src`` larger than ``max_points_in_memory``: streamed in tiles with halos
-    (:func:`~normalstitch.inference.estimate_tiled`), the output in the input's order."""
+    (:func:`~normalstitch.inference.estimate_tiled`), the output in the input's order;
+    with ``trainer=`` the tiles split over Lightning's ranks (every rank gets the summary,
+    only rank 0 logs it)."""
     from normalstitch.inference import estimate_tiled
 
     unsupported = [name for name, on in (
@@ -164,11 +171,13 @@ def _predict_tiled(cfg: DictConfig, src: Path, dst: Path, estimator, budget: int
     summary = estimate_tiled(src, dst, estimator=estimator, max_points_in_memory=budget,
                              orient=to_plain(cfg.get("orient")),
                              confidence=bool(cfg.get("confidence", False)),
-                             keep_attributes=bool(cfg.get("keep_attributes", True)))
+                             keep_attributes=bool(cfg.get("keep_attributes", True)),
+                             work_dir=cfg.get("work_dir"), trainer=cfg.get("trainer"))
     summary.update(method="network", patches=summary["patches_run"],
                    overlap=round(summary["patches_run"] * estimator.patch_size
                                  / max(summary["points"], 1), 2))
-    log.log(logging.DEBUG if quiet else logging.INFO, "wrote %s", summary)
+    if summary["rank"] == 0:
+        log.log(logging.DEBUG if quiet else logging.INFO, "wrote %s", summary)
     return summary
 
 
@@ -264,6 +273,8 @@ def main(cfg: DictConfig) -> None:
         raise ValueError(f"format={cfg.format} names the outputs' format of an output_dir= run; "
                          f"with output= its suffix decides ({cfg.output})")
     summary = predict_file(cfg)
+    if summary.get("rank", 0) != 0:  # the tiles over several processes: rank 0 reports
+        return
     how = (f"{summary['patches']} patches, r={summary['overlap']}" if summary["method"] == "network"
            else summary["method"])
     print(f"{summary['points']} normals -> {summary['output']} ({how}, "
