@@ -111,8 +111,8 @@ def test_ddp_cpu_two_processes_split_the_tiles_of_one_file(tmp_path, monkeypatch
     """Two gloo processes through the CLI with the shipped network: the one-process run's
     bytes, one summary line, both ranks joined and both ran tiles."""
     monkeypatch.setenv("OMP_NUM_THREADS", "1")  # the same arithmetic in every process
-    _write_las(tmp_path / "scan.laz", _scan(30_000), np.random.default_rng(0))
-    common = [f"input={tmp_path / 'scan.laz'}", "max_points_in_memory=15000", "orient=mst",
+    _write_las(tmp_path / "scan.laz", _scan(40_000), np.random.default_rng(0))
+    common = [f"input={tmp_path / 'scan.laz'}", "max_points_in_memory=20000", "orient=mst",
               "confidence=true"]
     one = _cli(tmp_path, *common, f"output={tmp_path / 'one.laz'}")
     two = _cli(tmp_path, *common, f"output={tmp_path / 'two.laz'}", "trainer=ddp_cpu")

@@ -225,9 +225,11 @@ _RANK0_WAIT = datetime.timedelta(days=7)
 @dataclasses.dataclass
 class _Failed:
     """What rank 0 broadcasts instead of the plan or the summary when it failed, so the
-    other ranks raise at once instead of waiting for a collective that never comes."""
+    other ranks raise at once instead of waiting for a collective that never comes;
+    ``user``: a user's mistake (a bad file or value), which the CLI shows in one line."""
 
     reason: str
+    user: bool
 
 
 def _waiting_group(world: int):
@@ -243,19 +245,27 @@ def _waiting_group(world: int):
 
 def _from_rank0(obj: Any, failure: BaseException | None, group, what: str) -> Any:
     """Rank 0's ``obj`` on every rank (``group`` None: this process alone). Where rank 0
-    failed (``failure``), the others get a :class:`_Failed` and raise a ``RuntimeError``
-    (``what`` names the step), and rank 0 raises ``failure`` itself."""
+    failed (``failure``), the other ranks raise too (``what`` names the step: a
+    ``ValueError`` for a user's mistake, else a ``RuntimeError``) and rank 0 raises
+    ``failure`` itself."""
     import torch.distributed as dist
 
-    sent = _Failed(f"{type(failure).__name__}: {failure}") if failure is not None else obj
+    from normalstitch.utils.cli import USER_ERRORS
+
+    sent = obj if failure is None else _Failed(f"{type(failure).__name__}: {failure}",
+                                               isinstance(failure, USER_ERRORS))
     if group is not None:
         box = [sent]
         dist.broadcast_object_list(box, src=0, group=group)
         sent = box[0]
+        if isinstance(sent, _Failed):
+            # every rank has the news before any rank starts to exit (a rank's sockets
+            # closing under a collective still in flight can abort the process)
+            dist.barrier(group=group)
     if failure is not None:
         raise failure
     if isinstance(sent, _Failed):
-        raise RuntimeError(f"rank 0 failed {what}: {sent.reason}")
+        raise (ValueError if sent.user else RuntimeError)(f"rank 0 failed {what}: {sent.reason}")
     return sent
 
 
@@ -375,4 +385,9 @@ def run_tiles_lightning(prepare: Callable[..., Any], estimator, *,
         # data.plan is set once rank 0 prepared it (then runner exists)
         if data.plan is not None and runner.is_global_zero:
             remove_work(data.plan)
+        if data.group is not None:
+            # ours to close: left to the interpreter's exit, its threads can abort it
+            import torch.distributed as dist
+
+            dist.destroy_process_group(data.group)
     return {**summary, "rank": runner.global_rank}
