@@ -307,6 +307,7 @@ HELP_EXAMPLES = [
     "normalstitch-predict input=tiles/ output_dir=tiles_normals/       # every file; re-run to resume",
     "normalstitch-predict input='scans/*.pcd' output_dir=out/ format=ply",
     "normalstitch-predict input=@todo.txt output_dir=out/ method=jet_k18",
+    "normalstitch-predict input=survey.laz output=survey_normals.laz max_points_in_memory=2000000 trainer=ddp_cpu",
 ]
 
 

@@ -10,7 +10,8 @@ This is the one inference path: :func:`estimate_normals` (Python API), ``normals
 * :mod:`.estimator`: :class:`NormalEstimator`, the patch -> network -> stitcher loop;
   :class:`NetworkColumns` (the network as a predictor) is in :mod:`normalstitch.predictor`;
 * :mod:`.tiles` and :mod:`.tiled`: files larger than memory, :func:`estimate_tiled` (the
-  tile plan with halos, and the streaming passes over the file).
+  tile plan with halos, the streaming passes over the file, and the prepare / tiles /
+  assemble stages whose tiles :mod:`normalstitch.batch_lightning` splits over ranks).
 """
 
 from __future__ import annotations
