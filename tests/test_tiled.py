@@ -180,7 +180,7 @@ def test_tiled_merges_exact_duplicates_as_the_whole_cloud_run(tmp_path, estimato
     assert np.array_equal(normals[1000:1300], np.repeat(normals[5:6], 300, axis=0))
 
 
-def test_tiled_centres_per_tile_bound_the_sample_and_keep_the_accuracy(tmp_path) -> None:
+def test_tiled_centres_per_tile_bound_the_sample_and_keep_the_accuracy(tmp_path, estimator) -> None:
     """``centres="tiles"`` (what clouds above WHOLE_CLOUD_FPS_MAX_POINTS get): a farthest
     point sample per tile core, at the whole cloud's overlap; a different layout, so the
     normals are not the whole-cloud run's, but as accurate against the true normals."""
@@ -188,7 +188,6 @@ def test_tiled_centres_per_tile_bound_the_sample_and_keep_the_accuracy(tmp_path)
     pts, true = torus(40_000, rng)
     pts = pts + rng.normal(scale=0.002, size=pts.shape)
     np.save(tmp_path / "cloud.npy", pts)
-    estimator = NormalEstimator(load_model("fast", device="cpu"), device="cpu", refine="none")
     kwargs = dict(estimator=estimator, max_points_in_memory=20_000)
     whole = estimate_tiled(tmp_path / "cloud.npy", tmp_path / "w.npy", centres="whole", **kwargs)
     tiles = estimate_tiled(tmp_path / "cloud.npy", tmp_path / "t.npy", centres="tiles", **kwargs)

@@ -245,13 +245,10 @@ def refine_normals(
         if int(options.iterations) != 1:
             raise ValueError("refine_normals: `at` needs refine.iterations == 1, got "
                              f"{options.iterations}")
-        support = refine_support(points, at, options, tree)
-        if not np.isfinite(normals[support]).all():
-            raise IncompleteSupportError(
-                "refine_normals: normals contain NaN/inf on the refinement support of `at` "
-                f"(the {options.support_rings}-ring of {options.neighbours} neighbours); "
-                "stitch those points first")
         query_idx = np.unique(np.asarray(at, dtype=np.int64).ravel())
+        if query_idx.size and (query_idx[0] < 0 or query_idx[-1] >= n):
+            raise ValueError(f"refine_normals: `at` indices must be in [0, {n}), got "
+                             f"[{query_idx[0]}, {query_idx[-1]}]")
         # the jet gate takes its quantile over each query point's neighbours' residuals
         fit_idx = query_idx if not two_pass else np.unique(
             tree.query(points[query_idx], k=k, workers=-1)[1])
@@ -263,6 +260,13 @@ def refine_normals(
         statistic = np.full(n, np.inf, dtype=np.float32)
         for chunk in _index_chunks(fit_idx, options.chunk_size):
             _, nbr = tree.query(points[chunk], k=k, workers=-1)
+            # the fits' neighbourhoods (each point itself included) are the support of `at`
+            # (refine_support), checked here rather than queried twice
+            if at is not None and not np.isfinite(guide[nbr]).all():
+                raise IncompleteSupportError(
+                    "refine_normals: normals contain NaN/inf on the refinement support of "
+                    f"`at` (the {options.support_rings}-ring of {options.neighbours} "
+                    "neighbours); stitch those points first")
             fits[chunk], statistic[chunk] = guided_fit(
                 points[chunk], points[nbr], guide[chunk], guide[nbr], options.tau,
                 # without auto no statistic is used: skip the jet the jet gate would need
