@@ -148,3 +148,21 @@ def test_blocked_mst_graph_is_the_whole_cloud_one_bit_for_bit(block):
             assert _same_csr(graph, whole.maximum(whole.T))
             assert _same_csr(_mst_graph(pts, nrm, neighbours, block),
                              mst_graph_naive(pts, nrm, neighbours))
+
+
+def test_orient_mst_parts_labels_the_connected_parts_it_orients():
+    """Two spheres far apart: two parts, each labelled on all its points, the normals those
+    of ``orient_normals(..., "mst")``; a NaN row gets part -1."""
+    from normalstitch.geometry.orient import orient_mst_parts
+
+    rng = np.random.default_rng(5)
+    a = rng.normal(size=(600, 3))
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    points = np.concatenate([a, a + 10.0])
+    normals = np.concatenate([a, a]) * rng.choice([-1.0, 1.0], size=(1200, 1))
+    points[7] = np.nan
+    oriented, parts = orient_mst_parts(points, normals, neighbours=10)
+    assert np.array_equal(oriented, orient_normals(points, normals, "mst"), equal_nan=True)
+    assert parts[7] == -1
+    assert len(set(parts[:600]) - {-1}) == 1 and len(set(parts[600:])) == 1
+    assert parts[0] != parts[600]

@@ -143,11 +143,11 @@ def test_tiled_npy_by_memory_map_with_a_nan_row(tmp_path, estimator) -> None:
         outward = ((normals * true[good]).sum(axis=1) > 0).mean()
         return max(outward, 1 - outward)
 
-    # mst across tiles (parity through the halos): one flip per tile, so a tile whose core
-    # holds two pieces of the surface can keep one piece wrong (here ~1 %; whole: 0 %)
+    # mst across tiles (parity through the halos, one flip per connected part of a tile):
+    # as consistent as over the whole cloud (one flip per tile left ~1 % wrong here)
     whole = orient_normals(pts[good], reference[good], "mst")
-    assert consistency(whole) > 0.99
-    assert consistency(out[good, 3:]) > 0.98
+    assert consistency(whole) > 0.999
+    assert consistency(out[good, 3:]) > 0.999
     assert (_angles(out[good, 3:], reference[good]) < 0.1).mean() >= 0.999
     estimate_tiled(tmp_path / "cloud.npy", tmp_path / "out.npz", estimator=estimator,
                    max_points_in_memory=20_000, confidence=True)

@@ -24,7 +24,7 @@ from scipy.sparse.csgraph import breadth_first_order, connected_components, mini
 from normalstitch.geometry.knn import build_tree
 from normalstitch.utils.checks import option_fields, rows_of_three
 
-__all__ = ["ORIENT_MODES", "OrientOptions", "orient_normals"]
+__all__ = ["ORIENT_MODES", "OrientOptions", "orient_mst_parts", "orient_normals"]
 
 #: ``none`` keeps the signs; ``direction`` makes every normal face ``direction``
 #: (``up`` is +z); ``viewpoint`` makes them face a sensor position; ``mst`` propagates one
@@ -247,11 +247,35 @@ def _seeds(pts: np.ndarray, nrm: np.ndarray, labels: np.ndarray, count: int) -> 
     return seed, flip
 
 
-def _orient_mst(pts: np.ndarray, nrm: np.ndarray, neighbours: int) -> np.ndarray:
+def orient_mst_parts(points: np.ndarray, normals: np.ndarray, neighbours: int = 10
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """``orient_normals(points, normals, "mst")`` and the connected part of the kNN graph
+    each point belongs to: the unit within which the signs are consistent (each part is
+    turned outward by its own vote), so a caller joining separately oriented pieces of one
+    cloud (the tiles of a file) can flip part by part.
+
+    Args:
+        points: (N, 3) coordinates (NaN rows allowed).
+        normals: (N, 3) unit normals, unoriented (NaN rows allowed).
+        neighbours: the graph's neighbours (``OrientOptions.neighbours``).
+
+    Returns:
+        ``(normals, parts)``: (N, 3) float32 oriented normals and (N,) int64 part labels
+        ``0 .. P-1`` (-1 on the non-finite rows).
+    """
+    pts = rows_of_three("orient: points", points, np.float64)
+    nrm = rows_of_three("orient: normals", normals, np.float32)
+    if nrm.shape != pts.shape:
+        raise ValueError(f"orient: points {pts.shape} and normals {nrm.shape} differ in N")
+    return _orient_mst(pts, nrm, int(neighbours), with_parts=True)
+
+
+def _orient_mst(pts: np.ndarray, nrm: np.ndarray, neighbours: int, with_parts: bool = False):
     out = nrm.copy()
+    parts = np.full(pts.shape[0], -1, np.int64)
     good = np.flatnonzero(np.isfinite(pts).all(axis=1) & np.isfinite(nrm).all(axis=1))
     if good.size == 0:
-        return out
+        return (out, parts) if with_parts else out
     p, q = pts[good], nrm[good]
     n = p.shape[0]
     forest = _mst_graph(p, q, neighbours) if n > 1 else coo_matrix((1, 1)).tocsr()
@@ -277,6 +301,9 @@ def _orient_mst(pts: np.ndarray, nrm: np.ndarray, neighbours: int) -> np.ndarray
         flip ^= flip[up]
         up = up[up]
     out[good] = _outward_by_vote(p, np.where(flip[:n, None], -q, q), labels, count)
+    if with_parts:
+        parts[good] = labels
+        return out, parts
     return out
 
 

@@ -20,8 +20,8 @@ The run is three stages, one code path for one process and for Lightning's ranks
 2. *tiles* (:class:`TileRunner`, any process, any order): each tile's core results (and,
    for ``mst``, its own signs on the points it shares) to a file of its own;
 3. *assemble* (:func:`assemble_tile` in plan order, then :func:`finish_tiled`, one
-   process): the tiles' results into the (N, 3) normals file, an mst tile flipped by the
-   sequential parity rule, then the output.
+   process): the tiles' results into the (N, 3) normals file, each connected part of an
+   mst tile flipped by the sequential parity rule, then the output.
 
 Design, memory and orientation across tiles: docs/predict.md, "Giant files in tiles".
 """
@@ -44,7 +44,7 @@ import torch
 
 from normalstitch.geometry.duplicates import unique_rows
 from normalstitch.geometry.knn import build_tree
-from normalstitch.geometry.orient import OrientOptions, orient_normals
+from normalstitch.geometry.orient import OrientOptions, orient_mst_parts, orient_normals
 from normalstitch.geometry.patch_members import check_patch_mode, members_at
 from normalstitch.geometry.patch_sampling import normalize_patches
 from normalstitch.geometry.patch_sets import coverage_patches, inference_patch_count
@@ -176,9 +176,9 @@ def estimate_tiled(
             are used; ``settings`` must then be empty).
         max_points_in_memory: the most points a tile holds, halo included.
         orient: as in ``estimate_normals``. ``up``, ``direction`` and ``viewpoint`` are
-            per point, so tiles change nothing; ``mst`` runs per tile and each tile is
-            flipped where most of its overlap with the tiles before it in the plan
-            disagrees (parity propagated through the halos).
+            per point, so tiles change nothing; ``mst`` runs per tile and each connected
+            part of a tile is flipped where most of its overlap with the tiles before it
+            in the plan disagrees (parity propagated through the halos).
         confidence: add a per-point ``confidence`` field (LAS extra dimension, ``.npz``
             key; ``.npy`` holds six columns only and leaves it out).
         keep_attributes: must be True: a tiled output always keeps the input's fields
@@ -337,25 +337,28 @@ class TileRunner:
 
 def assemble_tile(plan: TiledPlan, number: int, timer: StageTimer) -> bool:
     """Stage 3, in one process, called for the tiles in plan order: tile ``number``'s file
-    into the ``normals`` (and ``confidence``) of the work folder, then removed. An mst tile
-    is flipped as a whole when most of the points it shares with tiles already assembled
-    (earlier in the plan: the others are still NaN) disagree with their normals: the rule
-    of a sequential run, whatever order or process ran the tiles. Returns whether it was
-    flipped."""
+    into the ``normals`` (and ``confidence``) of the work folder, then removed. Each
+    connected part of an mst tile (its signs are consistent within a part, not across) is
+    flipped when most of its points shared with tiles already assembled (earlier in the
+    plan: the others are still NaN) disagree with their normals: the rule of a sequential
+    run, whatever order or process ran the tiles. Returns whether any part was flipped."""
     files, path = WorkFiles(Path(plan.folder)), _tile_path(plan.folder, number)
     with timer("assemble"):
         with np.load(path) as part:
             pos, normals = part["pos"], part["normals"]
-            flip = _parity_flip(files, part["shared_pos"], part["shared_normals"])
+            flip = _parity_flips(files, part["shared_pos"], part["shared_normals"],
+                                 part["shared_parts"])
+            if flip.size:
+                normals = np.where(np.isin(part["parts"], flip)[:, None], -normals, normals)
             out = files.map("normals", "r+")
-            out[pos] = -normals if flip else normals
+            out[pos] = normals
             del out
             if plan.confidence:
                 out = files.map("confidence", "r+")
                 out[pos] = part["confidence"]
                 del out
         path.unlink()
-    return flip
+    return bool(flip.size)
 
 
 def finish_tiled(plan: TiledPlan, stats: list[dict[str, Any]], flipped: int,
@@ -407,17 +410,22 @@ def _save_tile(folder: str | Path, number: int, **arrays: np.ndarray) -> None:
     os.replace(part, path)
 
 
-def _parity_flip(files: WorkFiles, pos: np.ndarray, normals: np.ndarray) -> bool:
-    """Whether a tile's (S, 3) mst ``normals`` at its shared cell-order positions ``pos``
-    disagree, by majority, with the normals already assembled there (NaN: not yet)."""
+def _parity_flips(files: WorkFiles, pos: np.ndarray, normals: np.ndarray, parts: np.ndarray
+                  ) -> np.ndarray:
+    """The labels of a tile's mst parts to flip: those whose (S, 3) ``normals`` at their
+    shared cell-order positions ``pos`` ((S,) part labels ``parts``) disagree, by majority,
+    with the normals already assembled there (NaN: not yet)."""
     if not pos.size:
-        return False
+        return np.zeros(0, np.int64)
     written = np.asarray(files.map("normals")[pos])
     known = np.isfinite(written).all(axis=1)
     if not known.any():
-        return False
-    agree = np.einsum("nd,nd->n", normals[known], written[known])
-    return bool((agree < 0).sum() > (agree >= 0).sum())
+        return np.zeros(0, np.int64)
+    agree = np.einsum("nd,nd->n", normals[known], written[known]) >= 0
+    labels, inverse = np.unique(parts[known], return_inverse=True)
+    disagree = np.bincount(inverse, weights=~agree, minlength=labels.size)
+    total = np.bincount(inverse, minlength=labels.size)
+    return labels[disagree > total - disagree]
 
 
 def _plan(files: WorkFiles, n: int, estimator: Any, budget: int, chunk: int) -> dict[str, Any]:
@@ -620,10 +628,12 @@ def _run_tile(number: int, plan: TiledPlan, centres: np.ndarray, files: WorkFile
         normals, needed = normals[first], needed[first]
         conf = conf[first] if conf is not None else None
     with timer("orient"):
-        normals, shared = _orient_tile(pts, core, needed, normals, plan.frame, plan.options)
+        normals, shared, parts = _orient_tile(pts, core, needed, normals, plan.frame,
+                                              plan.options)
     with timer("write"):
-        arrays = {"pos": pos[core], "normals": normals[core],
-                  "shared_pos": pos[shared], "shared_normals": normals[shared]}
+        arrays = {"pos": pos[core], "normals": normals[core], "parts": parts[core],
+                  "shared_pos": pos[shared], "shared_normals": normals[shared],
+                  "shared_parts": parts[shared]}
         if plan.confidence:
             arrays["confidence"] = conf[core]
         _save_tile(plan.folder, number, **arrays)
@@ -692,21 +702,26 @@ def _estimate_tile(pts: np.ndarray, pos: np.ndarray, core: np.ndarray, centres: 
 
 
 def _orient_tile(pts: np.ndarray, core: np.ndarray, needed: np.ndarray, normals: np.ndarray,
-                 frame: Frame, options: OrientOptions) -> tuple[np.ndarray, np.ndarray]:
+                 frame: Frame, options: OrientOptions
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Signs of a tile on its own: per point (final) for up/direction/viewpoint; ``mst``
     over its needed points (core + refinement support).
 
     Returns:
-        The (P, 3) normals and the local indices of the points whose mst signs decide the
-        tile's parity in :func:`assemble_tile`: the points it shares with other tiles (its
-        needed points outside its core; empty for the other modes).
+        The (P, 3) normals; the local indices of the points whose mst signs decide the
+        parity of their parts in :func:`assemble_tile`: the points it shares with other
+        tiles (its needed points outside its core; empty for the other modes); (P,) the
+        mst part of every point (-1 outside the needed points and for the other modes).
     """
     nothing = np.zeros(0, np.int64)
+    parts = np.full(pts.shape[0], -1, np.int64)
     if options.mode == "none":
-        return normals, nothing
+        return normals, nothing, parts
     out = normals.copy()
     rows = np.flatnonzero(needed if options.mode == "mst" else core)
-    out[rows] = orient_normals(frame.absolute(pts[rows]), normals[rows], options)
     if options.mode != "mst":
-        return out, nothing
-    return out, np.flatnonzero(needed & ~core)
+        out[rows] = orient_normals(frame.absolute(pts[rows]), normals[rows], options)
+        return out, nothing, parts
+    out[rows], parts[rows] = orient_mst_parts(frame.absolute(pts[rows]), normals[rows],
+                                              options.neighbours)
+    return out, np.flatnonzero(needed & ~core), parts
