@@ -504,11 +504,12 @@ def _mark_duplicates(files: WorkFiles, grid: dict[str, Any], chunk: int) -> int:
     return duplicates
 
 
-def _distinct(files: WorkFiles, pos: np.ndarray, grid: dict[str, Any]) -> np.ndarray:
-    """(P,) bool: which of these cell-order positions hold a point's first copy."""
+def _first_copies(files: WorkFiles, pos: np.ndarray, grid: dict[str, Any]) -> np.ndarray:
+    """(P,) the cell-order position of each point's first copy (``pos`` itself without
+    duplicates): ``_first_copies(...) == pos`` marks the distinct points."""
     if not grid.get("duplicates"):
-        return np.ones(pos.shape[0], bool)
-    return np.asarray(files.map("rep")[pos]) == pos
+        return pos
+    return np.asarray(files.map("rep")[pos])
 
 
 def _fps_centres(files: WorkFiles, n: int, num_distinct: int, grid: dict[str, Any],
@@ -550,7 +551,7 @@ def _tile_fps_centres(files: WorkFiles, num_distinct: int, grid: dict[str, Any],
     for tile in grid["tiles"]:
         runs = _core_runs(tile, grid)
         pos = np.concatenate([np.arange(s, e) for s, e in runs])
-        distinct = _distinct(files, pos, grid)
+        distinct = _first_copies(files, pos, grid) == pos
         pos = pos[distinct]
         if not pos.size:
             continue
@@ -567,7 +568,13 @@ def _tile_fps_centres(files: WorkFiles, num_distinct: int, grid: dict[str, Any],
 
 def _core_runs(tile: Tile, grid: dict[str, Any]) -> list[tuple[int, int]]:
     """A tile's core as runs ``[start, end)`` of cell-order positions, one per X cell row."""
-    i0, i1, j0, j1 = tile.cells
+    return _cell_runs(grid, *tile.cells)
+
+
+def _cell_runs(grid: dict[str, Any], i0: int, i1: int, j0: int, j1: int
+               ) -> list[tuple[int, int]]:
+    """The points of cells ``[i0, i1) x [j0, j1)`` as runs ``[start, end)`` of cell-order
+    positions, one per X cell row (cells are numbered ``i * gy + j``)."""
     gy, starts = grid["shape"][1], grid["starts"]
     return [(int(starts[i * gy + j0]), int(starts[i * gy + j1])) for i in range(i0, i1)]
 
@@ -583,7 +590,7 @@ def _gather(tile: Tile, grid: dict[str, Any], files: WorkFiles, halo: float
     a0, a1 = max(i0 - reach[0], 0), min(i1 + reach[0], gx)
     b0, b1 = max(j0 - reach[1], 0), min(j1 + reach[1], gy)
     starts = grid["starts"]
-    runs = [(starts[i * gy + b0], starts[i * gy + b1]) for i in range(a0, a1)]  # per row
+    runs = _cell_runs(grid, a0, a1, b0, b1)
     cells = files.map("cells")
     pts = np.concatenate([cells[s:e] for s, e in runs]).astype(np.float32)
     del cells
@@ -607,7 +614,8 @@ def _run_tile(number: int, plan: TiledPlan, centres: np.ndarray, files: WorkFile
     for attempt in range(_WIDEN_TRIES + 1):
         with timer("gather"):
             pts, pos, core = _gather(tile, grid, files, halo)
-            distinct = _distinct(files, pos, grid)
+            first = _first_copies(files, pos, grid)
+            distinct = first == pos
         box = dataclasses.replace(tile, halo=(tile.core[0] - halo, tile.core[1] + halo,
                                               tile.core[2] - halo, tile.core[3] + halo))
         normals, conf, needed, cut, run, cover = _estimate_tile(
@@ -624,9 +632,9 @@ def _run_tile(number: int, plan: TiledPlan, centres: np.ndarray, files: WorkFile
         # every copy gets its first copy's results (a copy shares its first copy's cell, so
         # the first copy was gathered too); orientation then sees every copy, as whole
         with timer("gather"):
-            first = np.searchsorted(pos[distinct], np.asarray(files.map("rep")[pos]))
-        normals, needed = normals[first], needed[first]
-        conf = conf[first] if conf is not None else None
+            local = np.searchsorted(pos[distinct], first)
+        normals, needed = normals[local], needed[local]
+        conf = conf[local] if conf is not None else None
     with timer("orient"):
         normals, shared, parts = _orient_tile(pts, core, needed, normals, plan.frame,
                                               plan.options)
