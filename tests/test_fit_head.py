@@ -97,6 +97,38 @@ def test_heavy_learned_corrections_cannot_underflow_the_weights():
     torch.testing.assert_close(out["candidate"], untrained)
 
 
+
+def test_patches_in_chunks_give_the_same_values_and_gradients(monkeypatch):
+    """The head runs a big batch of patches in chunks of a bounded number of edges (memory
+    that stays in the allocator's pools): the same outputs and gradients as one pass."""
+    import normalstitch.models.fit_head as fit_head_module
+
+    torch.manual_seed(3)
+    head = FitHead(feat_dim=4, mode="jet", k=12, iterations=2)
+    with torch.no_grad():  # a trained head: non-zero corrections and gate features
+        for p in head.parameters():
+            p.normal_(0, 0.3)
+    caps = [_sphere_patch(64, seed=s, noise=0.005) for s in range(5)]
+    points = torch.cat([c[0] for c in caps])
+    guide = torch.cat([c[2] for c in caps])
+    feat = torch.randn(5, 64, 4)
+
+    def run():
+        x = feat.clone().requires_grad_(True)
+        head.zero_grad()
+        out = head(points, x, guide)
+        (out["normal"] * torch.linspace(-1, 1, 3)).sum().backward()
+        return out, x.grad, head.correction.weight.grad.clone()
+
+    whole, whole_grad, whole_wgrad = run()
+    monkeypatch.setattr(fit_head_module, "_EDGES_PER_CHUNK", 2 * 64 * 12)  # chunks of 2 patches
+    chunked, chunked_grad, chunked_wgrad = run()
+    assert set(chunked) == set(whole)
+    for key in whole:
+        torch.testing.assert_close(chunked[key], whole[key], rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(chunked_grad, whole_grad, rtol=1e-4, atol=1e-6)
+    torch.testing.assert_close(chunked_wgrad, whole_wgrad, rtol=1e-4, atol=1e-5)
+
 def _tiny_net(**kw):
     return PatchNet(**{"k": 6, "dilations": [1, 1, 2, 2], "edge_channels": 8, "head_widths": [8, 8],
                        "qst_edge_widths": [8, 8], "qst_point_width": 16, "qst_fc_widths": [16, 8],

@@ -33,6 +33,14 @@ FIT_HEADS = {"none": 0, "plane": 1, "jet": 2}
 # counts as collinear (no plane through it is determined).
 _COLLINEAR = 1e-6
 
+# Edges (patch points x neighbours) the head processes at once. Its edge tensors are
+# (edges, hidden) floats; above glibc's largest mmap threshold (32 MiB) every one of them
+# is a fresh mapping whose pages the kernel zero-fills on first touch, which made the
+# head 1.5x slower at 64 patches of 256 points x 16 neighbours than in chunks of 8
+# patches. 2**15 edges keep them at 4 MiB (hidden 32). Patches are independent, so the
+# chunks change no value.
+_EDGES_PER_CHUNK = 2**15
+
 
 class FitHead(nn.Module):
     """Per-point weighted fits over the patch's kNN graph, with learned weights.
@@ -69,7 +77,7 @@ class FitHead(nn.Module):
         self.point_i = nn.Linear(feat_dim, hidden)
         self.point_j = nn.Linear(feat_dim, hidden, bias=False)
         self.geometry = nn.Linear(3, hidden, bias=False)
-        self.act = nn.LeakyReLU(0.2)
+        self.act = nn.LeakyReLU(0.2, inplace=True)  # on the fresh addmm output, which backward does not need
         # no bias: a constant added to all log-weights of a neighbourhood changes no fit
         self.correction = nn.Linear(hidden, 1, bias=False)
         nn.init.zeros_(self.correction.weight)
@@ -112,6 +120,18 @@ class FitHead(nn.Module):
         work = points.float() if points.dtype not in (torch.float32, torch.float64) else points
         guide = guide.to(work.dtype)
         idx = feature_knn_rows(work, min(self.k, work.shape[1])) if neighbours is None else neighbours
+        per_chunk = max(1, _EDGES_PER_CHUNK // (idx.shape[1] * idx.shape[2]))
+        if work.shape[0] <= per_chunk:
+            return self._forward_chunk(work, feat, guide, idx)
+        parts = [self._forward_chunk(work[i:i + per_chunk], feat[i:i + per_chunk],
+                                     guide[i:i + per_chunk], idx[i:i + per_chunk])
+                 for i in range(0, work.shape[0], per_chunk)]
+        return {key: torch.cat([part[key] for part in parts]) for key in parts[0]}
+
+    def _forward_chunk(self, work: Tensor, feat: Tensor, guide: Tensor, idx: Tensor
+                       ) -> dict[str, Tensor]:
+        """:meth:`forward` on (b, K, ...) patches: ``work`` float32/64 coordinates, ``guide``
+        in its dtype, ``idx`` the (b, K, k) neighbours."""
         rel = gather_rows(work, idx) - work.unsqueeze(2)  # (B, K, k, 3)
         tiny = torch.finfo(work.dtype).tiny
         # unit RMS radius: every quantity below is of order one whatever the patch scale
