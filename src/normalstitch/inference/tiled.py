@@ -23,14 +23,16 @@ The run is three stages, one code path for one process and for Lightning's ranks
    process): the tiles' results into the (N, 3) normals file, each connected part of an
    mst tile flipped by the sequential parity rule, then the output.
 
-Design, memory and orientation across tiles: docs/predict.md, "Giant files in tiles".
+The stages are here; the cell-order grid (plan, duplicates, centre layouts, gather) is in
+:mod:`.tile_grid` and one tile's work (estimate, orient, results file, parity) in
+:mod:`.tile_work`. Design, memory and orientation across tiles: docs/predict.md, "Giant
+files in tiles".
 """
 from __future__ import annotations
 
 import dataclasses
 import functools
 import logging
-import math
 import os
 import shutil
 import tempfile
@@ -40,15 +42,16 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
-from normalstitch.geometry.duplicates import unique_rows
-from normalstitch.geometry.knn import build_tree
-from normalstitch.geometry.orient import OrientOptions, orient_mst_parts, orient_normals
-from normalstitch.geometry.patch_members import check_patch_mode, members_at
-from normalstitch.geometry.patch_sampling import normalize_patches
-from normalstitch.geometry.patch_sets import coverage_patches, inference_patch_count
-from normalstitch.geometry.sampling import farthest_point_sample
+from normalstitch.geometry.orient import OrientOptions
+from normalstitch.geometry.patch_members import check_patch_mode
+from normalstitch.inference.tile_grid import (
+    fps_centres,
+    mark_duplicates,
+    plan_grid,
+    tile_fps_centres,
+)
+from normalstitch.inference.tile_work import parity_flips, run_tile, tile_path
 from normalstitch.inference.tiled_files import (
     TILED_SUFFIXES,
     Frame,
@@ -57,17 +60,8 @@ from normalstitch.inference.tiled_files import (
     read_pass,
     write_output,
 )
-from normalstitch.inference.tiles import (
-    Tile,
-    cell_index,
-    grid_shape,
-    halo_width,
-    patch_radius,
-    plan_tiles,
-)
+from normalstitch.inference.tiles import Tile
 from normalstitch.io.errors import io_error
-from normalstitch.stitching import PatchStitcher
-from normalstitch.stitching.refine import refine_support
 from normalstitch.utils.timing import StageTimer
 
 log = logging.getLogger(__name__)
@@ -78,10 +72,6 @@ __all__ = ["DEFAULT_MAX_POINTS_IN_MEMORY", "TILED_SUFFIXES", "TileRunner", "Tile
 #: Default tile budget (core + halo points): about 0.3 KB a point while a tile is
 #: estimated (tree, stitcher, refinement), so some 600 MB per tile.
 DEFAULT_MAX_POINTS_IN_MEMORY = 2_000_000
-#: Points of the even sample the patch radius is measured on.
-_SAMPLE = 100_000
-#: How many times a tile's halo is widened (x1.5) when one of its patches leaves it.
-_WIDEN_TRIES = 3
 #: Largest cloud whose patch centres are the farthest point sample of the whole cloud
 #: (``centres="auto"``): that sample holds the distinct points and fpsample's structures,
 #: about 40 bytes a point (0.8 GB here); larger clouds are sampled tile by tile.
@@ -283,9 +273,9 @@ def prepare_tiles(source: StreamSource, dst: Path, estimator: Any, *, max_points
             raise ValueError(f"The cloud has {num_finite} finite points, fewer than the patch "
                              f"size {estimator.patch_size}.")
         with timer("plan"):
-            grid = _plan(files, num_finite, estimator, max_points_in_memory, chunk_size)
+            grid = plan_grid(files, num_finite, estimator, max_points_in_memory, chunk_size)
         with timer("duplicates"):
-            duplicates = _mark_duplicates(files, grid, chunk_size)
+            duplicates = mark_duplicates(files, grid, chunk_size)
         num_distinct = num_finite - duplicates
         if num_distinct < estimator.patch_size:
             raise ValueError(f"The cloud has {num_distinct} distinct finite points, fewer than "
@@ -295,9 +285,9 @@ def prepare_tiles(source: StreamSource, dst: Path, estimator: Any, *, max_points
             "whole" if num_distinct <= WHOLE_CLOUD_FPS_MAX_POINTS else "tiles")
         with timer("fps"):
             if layout == "whole":
-                picked = _fps_centres(files, num_finite, num_distinct, grid, estimator)
+                picked = fps_centres(files, num_finite, num_distinct, grid, estimator)
             else:
-                picked = _tile_fps_centres(files, num_distinct, grid, estimator)
+                picked = tile_fps_centres(files, num_distinct, grid, estimator)
         np.save(folder / "centres.npy", picked)
         files.create("normals", np.float32, (num_finite, 3), fill=np.nan)
         if confidence:
@@ -330,7 +320,7 @@ class TileRunner:
         ``patches_cut``, ``coverage_patches``, ``points`` in memory) and ``seconds`` per
         stage."""
         timer = StageTimer(self.estimator.device)
-        stats = _run_tile(number, self.plan, self.centres, self.files, self.estimator, timer)
+        stats = run_tile(number, self.plan, self.centres, self.files, self.estimator, timer)
         stats["seconds"] = dict(timer.seconds)
         return stats
 
@@ -342,11 +332,11 @@ def assemble_tile(plan: TiledPlan, number: int, timer: StageTimer) -> bool:
     flipped when most of its points shared with tiles already assembled (earlier in the
     plan: the others are still NaN) disagree with their normals: the rule of a sequential
     run, whatever order or process ran the tiles. Returns whether any part was flipped."""
-    files, path = WorkFiles(Path(plan.folder)), _tile_path(plan.folder, number)
+    files, path = WorkFiles(Path(plan.folder)), tile_path(plan.folder, number)
     with timer("assemble"):
         with np.load(path) as part:
             pos, normals = part["pos"], part["normals"]
-            flip = _parity_flips(files, part["shared_pos"], part["shared_normals"],
+            flip = parity_flips(files, part["shared_pos"], part["shared_normals"],
                                  part["shared_parts"])
             if flip.size:
                 normals = np.where(np.isin(part["parts"], flip)[:, None], -normals, normals)
@@ -395,341 +385,3 @@ def finish_tiled(plan: TiledPlan, stats: list[dict[str, Any]], flipped: int,
 def remove_work(plan: TiledPlan) -> None:
     """Removes the run's work folder (rank 0, when the run ends, well or not)."""
     shutil.rmtree(plan.folder, ignore_errors=True)
-
-
-def _tile_path(folder: str | Path, number: int) -> Path:
-    return Path(folder) / f"tile_{number:06d}.npz"
-
-
-def _save_tile(folder: str | Path, number: int, **arrays: np.ndarray) -> None:
-    """A tile's results, renamed into place when complete (a reader never sees half)."""
-    path = _tile_path(folder, number)
-    part = path.with_name(path.stem + ".part")
-    with open(part, "wb") as handle:
-        np.savez(handle, **arrays)
-    os.replace(part, path)
-
-
-def _parity_flips(files: WorkFiles, pos: np.ndarray, normals: np.ndarray, parts: np.ndarray
-                  ) -> np.ndarray:
-    """The labels of a tile's mst parts to flip: those whose (S, 3) ``normals`` at their
-    shared cell-order positions ``pos`` ((S,) part labels ``parts``) disagree, by majority,
-    with the normals already assembled there (NaN: not yet)."""
-    if not pos.size:
-        return np.zeros(0, np.int64)
-    written = np.asarray(files.map("normals")[pos])
-    known = np.isfinite(written).all(axis=1)
-    if not known.any():
-        return np.zeros(0, np.int64)
-    agree = np.einsum("nd,nd->n", normals[known], written[known]) >= 0
-    labels, inverse = np.unique(parts[known], return_inverse=True)
-    disagree = np.bincount(inverse, weights=~agree, minlength=labels.size)
-    total = np.bincount(inverse, minlength=labels.size)
-    return labels[disagree > total - disagree]
-
-
-def _plan(files: WorkFiles, n: int, estimator: Any, budget: int, chunk: int) -> dict[str, Any]:
-    """The histogram, halo and tiles, and the bucketing pass (a counting sort by cell):
-    ``cells`` (points in cell order), ``order`` (their finite-row numbers), ``pos``
-    (finite row -> position in cell order)."""
-    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
-    for start in range(0, n, chunk):
-        pts = np.array(files.map("points")[start:start + chunk])
-        lo, hi = np.minimum(lo, pts.min(0)), np.maximum(hi, pts.max(0))
-    shape = grid_shape(lo, hi, n, budget)
-    counts = np.zeros(shape[0] * shape[1], np.int64)
-    for start in range(0, n, chunk):
-        pts = np.array(files.map("points")[start:start + chunk])
-        counts += np.bincount(cell_index(pts, lo, hi, shape), minlength=counts.size)
-    step = max(1, n // _SAMPLE)
-    sample = np.array(files.map("points")[::step])
-    radius = patch_radius(sample, n, estimator.patch_size)
-    refine = estimator.refine
-    halo = halo_width(radius, int(refine.neighbours) if refine.active else 0,
-                      refine.support_rings, estimator.patch_size)
-    tiles = plan_tiles(counts.reshape(shape), lo, hi, budget, halo)
-    starts = np.concatenate([[0], np.cumsum(counts)])
-    fill = starts[:-1].copy()
-    files.create("cells", np.float32, (n, 3))
-    files.create("order", np.int64, (n,))
-    files.create("pos", np.int64, (n,))
-    for start in range(0, n, chunk):
-        pts = np.array(files.map("points")[start:start + chunk])
-        cell = cell_index(pts, lo, hi, shape)
-        by_cell = np.argsort(cell, kind="stable")
-        sorted_cells = cell[by_cell]
-        first = np.searchsorted(sorted_cells, sorted_cells, side="left")
-        slot = fill[sorted_cells] + (np.arange(cell.size) - first)
-        fill += np.bincount(cell, minlength=fill.size)
-        cells, order, pos = files.map("cells", "r+"), files.map("order", "r+"), files.map("pos", "r+")
-        cells[slot] = pts[by_cell]
-        order[slot] = start + by_cell
-        pos[start + by_cell] = slot
-        del cells, order, pos
-    return {"tiles": tiles, "shape": shape, "starts": starts, "lo": lo, "hi": hi,
-            "halo": float(halo), "radius": float(radius)}
-
-
-def _mark_duplicates(files: WorkFiles, grid: dict[str, Any], chunk: int) -> int:
-    """Finds the exact duplicates of the cloud as the whole-cloud run does
-    (:func:`~normalstitch.geometry.duplicates.unique_rows` on the float32 frame) and, if
-    there are any, writes ``rep``: (N,) the cell-order position of each point's first copy
-    (its own position for a distinct point). Copies are bit-identical, so they share a
-    histogram cell, and within a cell the points keep their input order: runs of whole
-    cells are deduplicated one at a time. Returns the number of copies beyond the first."""
-    starts = grid["starts"]
-    duplicates, first_cell = 0, 0
-    while first_cell < starts.size - 1:
-        # the whole cells that fit in one chunk (at least one cell)
-        last = int(np.searchsorted(starts, starts[first_cell] + chunk, side="right")) - 1
-        last = min(max(last, first_cell + 1), starts.size - 1)
-        lo, hi = int(starts[first_cell]), int(starts[last])
-        first_cell = last
-        if hi == lo:
-            continue
-        keep, inverse = unique_rows(np.asarray(files.map("cells")[lo:hi]))
-        if keep is None:
-            continue
-        if not duplicates:
-            files.create("rep", np.int64, (int(starts[-1]),))
-            for start in range(0, int(starts[-1]), chunk):
-                rep = files.map("rep", "r+")
-                rep[start:start + chunk] = np.arange(start, min(start + chunk, rep.shape[0]))
-                del rep
-        rep = files.map("rep", "r+")
-        rep[lo:hi] = lo + keep[inverse]
-        del rep
-        duplicates += (hi - lo) - keep.size
-    grid["duplicates"] = duplicates
-    return duplicates
-
-
-def _first_copies(files: WorkFiles, pos: np.ndarray, grid: dict[str, Any]) -> np.ndarray:
-    """(P,) the cell-order position of each point's first copy (``pos`` itself without
-    duplicates): ``_first_copies(...) == pos`` marks the distinct points."""
-    if not grid.get("duplicates"):
-        return pos
-    return np.asarray(files.map("rep")[pos])
-
-
-def _fps_centres(files: WorkFiles, n: int, num_distinct: int, grid: dict[str, Any],
-                 estimator: Any) -> np.ndarray:
-    """(M,) sorted cell-order positions of the whole cloud's FPS centres: the points the
-    whole-cloud run centres its patches on (same frame, same seed, the same distinct
-    points in the same order)."""
-    m = inference_patch_count(num_distinct, estimator.patch_size, estimator.num_patches,
-                              None if estimator.num_patches else estimator.overlap,
-                              "estimate_tiled")
-    pts = files.read("points")  # a plain read: no file pages resident beside the copy
-    rows = None
-    if grid.get("duplicates"):
-        # the first copies in input order, as unique_rows keeps them
-        first = np.zeros(n, bool)
-        for start in range(0, n, 1 << 22):
-            rep = np.asarray(files.map("rep")[start:start + (1 << 22)])
-            slots = np.arange(start, start + rep.size)
-            first[np.asarray(files.map("order")[start:start + rep.size])[rep == slots]] = True
-        rows = np.flatnonzero(first)
-        del first
-        pts = pts[rows]
-    picked = np.sort(farthest_point_sample(pts, m, seed=estimator.seed))
-    del pts
-    if rows is not None:
-        picked = rows[picked]
-    return np.sort(np.asarray(files.map("pos")[picked]))
-
-
-def _tile_fps_centres(files: WorkFiles, num_distinct: int, grid: dict[str, Any],
-                      estimator: Any) -> np.ndarray:
-    """(M,) sorted cell-order positions of the tile-by-tile centre layout: a farthest point
-    sample of each tile's distinct core points, ``ceil(r n_core / K)`` of them (or the
-    tile's share of ``num_patches``), so the overlap is the whole cloud's and memory is
-    bounded by the tile. Each tile's sample starts from a point fixed by the seed."""
-    k = estimator.patch_size
-    picked = []
-    cells = files.map("cells")
-    for tile in grid["tiles"]:
-        runs = _core_runs(tile, grid)
-        pos = np.concatenate([np.arange(s, e) for s, e in runs])
-        distinct = _first_copies(files, pos, grid) == pos
-        pos = pos[distinct]
-        if not pos.size:
-            continue
-        if estimator.num_patches:
-            m = round(estimator.num_patches * pos.size / num_distinct)
-        else:
-            m = math.ceil(estimator.overlap * pos.size / k)
-        m = min(max(m, 1), pos.size)
-        pts = np.concatenate([cells[s:e] for s, e in runs])[distinct]
-        picked.append(pos[farthest_point_sample(pts, m, seed=estimator.seed)])
-    del cells
-    return np.sort(np.concatenate(picked))
-
-
-def _core_runs(tile: Tile, grid: dict[str, Any]) -> list[tuple[int, int]]:
-    """A tile's core as runs ``[start, end)`` of cell-order positions, one per X cell row."""
-    return _cell_runs(grid, *tile.cells)
-
-
-def _cell_runs(grid: dict[str, Any], i0: int, i1: int, j0: int, j1: int
-               ) -> list[tuple[int, int]]:
-    """The points of cells ``[i0, i1) x [j0, j1)`` as runs ``[start, end)`` of cell-order
-    positions, one per X cell row (cells are numbered ``i * gy + j``)."""
-    gy, starts = grid["shape"][1], grid["starts"]
-    return [(int(starts[i * gy + j0]), int(starts[i * gy + j1])) for i in range(i0, i1)]
-
-
-def _gather(tile: Tile, grid: dict[str, Any], files: WorkFiles, halo: float
-            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """A tile's points: (P, 3) float32 coordinates, (P,) their cell-order positions and
-    (P,) bool core mask (by cell, so every point is in exactly one core)."""
-    gx, gy = grid["shape"]
-    width = (grid["hi"][:2] - grid["lo"][:2]) / np.array([gx, gy])
-    reach = np.ceil(halo / np.maximum(width, 1e-12)).astype(int)
-    i0, i1, j0, j1 = tile.cells
-    a0, a1 = max(i0 - reach[0], 0), min(i1 + reach[0], gx)
-    b0, b1 = max(j0 - reach[1], 0), min(j1 + reach[1], gy)
-    starts = grid["starts"]
-    runs = _cell_runs(grid, a0, a1, b0, b1)
-    cells = files.map("cells")
-    pts = np.concatenate([cells[s:e] for s, e in runs]).astype(np.float32)
-    del cells
-    pos = np.concatenate([np.arange(s, e) for s, e in runs])
-    # the cell of each gathered point, from the runs' layout (points are sorted by cell)
-    cell = np.searchsorted(starts, pos, side="right") - 1
-    ci, cj = cell // gy, cell % gy
-    core = (ci >= i0) & (ci < i1) & (cj >= j0) & (cj < j1)
-    box = dataclasses.replace(tile, halo=(tile.core[0] - halo, tile.core[1] + halo,
-                                          tile.core[2] - halo, tile.core[3] + halo))
-    keep = core | box.in_halo(pts)
-    return pts[keep], pos[keep], core[keep]
-
-
-def _run_tile(number: int, plan: TiledPlan, centres: np.ndarray, files: WorkFiles,
-              estimator: Any, timer: StageTimer) -> dict[str, int]:
-    """Estimates tile ``number`` and saves its core points' results (see
-    :class:`TileRunner`); returns its patch counts and points in memory."""
-    grid, tile = plan.grid, plan.tiles[number]
-    halo = grid["halo"]
-    for attempt in range(_WIDEN_TRIES + 1):
-        with timer("gather"):
-            pts, pos, core = _gather(tile, grid, files, halo)
-            first = _first_copies(files, pos, grid)
-            distinct = first == pos
-        box = dataclasses.replace(tile, halo=(tile.core[0] - halo, tile.core[1] + halo,
-                                              tile.core[2] - halo, tile.core[3] + halo))
-        normals, conf, needed, cut, run, cover = _estimate_tile(
-            pts[distinct], pos[distinct], core[distinct], centres, box, estimator,
-            plan.confidence, timer)
-        if not cut or attempt == _WIDEN_TRIES:
-            break
-        log.info("a patch left the halo of tile %s: widening it to %.3g", tile.cells, halo * 1.5)
-        halo *= 1.5
-    if cut:
-        log.warning("tile %s: %d patches still reach beyond its halo; their core points may "
-                    "differ slightly from a whole-cloud run", tile.cells, cut)
-    if not distinct.all():
-        # every copy gets its first copy's results (a copy shares its first copy's cell, so
-        # the first copy was gathered too); orientation then sees every copy, as whole
-        with timer("gather"):
-            local = np.searchsorted(pos[distinct], first)
-        normals, needed = normals[local], needed[local]
-        conf = conf[local] if conf is not None else None
-    with timer("orient"):
-        normals, shared, parts = _orient_tile(pts, core, needed, normals, plan.frame,
-                                              plan.options)
-    with timer("write"):
-        arrays = {"pos": pos[core], "normals": normals[core], "parts": parts[core],
-                  "shared_pos": pos[shared], "shared_normals": normals[shared],
-                  "shared_parts": parts[shared]}
-        if plan.confidence:
-            arrays["confidence"] = conf[core]
-        _save_tile(plan.folder, number, **arrays)
-    return {"patches_run": run, "patches_cut": cut, "coverage_patches": cover,
-            "points": int(pts.shape[0])}
-
-
-@torch.inference_mode()
-def _estimate_tile(pts: np.ndarray, pos: np.ndarray, core: np.ndarray, centres: np.ndarray,
-                   box: Tile, estimator: Any, with_confidence: bool, timer: StageTimer
-                   ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray, int, int, int]:
-    """The whole-cloud estimator loop restricted to the patches that reach the core.
-
-    Returns:
-        normals (P, 3) (final on the core, NaN or partial elsewhere), confidence (P,) or
-        None, the needed mask (core + refinement support), patches whose ball leaves the
-        halo box, patches run, coverage patches.
-    """
-    k, refine = estimator.patch_size, estimator.refine
-    with timer("patches"):
-        tree = build_tree(pts)
-        core_idx = np.flatnonzero(core)
-        needed = np.zeros(pts.shape[0], bool)
-        needed[refine_support(pts, core_idx, refine, tree) if refine.active else core_idx] = True
-        # the whole cloud's FPS centres among this tile's points, as local indices
-        local = np.flatnonzero(np.isin(pos, centres, assume_unique=True))
-        covered = ~needed  # only the needed points need a patch here
-    stitcher = PatchStitcher(pts.shape[0], [estimator.strategy], sigma=estimator.sigma,
-                             device="cpu", confidence=with_confidence)
-    done = cut = 0
-    batch = estimator.batch_size
-
-    def run(c: np.ndarray, idx: np.ndarray) -> None:
-        nonlocal done
-        with timer("patches"):
-            local_pts, _ = normalize_patches(pts, idx, c)
-        with timer("network"):
-            t = torch.as_tensor(local_pts, device=estimator.device)
-            normals, weights = estimator._predict_patches(t)
-        with timer("stitching"):
-            stitcher.add(torch.as_tensor(idx), normals.cpu(), weights.cpu(), t.cpu(),
-                         slot_offset=done * k)
-        done += idx.shape[0]
-
-    for start in range(0, local.size, batch):
-        with timer("patches"):
-            c = local[start:start + batch]
-            idx = members_at(pts, c, k, tree, estimator.patch_mode)
-            reach = needed[idx].any(axis=1)
-            c, idx = c[reach], idx[reach]
-            covered[idx.ravel()] = True
-            # exact only if the patch's ball lies inside the halo box (all its points here)
-            radius = np.linalg.norm(pts[idx] - pts[c][:, None], axis=2).max(axis=1)
-            cut += int((box.margin(pts[c]) < radius).sum())
-        if c.size:
-            run(c, idx)
-    fps_done = done
-    # points no FPS patch covers (rare): coverage rounds among this tile's needed points
-    for c, idx in coverage_patches(pts, covered, k, tree, estimator.seed, estimator.patch_mode):
-        for start in range(0, c.size, batch):
-            run(c[start:start + batch], idx[start:start + batch])
-    with timer("refine"):
-        normals, _, _ = stitcher.normals(pts, refine, estimator.strategy, tree=tree, at=core_idx)
-    conf = stitcher.confidence() if with_confidence else None
-    return normals, conf, needed, cut, done, done - fps_done
-
-
-def _orient_tile(pts: np.ndarray, core: np.ndarray, needed: np.ndarray, normals: np.ndarray,
-                 frame: Frame, options: OrientOptions
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Signs of a tile on its own: per point (final) for up/direction/viewpoint; ``mst``
-    over its needed points (core + refinement support).
-
-    Returns:
-        The (P, 3) normals; the local indices of the points whose mst signs decide the
-        parity of their parts in :func:`assemble_tile`: the points it shares with other
-        tiles (its needed points outside its core; empty for the other modes); (P,) the
-        mst part of every point (-1 outside the needed points and for the other modes).
-    """
-    nothing = np.zeros(0, np.int64)
-    parts = np.full(pts.shape[0], -1, np.int64)
-    if options.mode == "none":
-        return normals, nothing, parts
-    out = normals.copy()
-    rows = np.flatnonzero(needed if options.mode == "mst" else core)
-    if options.mode != "mst":
-        out[rows] = orient_normals(frame.absolute(pts[rows]), normals[rows], options)
-        return out, nothing, parts
-    out[rows], parts[rows] = orient_mst_parts(frame.absolute(pts[rows]), normals[rows],
-                                              options.neighbours)
-    return out, np.flatnonzero(needed & ~core), parts
