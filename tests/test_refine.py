@@ -321,3 +321,38 @@ def test_refining_at_a_subset_equals_refining_everything_there(opts):
         refine_normals(noisy, holed, options, at=at)
     with pytest.raises(ValueError, match="iterations"):
         refine_normals(noisy, partial, RefineOptions(**opts, iterations=2), at=at)
+
+
+@pytest.mark.parametrize("opts", [{"mode": "plane"}, {"mode": "jet"},
+                                  {"mode": "auto", "gate": "plane"},
+                                  {"mode": "auto", "gate": "jet"}])
+def test_reusing_the_support_neighbours_gives_the_query_paths_normals(opts):
+    """refine_normals(at=S, neighbours=refine_support(S, return_neighbours=True)[1]) (what a
+    tile runs, one kNN query of S fewer or two with the jet gate) equals the path that
+    queries them itself, bit for bit, over several chunks; a misshapen array is refused."""
+    from normalstitch.stitching.refine import refine_support
+
+    rng = np.random.default_rng(6)
+    pts, gt = _paraboloid(3000, 0.8, seed=13)
+    noisy_half = pts[:, 0] > 0
+    pts = (pts + noisy_half[:, None] * rng.normal(scale=0.02, size=pts.shape)).astype(np.float32)
+    pts[:30] = pts[30:60]  # exact copies: ties in the neighbour lists
+    guide = _perturb(gt, 5.0, seed=14).astype(np.float32)
+    options = RefineOptions(**opts, threshold=0.08 if opts.get("gate") == "jet" else 0.15,
+                            chunk_size=300)
+    at = rng.choice(3000, 1000, replace=False)  # unsorted: the rows are the sorted unique at's
+    support, ring = refine_support(pts, at, options, return_neighbours=True)
+    np.testing.assert_array_equal(support, refine_support(pts, at, options))
+    assert ring.shape == (1000, 16) and ring.dtype == np.int32
+    partial = np.full_like(guide, np.nan)
+    partial[support] = guide[support]
+    queried, queried_info = refine_normals(pts, partial, options, at=at)
+    reused, reused_info = refine_normals(pts, partial, options, at=at, neighbours=ring)
+    np.testing.assert_array_equal(reused, queried)
+    assert reused_info == queried_info
+    assert np.isfinite(reused[at]).all()
+    with pytest.raises(ValueError, match="neighbours must be"):
+        refine_normals(pts, partial, options, at=at, neighbours=ring[:-1])
+    with pytest.raises(ValueError, match="pass `at` too"):
+        refine_normals(pts, guide, options, neighbours=ring)
+    assert refine_support(pts, at, RefineOptions(), return_neighbours=True)[1] is None

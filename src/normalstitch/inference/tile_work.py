@@ -101,7 +101,13 @@ def _estimate_tile(pts: np.ndarray, pos: np.ndarray, core: np.ndarray, centres: 
         tree = build_tree(pts)
         core_idx = np.flatnonzero(core)
         needed = np.zeros(pts.shape[0], bool)
-        needed[refine_support(pts, core_idx, refine, tree) if refine.active else core_idx] = True
+        ring = None  # the core's refinement neighbours, found once: the refinement reuses them
+        if refine.active:
+            support, ring = refine_support(pts, core_idx, refine, tree, return_neighbours=True)
+            needed[support] = True
+            del support
+        else:
+            needed[core_idx] = True
         # the whole cloud's FPS centres among this tile's points, as local indices
         local = np.flatnonzero(np.isin(pos, centres, assume_unique=True))
         covered = ~needed  # only the needed points need a patch here
@@ -140,7 +146,8 @@ def _estimate_tile(pts: np.ndarray, pos: np.ndarray, core: np.ndarray, centres: 
         for start in range(0, c.size, batch):
             run(c[start:start + batch], idx[start:start + batch])
     with timer("refine"):
-        normals, _, _ = stitcher.normals(pts, refine, estimator.strategy, tree=tree, at=core_idx)
+        normals, _, _ = stitcher.normals(pts, refine, estimator.strategy, tree=tree, at=core_idx,
+                                         neighbours=ring)
     conf = stitcher.confidence() if with_confidence else None
     return normals, conf, needed, cut, done, done - fps_done
 

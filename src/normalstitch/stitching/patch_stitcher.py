@@ -151,6 +151,7 @@ class PatchStitcher:
         strategy: str | None = None,
         tree: cKDTree | None = None,
         at: np.ndarray | None = None,
+        neighbours: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
         """Per-point normals: the stitch, refined where its inputs are complete.
 
@@ -168,6 +169,9 @@ class PatchStitcher:
             strategy: as in :meth:`result`.
             tree: a cKDTree of ``points`` to reuse.
             at: optional (Q,) indices of the points that matter (the scored ones).
+            neighbours: optional (Q, k) neighbours of the sorted unique ``at``
+                (``refine_support(..., return_neighbours=True)``'s), reused when only
+                ``at`` is refined (see :func:`~normalstitch.stitching.refine.refine_normals`).
 
         Returns:
             normals: (N, 3) float32 numpy normals (NaN rows where uncovered).
@@ -185,7 +189,8 @@ class PatchStitcher:
             normals, fit = refine_normals(points, normals, refine, tree=tree)
         elif at is not None and refine.iterations == 1:
             try:  # uncovered points carry NaN normals: refine_normals checks the support
-                normals, fit = refine_normals(points, normals, refine, tree=tree, at=at)
+                normals, fit = refine_normals(points, normals, refine, tree=tree, at=at,
+                                              neighbours=neighbours)
             except IncompleteSupportError:
                 return normals, covered, info
         else:

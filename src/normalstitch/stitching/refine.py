@@ -150,7 +150,8 @@ def guided_fit_naive(
 
 def refine_support(
     points: np.ndarray, at: np.ndarray, options: RefineOptions, tree: cKDTree | None = None,
-) -> np.ndarray:
+    *, return_neighbours: bool = False,
+) -> np.ndarray | tuple[np.ndarray, np.ndarray | None]:
     """Every point whose stitched normal the refined normals at ``at`` depend on.
 
     A guided fit at ``i`` reads the normals of its ``neighbours`` nearest points; the jet
@@ -164,9 +165,15 @@ def refine_support(
         at: (Q,) int indices into ``points``.
         options: the refinement settings.
         tree: a cKDTree of ``points`` when the caller already has one.
+        return_neighbours: also return the first ring's query, for
+            ``refine_normals(..., at=at, neighbours=...)`` to reuse.
 
     Returns:
-        (S,) sorted unique int64 indices, ``at`` included (``at`` itself when inactive).
+        (S,) sorted unique int64 indices, ``at`` included (``at`` itself when inactive);
+        with ``return_neighbours``, ``(support, neighbours)``: ``neighbours`` (Q, k) the
+        ``options.neighbours`` nearest points of each of the sorted unique ``at``, the
+        query's rows as int32 (below 2**31 points) to halve what the caller keeps; None
+        when inactive.
     """
     points = rows_of_three("refine_support: points", points)
     support = np.unique(np.asarray(at, dtype=np.int64).ravel())
@@ -174,16 +181,19 @@ def refine_support(
         raise ValueError(f"refine_support: indices must be in [0, {len(points)}), got "
                          f"[{support[0]}, {support[-1]}]")
     rings = options.support_rings
+    first = None
     if rings:
         if tree is None:
             from normalstitch.geometry.knn import build_tree
 
             tree = build_tree(points)
         k = min(int(options.neighbours), len(points))
-        for _ in range(rings):
+        for ring in range(rings):
             _, nbr = tree.query(points[support], k=k, workers=-1)
+            if ring == 0 and return_neighbours:
+                first = nbr.astype(_index_dtype(len(points)))
             support = np.union1d(support, np.asarray(nbr, dtype=np.int64).ravel())
-    return support
+    return (support, first) if return_neighbours else support
 
 
 def refine_normals(
@@ -192,6 +202,7 @@ def refine_normals(
     options: RefineOptions,
     tree: cKDTree | None = None,
     at: np.ndarray | None = None,
+    neighbours: np.ndarray | None = None,
 ) -> tuple[np.ndarray, dict[str, float]]:
     """Refines stitched normals with the guided fit (see the module docstring).
 
@@ -205,6 +216,11 @@ def refine_normals(
             a stitch of only the patches that reach those points), and the rows at ``at``
             equal those of refining the whole cloud; the other rows are returned as given.
             Needs ``options.iterations == 1``.
+        neighbours: optional, with ``at``: (Q, k) the ``options.neighbours`` nearest points
+            of each of the sorted unique ``at`` (``refine_support(..., return_neighbours=
+            True)``'s), so they are not queried again: the jet gate's quantile and the
+            fitted points' set read them, and without the jet gate they are the fits'
+            neighbourhoods. The same rows as the query, so the same result.
 
     Returns:
         normals: (N, 3) float32 refined unit normals (the input where not refined).
@@ -249,17 +265,27 @@ def refine_normals(
         if query_idx.size and (query_idx[0] < 0 or query_idx[-1] >= n):
             raise ValueError(f"refine_normals: `at` indices must be in [0, {n}), got "
                              f"[{query_idx[0]}, {query_idx[-1]}]")
+        if neighbours is not None and neighbours.shape != (query_idx.size, k):
+            raise ValueError(f"refine_normals: neighbours must be ({query_idx.size}, {k}) "
+                             f"(the sorted unique `at`'s), got {neighbours.shape}")
         # the jet gate takes its quantile over each query point's neighbours' residuals
         fit_idx = query_idx if not two_pass else np.unique(
-            tree.query(points[query_idx], k=k, workers=-1)[1])
+            neighbours if neighbours is not None
+            else tree.query(points[query_idx], k=k, workers=-1)[1])
+    if neighbours is not None and at is None:
+        raise ValueError("refine_normals: neighbours are those of `at`; pass `at` too")
+    # without the jet gate the fitted points are `at`, whose neighbourhoods are given
+    given = neighbours if neighbours is not None and not two_pass else None
     current = normals.astype(np.float32)
     refined_any = np.zeros(n, dtype=bool)
     for _ in range(int(options.iterations)):
         guide = current
         fits = guide.copy()
         statistic = np.full(n, np.inf, dtype=np.float32)
-        for chunk in _index_chunks(fit_idx, options.chunk_size):
-            _, nbr = tree.query(points[chunk], k=k, workers=-1)
+        for start in range(0, len(fit_idx), int(options.chunk_size)):
+            chunk = fit_idx[start:start + int(options.chunk_size)]
+            nbr = (given[start:start + chunk.size] if given is not None
+                   else tree.query(points[chunk], k=k, workers=-1)[1])
             # the fits' neighbourhoods (each point itself included) are the support of `at`
             # (refine_support), checked here rather than queried twice
             if at is not None and not np.isfinite(guide[nbr]).all():
@@ -274,7 +300,7 @@ def refine_normals(
         if two_pass:
             statistic = _neighbour_quantile(points, tree, statistic, k,
                                             float(options.gate_quantile), query_idx,
-                                            options.chunk_size)
+                                            options.chunk_size, neighbours)
         take = np.zeros(n, dtype=bool)
         take[query_idx] = statistic[query_idx] < options.threshold if auto else True
         current = np.where(take[:, None], fits, guide)
@@ -283,21 +309,23 @@ def refine_normals(
         "refined_fraction": float(refined_any[query_idx].mean()) if query_idx.size else 0.0}
 
 
-def _index_chunks(idx: np.ndarray, chunk_size: int) -> list[np.ndarray]:
-    """``idx`` in consecutive pieces of at most ``chunk_size`` (bounds per-chunk memory)."""
-    return [idx[start:start + chunk_size] for start in range(0, len(idx), int(chunk_size))]
+def _index_dtype(n: int) -> type:
+    """The smallest index dtype for ``n`` points (int32 below 2**31)."""
+    return np.int32 if n < 2**31 else np.int64
 
 
 def _neighbour_quantile(
     points: np.ndarray, tree: cKDTree, values: np.ndarray, k: int, q: float,
-    query_idx: np.ndarray, chunk_size: int,
+    query_idx: np.ndarray, chunk_size: int, neighbours: np.ndarray | None = None,
 ) -> np.ndarray:
     """(N,) the ``q`` quantile (lower order statistic) of ``values`` over the k nearest
     neighbours (itself included) of each point of ``query_idx``, +inf at the other points;
-    neighbours re-queried per chunk (O(N) memory)."""
+    neighbours re-queried per chunk (O(N) memory) unless given ((Q, k), ``query_idx``'s)."""
     rank = int(np.floor(q * (k - 1)))
     out = np.full_like(values, np.inf)
-    for chunk in _index_chunks(query_idx, chunk_size):
-        _, nbr = tree.query(points[chunk], k=k, workers=-1)
+    for start in range(0, len(query_idx), int(chunk_size)):
+        chunk = query_idx[start:start + int(chunk_size)]
+        nbr = (neighbours[start:start + chunk.size] if neighbours is not None
+               else tree.query(points[chunk], k=k, workers=-1)[1])
         out[chunk] = np.partition(values[nbr], rank, axis=1)[:, rank]
     return out
