@@ -266,10 +266,13 @@ def _resolved_leaves(cfg) -> dict[str, object]:
 
 
 @pytest.mark.parametrize("shipped, preset, differ", [
+    # the preset's own name (the run was named for its variant)
+    ("default", "default_model_next", {"task_name"}),
     # the preset's own name; v3 continued from the v2 candidate, which left the tree; and
     # MeshSource's `split` argument, dropped since (its root names the split folder)
-    ("default", "default_model", {"task_name", "init_from", "data.train_source.sources.meshes.split"}),
-    ("fast", "default_model_lean", set()),
+    ("v3", "default_model", {"task_name", "init_from", "data.train_source.sources.meshes.split"}),
+    # fast started from v3 when v3 was default.ckpt (v3.ckpt since)
+    ("fast", "default_model_lean", {"init_from"}),
 ])
 def test_shipped_recipes_reproduce_their_configs_key_for_key(compose_cfg, shipped, preset, differ):
     """Every key of the config stored with a shipped model (pretrained/<name>.yaml, the
@@ -306,18 +309,18 @@ def test_shipped_recipes_reproduce_their_configs_key_for_key(compose_cfg, shippe
 
 
 def test_default_model_lean_preset_trains_what_inference_runs(compose_cfg):
-    """The fast model's recipe: v3's weights fit the lean network (the options change no
-    parameter shape), the QST subsample it trains with is its checkpoint's inference
+    """The fast model's recipe: v3's weights (pretrained/v3.ckpt) fit the lean network (the
+    options change no parameter shape), the QST subsample it trains with is its checkpoint's inference
     default, and the monitor scores meshes/val clouds at the benchmark's density."""
     import hydra
 
     from normalstitch.data.sources import MeshSource
-    from normalstitch.inference import DEFAULT_CHECKPOINT
+    from normalstitch.inference import PRETRAINED_DIR
     from normalstitch.train import init_weights
 
     root = need_meshes_train()
     cfg = compose_cfg("+experiment=default_model_lean")
-    assert Path(cfg.init_from).resolve() == DEFAULT_CHECKPOINT.resolve()
+    assert Path(cfg.init_from).resolve() == (PRETRAINED_DIR / "v3.ckpt").resolve()
     assert cfg.model.net.qst_points == cfg.model.inference.qst_points == 64
     assert cfg.model.net.k == 16 and cfg.data.patch_size == 256
     monitor = hydra.utils.instantiate(cfg.data.val_source)
@@ -330,26 +333,30 @@ def test_default_model_lean_preset_trains_what_inference_runs(compose_cfg):
 
 
 def test_default_model_next_trains_only_a_head_on_the_shipped_network(compose_cfg):
-    """The next run (the learned fit): v3's weights frozen, a jet head, no expert term, the
-    shipped inference settings, and the sampled 100k monitor on two monitor meshes whose
-    cut reaches as far as the refinement validation runs with (the jet gate's 2-ring)."""
+    """The learned fit (the shipped default's recipe): the fast model's weights frozen, a
+    jet head over 64 neighbours, no expert term, fast's inference settings, and the sampled
+    100k monitor on two monitor meshes whose cut reaches as far as the refinement
+    validation runs with (the jet gate's 2-ring)."""
     import hydra
     import torch
 
-    from normalstitch.inference import DEFAULT_CHECKPOINT
+    from normalstitch.inference import DEFAULT_CHECKPOINT, PRETRAINED_DIR
     from normalstitch.stitching.refine_options import RefineOptions
 
     need_meshes_train()
     cfg = compose_cfg("+experiment=default_model_next")
-    assert Path(cfg.init_from).resolve() == DEFAULT_CHECKPOINT.resolve()
+    assert Path(cfg.init_from).resolve() == (PRETRAINED_DIR / "fast.ckpt").resolve()
     assert cfg.model.net.fit_head == "jet" and cfg.model.net.freeze_backbone
-    assert cfg.model.loss.expert_weight == 0.0
+    assert cfg.model.net.fit_k == 64 and cfg.model.loss.expert_weight == 0.0
+    fast = torch.load(cfg.init_from, weights_only=True)["hyper_parameters"]
+    for key in ("precision", "sigma", "strategy", "overlap", "patch_size", "qst_points"):
+        assert cfg.model.inference[key] == fast["inference"][key], key
+    assert dict(cfg.model.inference.refine) == fast["inference"]["refine"]
+    for key, value in fast["net"].items():
+        if not key.startswith("fit_") and key != "freeze_backbone":
+            assert cfg.model.net[key] == value, key  # the architecture init_from loads
     shipped = torch.load(DEFAULT_CHECKPOINT, weights_only=True)["hyper_parameters"]
-    for key in ("precision", "sigma", "strategy", "overlap", "patch_size"):
-        assert cfg.model.inference[key] == shipped["inference"][key], key
-    assert dict(cfg.model.inference.refine) == shipped["inference"]["refine"]
-    for key, value in shipped["net"].items():
-        assert cfg.model.net[key] == value, key  # the architecture init_from loads
+    assert {key: cfg.model.net[key] for key in shipped["net"]} == shipped["net"]
     monitor = hydra.utils.instantiate(cfg.data.val_source)
     assert [p.stem for p in monitor.files] == ["cow", "homer"] and cfg.data.val_scored_points == 32
     assert monitor.num_points == 100_000 and len(monitor.categories) == 6

@@ -1,5 +1,6 @@
 # @package _global_
-# The recipe of the shipped default model (src/normalstitch/pretrained/default.ckpt, "v3"):
+# The recipe of v3, the default model from 2026-12-16 to 2026-12-24 (now
+# src/normalstitch/pretrained/v3.ckpt; the backbone of fast and of today's default):
 # the full network (multi-branch + aggregation), K=256 with the paper's overlap 12, on
 # PCPNet-sized clouds (100k points) of the 29 meshes of meshes/train and 9 analytic shapes in
 # all six categories, the noisy ones drawn more often (a low-noise cloud 1.5x, medium/high 2x

@@ -14,7 +14,7 @@ defaults: [default_model, _self_]
 task_name: default_model_lean
 tags: [default_model, full, lean]
 seed: 44
-init_from: ${paths.root_dir}/src/normalstitch/pretrained/default.ckpt
+init_from: ${paths.root_dir}/src/normalstitch/pretrained/v3.ckpt
 data:
   val_points_per_shape: 100000
   val_categories: [none, med, high]

@@ -8,8 +8,8 @@ export: python -m normalstitch.export outputs/default_model_lean/checkpoints/epo
   fast.yaml
 code_commit: 1c7cc12 (training code) + conf/experiment/default_model_lean.yaml (committed
   as 188a635)
-init_from: 'v3: src/normalstitch/pretrained/default.ckpt (weights only; its provenance
-  under chain[-1])'
+init_from: 'v3: src/normalstitch/pretrained/default.ckpt at the time, pretrained/v3.ckpt since
+  2026-12-24 (weights only; its provenance under chain[-1])'
 trained:
   date: '2026-12-17'
   machine: 2-core x86_64 CPU without AVX-512 BF16/AMX, no GPU, torch 2.13.0+cpu; for
