@@ -12,6 +12,8 @@ batched fits of :mod:`normalstitch.geometry.fitting`), so memory is O(N + chunk 
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import numpy as np
 import torch
 from scipy.spatial import cKDTree
@@ -282,10 +284,7 @@ def refine_normals(
         guide = current
         fits = guide.copy()
         statistic = np.full(n, np.inf, dtype=np.float32)
-        for start in range(0, len(fit_idx), int(options.chunk_size)):
-            chunk = fit_idx[start:start + int(options.chunk_size)]
-            nbr = (given[start:start + chunk.size] if given is not None
-                   else tree.query(points[chunk], k=k, workers=-1)[1])
+        for chunk, nbr in _neighbour_chunks(points, tree, fit_idx, k, options.chunk_size, given):
             # the fits' neighbourhoods (each point itself included) are the support of `at`
             # (refine_support), checked here rather than queried twice
             if at is not None and not np.isfinite(guide[nbr]).all():
@@ -323,9 +322,21 @@ def _neighbour_quantile(
     neighbours re-queried per chunk (O(N) memory) unless given ((Q, k), ``query_idx``'s)."""
     rank = int(np.floor(q * (k - 1)))
     out = np.full_like(values, np.inf)
-    for start in range(0, len(query_idx), int(chunk_size)):
-        chunk = query_idx[start:start + int(chunk_size)]
-        nbr = (neighbours[start:start + chunk.size] if neighbours is not None
-               else tree.query(points[chunk], k=k, workers=-1)[1])
+    for chunk, nbr in _neighbour_chunks(points, tree, query_idx, k, chunk_size, neighbours):
         out[chunk] = np.partition(values[nbr], rank, axis=1)[:, rank]
     return out
+
+
+def _neighbour_chunks(
+    points: np.ndarray, tree: cKDTree, idx: np.ndarray, k: int, chunk_size: int,
+    given: np.ndarray | None = None,
+) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    """``idx`` in consecutive pieces of at most ``chunk_size`` (bounds per-chunk memory),
+    each with its (c, k) nearest neighbours: the rows of ``given`` ((len(idx), k), ``idx``'s
+    neighbours found earlier) or a query of ``tree``."""
+    step = int(chunk_size)
+    for start in range(0, len(idx), step):
+        chunk = idx[start:start + step]
+        nbr = (given[start:start + chunk.size] if given is not None
+               else tree.query(points[chunk], k=k, workers=-1)[1])
+        yield chunk, nbr
