@@ -19,7 +19,7 @@ baseline of the same precision.
 
 ``--nets`` names the networks of the working tree's code to time (:data:`NETS`): ``full``
 is the paper's network as configured by default; ``lean`` is the shipped ``fast`` model's
-(``+experiment=default_model_lean``: the QST on a random 64 of the 256 points in training,
+(``+experiment=fast_model``: the QST on a random 64 of the 256 points in training,
 k=16), a different model, trained with exactly what its inference runs. A baseline commit
 always times ``full``.
 """

@@ -27,7 +27,7 @@ from tests.conftest import CONF_DIR, TINY, need_meshes_train
 
 EXPERIMENTS = sorted(p.stem for p in (CONF_DIR / "experiment").glob("*.yaml"))
 #: presets of trained models (real meshes at full size, tests of their own)
-MODEL_PRESETS = ("default_model",)
+MODEL_PRESETS = ("default_model", "v3_model", "fast_model")
 #: presets built on the paper's tables (a row of the scale's `sizes.paper_grid`)
 GRID_EXPERIMENTS = [e for e in EXPERIMENTS if not e.startswith(MODEL_PRESETS)
                     and "base/paper_tables" in (CONF_DIR / "experiment" / f"{e}.yaml").read_text()]
@@ -222,7 +222,7 @@ def test_experiment_fast_dev_run(compose_cfg, name):
 # ------------------------------------------------------------------ the shipped model
 
 
-def test_default_model_preset_trains_on_meshes_and_shapes_never_on_val(compose_cfg):
+def test_v3_model_preset_trains_on_meshes_and_shapes_never_on_val(compose_cfg):
     """v3's recipe: meshes/train + analytic shapes in all six categories, the monitor on
     four meshes/val meshes, no analytic part, and no name shared between the parts."""
     import hydra
@@ -230,7 +230,7 @@ def test_default_model_preset_trains_on_meshes_and_shapes_never_on_val(compose_c
     from normalstitch.data.sources import CombinedSource, MeshSource, SyntheticSource
 
     root = need_meshes_train()
-    cfg = compose_cfg("+experiment=default_model")
+    cfg = compose_cfg("+experiment=v3_model")
     data = OmegaConf.to_container(cfg.data, resolve=True)
     assert (data["patch_size"], data["overlap"], data["points_per_shape"]) == (256, 12, 100000)
     assert cfg.model.net.variant == "full"
@@ -267,12 +267,13 @@ def _resolved_leaves(cfg) -> dict[str, object]:
 
 @pytest.mark.parametrize("shipped, preset, differ", [
     # the preset's own name (the run was named for its variant)
-    ("default", "default_model_next", {"task_name"}),
+    ("default", "default_model", {"task_name"}),
     # the preset's own name; v3 continued from the v2 candidate, which left the tree; and
     # MeshSource's `split` argument, dropped since (its root names the split folder)
-    ("v3", "default_model", {"task_name", "init_from", "data.train_source.sources.meshes.split"}),
-    # fast started from v3 when v3 was default.ckpt (v3.ckpt since)
-    ("fast", "default_model_lean", {"init_from"}),
+    ("v3", "v3_model", {"task_name", "init_from", "data.train_source.sources.meshes.split"}),
+    # the preset's own name (it was default_model_lean); fast started from v3 when v3 was
+    # default.ckpt (v3.ckpt since)
+    ("fast", "fast_model", {"task_name", "init_from"}),
 ])
 def test_shipped_recipes_reproduce_their_configs_key_for_key(compose_cfg, shipped, preset, differ):
     """Every key of the config stored with a shipped model (pretrained/<name>.yaml, the
@@ -308,7 +309,7 @@ def test_shipped_recipes_reproduce_their_configs_key_for_key(compose_cfg, shippe
         assert str(actual.get(key)) != str(expected.get(key)), f"{key} is no exception any more"
 
 
-def test_default_model_lean_preset_trains_what_inference_runs(compose_cfg):
+def test_fast_model_preset_trains_what_inference_runs(compose_cfg):
     """The fast model's recipe: v3's weights (pretrained/v3.ckpt) fit the lean network (the
     options change no parameter shape), the QST subsample it trains with is its checkpoint's inference
     default, and the monitor scores meshes/val clouds at the benchmark's density."""
@@ -319,7 +320,7 @@ def test_default_model_lean_preset_trains_what_inference_runs(compose_cfg):
     from normalstitch.train import init_weights
 
     root = need_meshes_train()
-    cfg = compose_cfg("+experiment=default_model_lean")
+    cfg = compose_cfg("+experiment=fast_model")
     assert Path(cfg.init_from).resolve() == (PRETRAINED_DIR / "v3.ckpt").resolve()
     assert cfg.model.net.qst_points == cfg.model.inference.qst_points == 64
     assert cfg.model.net.k == 16 and cfg.data.patch_size == 256
@@ -332,7 +333,7 @@ def test_default_model_lean_preset_trains_what_inference_runs(compose_cfg):
     assert (model.net.qst.num_points, model.net.qst.k, model.net.backbone.layers[0].k) == (64, 16, 16)
 
 
-def test_default_model_next_trains_only_a_head_on_the_shipped_network(compose_cfg):
+def test_default_model_trains_only_a_head_on_the_shipped_network(compose_cfg):
     """The learned fit (the shipped default's recipe): the fast model's weights frozen, a
     jet head over 64 neighbours, no expert term, fast's inference settings, and the sampled
     100k monitor on two monitor meshes whose cut reaches as far as the refinement
@@ -344,7 +345,7 @@ def test_default_model_next_trains_only_a_head_on_the_shipped_network(compose_cf
     from normalstitch.stitching.refine_options import RefineOptions
 
     need_meshes_train()
-    cfg = compose_cfg("+experiment=default_model_next")
+    cfg = compose_cfg("+experiment=default_model")
     assert Path(cfg.init_from).resolve() == (PRETRAINED_DIR / "fast.ckpt").resolve()
     assert cfg.model.net.fit_head == "jet" and cfg.model.net.freeze_backbone
     assert cfg.model.net.fit_k == 64 and cfg.model.loss.expert_weight == 0.0
@@ -365,7 +366,7 @@ def test_default_model_next_trains_only_a_head_on_the_shipped_network(compose_cf
     assert refine.support_rings == 2
 
 
-def test_default_model_preset_fast_dev_run(compose_cfg):
+def test_v3_model_preset_fast_dev_run(compose_cfg):
     need_meshes_train()
     from normalstitch.train import train
 
@@ -373,7 +374,7 @@ def test_default_model_preset_fast_dev_run(compose_cfg):
              "data.eval_points=50", "data.patch_size=32", "data.overlap=3",
              "data.patches_per_shape=2", "data.batch_size=8", "model.net.k=8",
              "data.train_shapes=[sphere,plane]", "trainer.precision=32-true"]
-    cfg = compose_cfg("+experiment=default_model", *TINY, *small, "trainer.fast_dev_run=true",
+    cfg = compose_cfg("+experiment=v3_model", *TINY, *small, "trainer.fast_dev_run=true",
                       "logger=[]")
     metrics = train(cfg)
     # stitched validation ran on every category and the monitor is their mean
@@ -455,7 +456,8 @@ def test_multirun_cli_and_report(tmp_path):
             "+experiment=ablation",
             *TINY,
             "logger=csv",
-            "model.net.variant=basic,full",
+            # the preset sweeps its columns itself (hydra.sweeper.params): two of them here
+            "ablation_column=basic,full",
             f"hydra.sweep.dir={sweep}",
         ],
         cwd=tmp_path,

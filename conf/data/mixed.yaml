@@ -1,5 +1,5 @@
-# Real meshes and analytic shapes together: what trains the shipped default model
-# (`+experiment=default_model`, `_v2`, `_v3`) and what `scale=paper` trains on. Training:
+# Real meshes and analytic shapes together: what trains the shipped models (`+experiment=v3_model`
+# and the presets on it; v3's earlier stages `_v2`, `_v3`) and what `scale=paper` trains on. Training:
 # every mesh of meshes/train plus the analytic shapes below, in all six protocol categories
 # (clean, three noise levels, both density variants). The analytic `box` and `torus` are
 # left out: meshes/train has parts of the same names (shape names key caches and metrics,

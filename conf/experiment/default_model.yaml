@@ -1,63 +1,62 @@
 # @package _global_
-# The recipe of v3, the default model from 2026-12-16 to 2026-12-24 (now
-# src/normalstitch/pretrained/v3.ckpt; the backbone of fast and of today's default):
-# the full network (multi-branch + aggregation), K=256 with the paper's overlap 12, on
-# PCPNet-sized clouds (100k points) of the 29 meshes of meshes/train and 9 analytic shapes in
-# all six categories, the noisy ones drawn more often (a low-noise cloud 1.5x, medium/high 2x
-# the patches of a clean one: 10,336 patches, 323 steps of 32 per epoch), monitored on four
-# meshes of meshes/val (cow, homer, screwdriver, truck) at 5,000 points. About 90 minutes of
-# 2 CPU cores (6 epochs, capped by trainer.max_time); on a GPU raise trainer.max_epochs and
-# data.batch_size (scripts/device_train.sh).
+# The recipe of the shipped default model since 2026-12-24 (src/normalstitch/pretrained/
+# default.ckpt, "the learned fit"; this preset was `default_model_next` until then, the name
+# its provenance's command uses), key for key (tests/test_experiments.py checks it against
+# default.yaml's `config`; only the task name differs): the shipped fast model frozen (the
+# lean v3: QST on 64 of 256 points, k=16; pretrained/fast.ckpt) with a jet fit head over
+# each patch point's 64 nearest patch points (model.net.fit_head, docs/model.md "The fit
+# head"). Only the head trains (18,658 parameters; the backbone runs in eval mode without
+# autograd), starting from the hand-set guided fit and jet gate it reproduces when untrained.
+# Seed 48: fresh clouds and patches. The monitor: cow and homer in all six categories at the
+# benchmark's 100,000 points, each scored on a seeded sample of 32 of its evaluation points
+# (data.val_scored_points): a regression check, not a ranking (docs/stitching.md). About 65
+# minutes on one CPU thread (5 epochs of 323 steps).
 #
-#   python -m normalstitch.train +experiment=default_model [init_from=CKPT] hydra.run.dir=outputs/default_model
+#   python -m normalstitch.train +experiment=default_model hydra.run.dir=outputs/default_model
 #
-# v3 is the last stage of a chain (v1 from scratch, v2, v3: every stage's command, config and
-# figures in pretrained/default.yaml's `chain`); this file is that stage's config key for key
-# (tests/test_experiments.py checks it against default.yaml's `config`) except the task name
-# and the starting weights: the stage continued from the v2 candidate, which left the tree
-# (`git show 38f3f1a:experiments/results/default_model_v2/v2.ckpt > v2.ckpt`, then
-# `init_from=v2.ckpt`). Without init_from it trains from scratch. init_from loads weights
-# only; re-running the same command resumes from the run's last.ckpt instead.
-defaults:
-  - override /data: mixed
-  - override /data/val_source: meshes   # the monitor: meshes/val clouds only
-  - override /model/scheduler: cosine   # one cosine period over trainer.max_epochs
-  - _self_
+# The next run starts from here with overrides (experiments/results/README.md, "The learned
+# fit"): the head on v3 (`init_from=${paths.root_dir}/src/normalstitch/pretrained/v3.ckpt
+# model.net.qst_points=null model.net.k=20 model.inference.qst_points=null
+# model.inference.overlap=12`), a wider fit (`model.net.fit_k=128`), or the backbone unfrozen
+# with a small rate (`model.net.freeze_backbone=false model.loss.expert_weight=1.0
+# model.optimizer.lr=1e-4 init_from=<the head's checkpoint>`). A new default ships only if
+# its meshes/val average (66 clouds, `python -m normalstitch.evaluate data=meshes`) beats
+# the shipped one's with the same inference settings.
+defaults: [v3_model, _self_]
 
 task_name: default_model
-tags: [default_model, full, v3]
+tags: [fit_head, jet]
+seed: 48
+init_from: ${paths.root_dir}/src/normalstitch/pretrained/fast.ckpt
 data:
-  points_per_shape: 100000
-  eval_points: 5000
-  patch_size: 256
-  overlap: 12
-  batch_size: 32
-  val_batch_size: 128
-  patches_per_shape: 32
-  category_weights: {low: 1.5, med: 2.0, high: 2.0}
-  val_shapes: [ellipsoid, box_union]   # unused by the meshes monitor; as in v3's config
-  val_points_per_shape: 5000
+  val_points_per_shape: 100000
+  val_scored_points: 32
   val_source:
-    names: [cow, homer, screwdriver, truck]
+    names: [cow, homer]
 model:
   net:
-    variant: full
+    qst_points: 64          # fast's lean backbone (random 64 of 256 in training)
+    k: 16
+    fit_head: jet
+    fit_k: 64               # more than the backbone's graph (16): the head finds its own
+    fit_iterations: 2       # the second fit's weights see the geometry relative to the first
+    freeze_backbone: true
+  loss:
+    expert_weight: 0.0      # the frozen experts do not train
   optimizer:
-    lr: 3.0e-4
-# v3 was validated with the refinement's plane gate at 0.15 (the default then); the
-# checkpoint ships the jet gate at 0.08 (pretrained/default.yaml `export`)
+    lr: 1.0e-3
+  inference:                # what default.ckpt ships with (fast's settings)
+    precision: auto
+    qst_points: 64
+    overlap: 8
+    refine:
+      gate: jet
+      threshold: 0.08
+      gate_quantile: 0.25
 stitch:
-  refine:
-    gate: plane
-    threshold: 0.15
+  refine:                   # today's refinement defaults (conf/stitch/default.yaml)
+    gate: jet
+    threshold: 0.08
 trainer:
-  max_epochs: 6
-  # float32: bf16 autocast is slower than float32 on CPUs without AVX-512 BF16/AMX
-  # (benchmarks/README.md); use bf16-mixed on CPUs that have them and on GPUs
-  precision: 32
-  log_every_n_steps: 20
-  check_val_every_n_epoch: 1
-  max_time: "00:01:35:00"
-callbacks:
-  model_checkpoint:
-    every_n_epochs: 1
+  max_epochs: 5
+  max_time: "00:01:25:00"

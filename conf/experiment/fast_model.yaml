@@ -1,5 +1,6 @@
 # @package _global_
-# The recipe of the shipped fast model (src/normalstitch/pretrained/fast.ckpt), key for key
+# The recipe of the shipped fast model (src/normalstitch/pretrained/fast.ckpt; this preset was
+# `default_model_lean` until 2026-12-24, the name its provenance's command uses), key for key
 # (tests/test_experiments.py checks it against fast.yaml's `config`): the shipped v3 trained
 # on with the lean options it runs with at inference, so that they cost no accuracy: the
 # spatial transformer on a 64-point subsample of each 256-point patch (`qst_points`) and 16
@@ -8,10 +9,10 @@
 # monitor: two of the four monitor meshes (cow, homer) at the benchmark's 100,000 points in
 # none / med / high.
 #
-#   python -m normalstitch.train +experiment=default_model_lean hydra.run.dir=outputs/default_model_lean
-defaults: [default_model, _self_]
+#   python -m normalstitch.train +experiment=fast_model hydra.run.dir=outputs/fast_model
+defaults: [v3_model, _self_]
 
-task_name: default_model_lean
+task_name: fast_model
 tags: [default_model, full, lean]
 seed: 44
 init_from: ${paths.root_dir}/src/normalstitch/pretrained/v3.ckpt
