@@ -17,7 +17,8 @@
 # The next run starts from here with overrides (experiments/results/README.md, "The learned
 # fit"): the head on v3 (`init_from=${paths.root_dir}/src/normalstitch/pretrained/v3.ckpt
 # model.net.qst_points=null model.net.k=20 model.inference.qst_points=null
-# model.inference.overlap=12`), a wider fit (`model.net.fit_k=128`), or the backbone unfrozen
+# model.inference.overlap=12 trainer.max_epochs=3`: the candidate
+# experiments/results/fit_head/v3_head_k64_e1.ckpt, "The learned fit on v3"), a wider fit (`model.net.fit_k=128`), or the backbone unfrozen
 # with a small rate (`model.net.freeze_backbone=false model.loss.expert_weight=1.0
 # model.optimizer.lr=1e-4 init_from=<the head's checkpoint>`). A new default ships only if
 # its meshes/val average (66 clouds, `python -m normalstitch.evaluate data=meshes`) beats
