@@ -34,12 +34,15 @@ selected:
   val_rmse_avg: 11.018
 inference: 'v3''s own: mean + auto (jet gate 0.08), r=12, QST on all 256 points, precision auto; the head''s normals stitched (fit_head: true)'
 evaluation:
-  clouds: 54 of the 66 meshes/val clouds (shard=k/11 for k = 0-4, 6-9; missing 5 and 10), 100k points, seed 1042
+  clouds: all 66 meshes/val clouds (shard=k/11 for k = 0..10), 100k points, seed 1042
   command: python -m normalstitch.evaluate ckpt=experiments/results/fit_head/v3_head_k64_e1.ckpt data=meshes variants=core renders=false baselines=null shard=k/11
   files: experiments/results/v3_head_k64_meshes_val/ (per_shape_shard*_11.csv, compare_default.md, compare_v3.md)
-  mean+auto jet h0.08, the same 54 clouds:
-    candidate: {none: 5.99, low: 9.90, med: 18.35, high: 27.44, gradient: 5.99, stripes: 5.17, average: 12.14}
-    default (fast + head): {none: 6.00, low: 10.00, med: 18.63, high: 27.80, gradient: 6.01, stripes: 5.19, average: 12.27}
-    v3: {none: 6.30, low: 10.34, med: 18.37, high: 27.45, gradient: 6.20, stripes: 5.60, average: 12.38}
-  ms_per_point: 'evaluate''s timings on this CPU, the other core busy: median 1.40 (54 clouds) against the default''s 0.66 (8 clouds)'
-  verdict: 'not shipped yet: 12 clouds unscored (the rule: better on all 66)'
+  mean+auto jet h0.08 (the shipped inference), 66 clouds:
+    candidate: {none: 6.51, low: 9.77, med: 17.93, high: 25.58, gradient: 6.44, stripes: 6.19, average: 12.07}
+    default (fast + head): {none: 6.50, low: 9.90, med: 18.20, high: 25.95, gradient: 6.43, stripes: 6.21, average: 12.20}
+    v3: {none: 6.80, low: 10.13, med: 17.95, high: 25.62, gradient: 6.67, stripes: 6.70, average: 12.31}
+  better_than_default_on: 46 of 66 clouds
+  better_than_v3_on: 51 of 66 clouds
+  select_average: {candidate: 13.02, default: 13.28}
+  ms_per_point: 'evaluate''s timings on this CPU, the other core busy: median 1.65 (66 clouds) against the default''s 0.66 (8 clouds); not one benchmark run'
+  verdict: 'better than the default on the 66 clouds (the issue''s rule for shipping); not shipped in the session that made it for want of time (the renames, the timing run)'
