@@ -265,25 +265,37 @@ def _resolved_leaves(cfg) -> dict[str, object]:
     return out
 
 
-@pytest.mark.parametrize("shipped, preset, differ", [
+# The fast_fit model's recipe: the default's preset on the fast model (default_model.yaml's
+# header says so; fast_fit was the default, trained as its day's default_model_next)
+FAST_FIT_OVERRIDES = (
+    "init_from=${paths.root_dir}/src/normalstitch/pretrained/fast.ckpt",
+    "model.net.qst_points=64", "model.net.k=16", "model.inference.qst_points=64",
+    "model.inference.overlap=8", "trainer.max_epochs=5", "trainer.max_time=00:01:25:00")
+
+
+@pytest.mark.parametrize("shipped, preset, overrides, differ", [
     # the preset's own name (the run was named for its variant)
-    ("default", "default_model", {"task_name"}),
+    ("default", "default_model", (), {"task_name"}),
+    # the default's preset on the fast model; the run's own name
+    ("fast_fit", "default_model", FAST_FIT_OVERRIDES, {"task_name"}),
     # the preset's own name; v3 continued from the v2 candidate, which left the tree; and
     # MeshSource's `split` argument, dropped since (its root names the split folder)
-    ("v3", "v3_model", {"task_name", "init_from", "data.train_source.sources.meshes.split"}),
+    ("v3", "v3_model", (), {"task_name", "init_from", "data.train_source.sources.meshes.split"}),
     # the preset's own name (it was default_model_lean); fast started from v3 when v3 was
     # default.ckpt (v3.ckpt since)
-    ("fast", "fast_model", {"task_name", "init_from"}),
+    ("fast", "fast_model", (), {"task_name", "init_from"}),
 ])
-def test_shipped_recipes_reproduce_their_configs_key_for_key(compose_cfg, shipped, preset, differ):
+def test_shipped_recipes_reproduce_their_configs_key_for_key(compose_cfg, shipped, preset,
+                                                             overrides, differ):
     """Every key of the config stored with a shipped model (pretrained/<name>.yaml, the
-    run's resolved training config) has the same value in its preset's composition; keys
-    added to conf/ since then are new options whose defaults keep the old behaviour."""
+    run's resolved training config) has the same value in its preset's composition (with
+    the overrides that name its variant); keys added to conf/ since then are new options
+    whose defaults keep the old behaviour."""
     import yaml
 
     from normalstitch.inference import PRETRAINED_DIR
 
-    cfg = compose_cfg(f"+experiment={preset}")
+    cfg = compose_cfg(f"+experiment={preset}", *overrides)
     stored = yaml.safe_load((PRETRAINED_DIR / f"{shipped}.yaml").read_text())["config"]
     if "val_sources" in stored["data"]:
         # v3's monitor was a CombinedSource of one MeshSource (the conf/ of its day); the
@@ -333,30 +345,34 @@ def test_fast_model_preset_trains_what_inference_runs(compose_cfg):
     assert (model.net.qst.num_points, model.net.qst.k, model.net.backbone.layers[0].k) == (64, 16, 16)
 
 
-def test_default_model_trains_only_a_head_on_the_shipped_network(compose_cfg):
-    """The learned fit (the shipped default's recipe): the fast model's weights frozen, a
-    jet head over 64 neighbours, no expert term, fast's inference settings, and the sampled
-    100k monitor on two monitor meshes whose cut reaches as far as the refinement
-    validation runs with (the jet gate's 2-ring)."""
+@pytest.mark.parametrize("overrides, backbone, shipped_name", [
+    ((), "v3", "default"), (FAST_FIT_OVERRIDES, "fast", "fast_fit")])
+def test_default_model_trains_only_a_head_on_the_shipped_network(compose_cfg, overrides,
+                                                                 backbone, shipped_name):
+    """The learned fit (the shipped default's recipe, and fast_fit's with its overrides): a
+    shipped network's weights frozen, a jet head over 64 neighbours, no expert term, that
+    network's inference settings, and the sampled 100k monitor on two monitor meshes whose
+    cut reaches as far as the refinement validation runs with (the jet gate's 2-ring)."""
     import hydra
     import torch
 
-    from normalstitch.inference import DEFAULT_CHECKPOINT, PRETRAINED_DIR
+    from normalstitch.inference import PRETRAINED_DIR
     from normalstitch.stitching.refine_options import RefineOptions
 
     need_meshes_train()
-    cfg = compose_cfg("+experiment=default_model")
-    assert Path(cfg.init_from).resolve() == (PRETRAINED_DIR / "fast.ckpt").resolve()
+    cfg = compose_cfg("+experiment=default_model", *overrides)
+    assert Path(cfg.init_from).resolve() == (PRETRAINED_DIR / f"{backbone}.ckpt").resolve()
     assert cfg.model.net.fit_head == "jet" and cfg.model.net.freeze_backbone
     assert cfg.model.net.fit_k == 64 and cfg.model.loss.expert_weight == 0.0
-    fast = torch.load(cfg.init_from, weights_only=True)["hyper_parameters"]
+    frozen = torch.load(cfg.init_from, weights_only=True)["hyper_parameters"]
     for key in ("precision", "sigma", "strategy", "overlap", "patch_size", "qst_points"):
-        assert cfg.model.inference[key] == fast["inference"][key], key
-    assert dict(cfg.model.inference.refine) == fast["inference"]["refine"]
-    for key, value in fast["net"].items():
+        assert cfg.model.inference[key] == frozen["inference"][key], key
+    assert dict(cfg.model.inference.refine) == frozen["inference"]["refine"]
+    for key, value in frozen["net"].items():
         if not key.startswith("fit_") and key != "freeze_backbone":
             assert cfg.model.net[key] == value, key  # the architecture init_from loads
-    shipped = torch.load(DEFAULT_CHECKPOINT, weights_only=True)["hyper_parameters"]
+    shipped = torch.load(PRETRAINED_DIR / f"{shipped_name}.ckpt",
+                         weights_only=True)["hyper_parameters"]
     assert {key: cfg.model.net[key] for key in shipped["net"]} == shipped["net"]
     monitor = hydra.utils.instantiate(cfg.data.val_source)
     assert [p.stem for p in monitor.files] == ["cow", "homer"] and cfg.data.val_scored_points == 32

@@ -497,6 +497,29 @@ def test_shipped_fast_model_runs_its_lean_options():
     _assert_accurate_on_analytic_shapes(predict)
 
 
+def test_every_shipped_model_has_its_provenance_and_loads_by_name():
+    """The four shipped models (README.md, "The shipped models"): each ``<name>.ckpt`` has a
+    ``<name>.yaml`` that names that file and the command that trained it, stays under 10 MB,
+    and loads by name; the default is the fit head on v3's network (QST on all points, r=12),
+    fast_fit the same head on fast's (QST on 64 points, r=8)."""
+    from omegaconf import OmegaConf
+
+    from normalstitch.inference import PRETRAINED_DIR, pretrained_names
+
+    assert pretrained_names() == ["default", "fast", "fast_fit", "v3"]
+    settings = {}
+    for name in pretrained_names():
+        path = PRETRAINED_DIR / f"{name}.ckpt"
+        provenance = OmegaConf.load(path.with_suffix(".yaml"))
+        assert provenance.file.split()[0] == path.name, name
+        assert "normalstitch.train" in provenance.command and path.stat().st_size <= 10 * 2**20
+        estimator = NormalEstimator(load_model(name), device="cpu")
+        net = estimator.model.net
+        settings[name] = (net.fit_head is not None, estimator.qst_points, estimator.overlap)
+    assert settings == {"default": (True, None, 12), "fast_fit": (True, 64, 8),
+                        "v3": (False, None, 12), "fast": (False, 64, 8)}
+
+
 def test_no_default_model_says_how_to_get_one(ball, tmp_path, monkeypatch):
     import normalstitch.inference as inference
 

@@ -1,34 +1,38 @@
 # @package _global_
 # The recipe of the shipped default model since 2026-12-24 (src/normalstitch/pretrained/
-# default.ckpt, "the learned fit"; this preset was `default_model_next` until then, the name
-# its provenance's command uses), key for key (tests/test_experiments.py checks it against
-# default.yaml's `config`; only the task name differs): the shipped fast model frozen (the
-# lean v3: QST on 64 of 256 points, k=16; pretrained/fast.ckpt) with a jet fit head over
-# each patch point's 64 nearest patch points (model.net.fit_head, docs/model.md "The fit
-# head"). Only the head trains (18,658 parameters; the backbone runs in eval mode without
-# autograd), starting from the hand-set guided fit and jet gate it reproduces when untrained.
-# Seed 48: fresh clouds and patches. The monitor: cow and homer in all six categories at the
-# benchmark's 100,000 points, each scored on a seeded sample of 32 of its evaluation points
-# (data.val_scored_points): a regression check, not a ranking (docs/stitching.md). About 65
-# minutes on one CPU thread (5 epochs of 323 steps).
+# default.ckpt, "the learned fit on v3"), key for key (tests/test_experiments.py checks it
+# against default.yaml's `config`; only the task name differs): the shipped v3 model frozen
+# (pretrained/v3.ckpt: QST on all 256 points, k=20, the paper's overlap 12) with a jet fit
+# head over each patch point's 64 nearest patch points (model.net.fit_head, docs/model.md
+# "The fit head"). Only the head trains (18,658 parameters; the backbone runs in eval mode
+# without autograd), starting from the hand-set guided fit and jet gate it reproduces when
+# untrained. Seed 48: fresh clouds and patches. The monitor: cow and homer in all six
+# categories at the benchmark's 100,000 points, each scored on a seeded sample of 32 of its
+# evaluation points (data.val_scored_points): a regression check, not a ranking
+# (docs/stitching.md). About 47 minutes on one CPU thread (3 epochs of 323 steps).
 #
 #   python -m normalstitch.train +experiment=default_model hydra.run.dir=outputs/default_model
 #
+# The shipped fast_fit model (pretrained/fast_fit.ckpt: the default of the morning of
+# 2026-12-24, about half the time a point) is the same head on the fast model: these overrides
+# (tests/test_experiments.py FAST_FIT_OVERRIDES checks them against fast_fit.yaml)
+#
+#   init_from=${paths.root_dir}/src/normalstitch/pretrained/fast.ckpt model.net.qst_points=64
+#   model.net.k=16 model.inference.qst_points=64 model.inference.overlap=8
+#   trainer.max_epochs=5 trainer.max_time=00:01:25:00
+#
 # The next run starts from here with overrides (experiments/results/README.md, "The learned
-# fit"): the head on v3 (`init_from=${paths.root_dir}/src/normalstitch/pretrained/v3.ckpt
-# model.net.qst_points=null model.net.k=20 model.inference.qst_points=null
-# model.inference.overlap=12 trainer.max_epochs=3`: the candidate
-# experiments/results/fit_head/v3_head_k64_e1.ckpt, "The learned fit on v3"), a wider fit (`model.net.fit_k=128`), or the backbone unfrozen
-# with a small rate (`model.net.freeze_backbone=false model.loss.expert_weight=1.0
-# model.optimizer.lr=1e-4 init_from=<the head's checkpoint>`). A new default ships only if
-# its meshes/val average (66 clouds, `python -m normalstitch.evaluate data=meshes`) beats
-# the shipped one's with the same inference settings.
+# fit"): a wider fit (`model.net.fit_k=128`), or the backbone unfrozen with a small rate
+# (`model.net.freeze_backbone=false model.loss.expert_weight=1.0 model.optimizer.lr=1e-4
+# init_from=<the head's checkpoint>`). A new default ships only if its meshes/val average
+# (66 clouds, `python -m normalstitch.evaluate data=meshes`) beats the shipped one's with the
+# same inference settings.
 defaults: [v3_model, _self_]
 
 task_name: default_model
 tags: [fit_head, jet]
 seed: 48
-init_from: ${paths.root_dir}/src/normalstitch/pretrained/fast.ckpt
+init_from: ${paths.root_dir}/src/normalstitch/pretrained/v3.ckpt
 data:
   val_points_per_shape: 100000
   val_scored_points: 32
@@ -36,20 +40,20 @@ data:
     names: [cow, homer]
 model:
   net:
-    qst_points: 64          # fast's lean backbone (random 64 of 256 in training)
-    k: 16
+    qst_points: null        # v3's backbone: QST on all 256 points
+    k: 20
     fit_head: jet
-    fit_k: 64               # more than the backbone's graph (16): the head finds its own
+    fit_k: 64               # more than the backbone's graph (20): the head finds its own
     fit_iterations: 2       # the second fit's weights see the geometry relative to the first
     freeze_backbone: true
   loss:
     expert_weight: 0.0      # the frozen experts do not train
   optimizer:
     lr: 1.0e-3
-  inference:                # what default.ckpt ships with (fast's settings)
+  inference:                # what default.ckpt ships with (v3's settings)
     precision: auto
-    qst_points: 64
-    overlap: 8
+    qst_points: null
+    overlap: 12
     refine:
       gate: jet
       threshold: 0.08
@@ -59,5 +63,5 @@ stitch:
     gate: jet
     threshold: 0.08
 trainer:
-  max_epochs: 5
-  max_time: "00:01:25:00"
+  max_epochs: 3
+  max_time: "00:01:40:00"

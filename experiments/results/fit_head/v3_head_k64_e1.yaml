@@ -1,5 +1,5 @@
 name: the learned fit on v3 — a jet fit head over 64 patch neighbours on the frozen shipped v3 model (a candidate for the default, 2026-12-24; issue 30)
-file: experiments/results/fit_head/v3_head_k64_e1.ckpt
+file: 'experiments/results/fit_head/v3_head_k64_e1.ckpt (shipped as src/normalstitch/pretrained/default.ckpt on 2026-12-24, the same weights: this copy left the tree then; `git show 26a7bed:experiments/results/fit_head/v3_head_k64_e1.ckpt` restores it)'
 command: >-
   python -m normalstitch.train +experiment=default_model_next task_name=v3_head_k64
   init_from=/work/main/src/normalstitch/pretrained/v3.ckpt model.net.qst_points=null

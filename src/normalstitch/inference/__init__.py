@@ -90,8 +90,9 @@ def estimate_normals(
             ``read_point_cloud`` returns). Rows containing NaN/inf are skipped and get NaN normals, so
             the result stays aligned with the input.
         checkpoint: a ``.ckpt`` from ``normalstitch.train``, or the name of a model shipped
-            with the package (``"default"``, ``"fast"``, ``"v3"``: ``pretrained_names()``); ``None``
-            uses the default one (a clear error says how to get one if none ships).
+            with the package (``"default"``, ``"fast_fit"``, ``"fast"``, ``"v3"``:
+            ``pretrained_names()``); ``None`` uses the default one (a clear error says how to
+            get one if none ships).
         patch_size: K points per patch (default: the checkpoint's training patch size).
         overlap: target mean number of patches covering a point, r = M K / N (default: the
             checkpoint's, 12 unless changed).

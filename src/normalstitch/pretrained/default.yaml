@@ -1,48 +1,67 @@
-name: 'normalstitch default model (the learned fit: the fast model frozen + a jet fit head over 64 patch
-  neighbours; shipped 2026-12-24)'
+name: 'normalstitch default model (the learned fit on v3: the v3 model frozen + a jet fit head over 64
+  patch neighbours; shipped 2026-12-24)'
 file: default.ckpt
-command: 'python -m normalstitch.train +experiment=default_model_next hydra.run.dir=outputs/next (the
-  run: the same as overrides of the preset of its day, experiments/results/fit_head/lean_head_k64_e3.yaml;
-  OMP_NUM_THREADS=1, NORMALSTITCH_SHARED_DATA=../shared/data)'
-export: python -m normalstitch.export outputs/lean_head_k64/checkpoints/epoch003-rmse10.85.ckpt src/normalstitch/pretrained/default.ckpt
-  --provenance default.yaml
-code_commit: 6a6bdd1 (the training code; the head's batch chunks of 9b644cd change no value)
-init_from: 'fast: src/normalstitch/pretrained/fast.ckpt (weights only, frozen; its provenance under chain[-1])'
+command: python -m normalstitch.train +experiment=default_model task_name=v3_head_k64 init_from=/work/main/src/normalstitch/pretrained/v3.ckpt
+  model.net.qst_points=null model.net.k=20 model.inference.qst_points=null model.inference.overlap=12
+  trainer.max_epochs=3 trainer.max_time=00:01:40:00 hydra.run.dir=outputs/v3_head_k64 (the preset of its
+  day was default_model_next, the fast_fit recipe; these overrides are conf/experiment/default_model.yaml
+  since; OMP_NUM_THREADS=1, NORMALSTITCH_SHARED_DATA=../shared/data)
+export: python -m normalstitch.export outputs/v3_head_k64/checkpoints/epoch001-rmse11.02.ckpt src/normalstitch/pretrained/default.ckpt
+  --provenance default.yaml (the same weights as the candidate experiments/results/fit_head/v3_head_k64_e1.ckpt)
+code_commit: 9620ec0 (the training code and presets; 7fd883e renamed the presets, no value changed)
+init_from: 'v3: src/normalstitch/pretrained/v3.ckpt (weights only, frozen; its provenance under chain[-1]).
+  The run named it by its absolute path on the training machine (/work/main/...); `config` writes it as
+  ${paths.root_dir}/..., the same file'
 trained:
   date: '2026-12-24'
-  machine: 2-core x86_64 CPU (AMD EPYC, AVX-512 BF16), torch 2.13.0+cpu, one thread; the other core ran
-    profiling, a helper's tests and, from epoch 2, an evaluation
-  wall_minutes: 65
-  epochs: 5 (all, cosine over 5)
+  machine: 2-core x86_64 CPU (AMD EPYC, AVX2 only, so precision auto runs float32), torch 2.13.0+cpu,
+    one thread; the other core ran inference probes and experiments/choose_refine.py
+  wall_minutes: 47
+  epochs: 3 (all, cosine over 3)
   steps_per_epoch: 323
   batch_size: 32
-  step_seconds: about 1.4 alone, up to 2.6 with the other core busy
-  optimizer: Adam 1e-3, cosine over 5 epochs
+  step_seconds: about 1.9-2.3 with the other core busy
+  optimizer: Adam 1e-3, cosine over 3 epochs
   head: jet, fit_k 64, fit_iterations 2, tau 0.05, hidden 32, gate threshold 0.08 (18,658 parameters)
   loss: 'the unoriented loss on the head normals and the network normals (expert term off: the experts
     are frozen)'
 checkpoint_selection: best val/rmse_avg on the monitor (cow and homer of meshes/val at 100,000 points,
-  6 categories, 32 scored points a cloud); the 66-cloud comparison below includes those 2 meshes
+  6 categories, 32 scored points a cloud, the same points as fast_fit's run); the 66-cloud comparison
+  below includes those 2 meshes
 validation_history:
   epoch_val_rmse_avg:
+  - 11.507
+  - 11.018
+  - 11.021
+  the_default_run_same_monitor:
   - 10.939
   - 10.96
   - 11.011
   - 10.846
   - 10.905
 selected:
-  epoch: 3
-  val_rmse_avg: 10.846
-inference: 'fast''s own: mean + auto (jet gate 0.08), r=8, QST on 64 points, precision auto; the head''s
+  epoch: 1
+  val_rmse_avg: 11.018
+inference: 'v3''s own: mean + auto (jet gate 0.08), r=12, QST on all 256 points, precision auto; the head''s
   normals stitched (fit_head: true)'
 evaluation_meshes_val_66:
   date: '2026-12-24'
   clouds: all 66 clouds of meshes/val (11 meshes x 6 categories, 100k points, seed 1042), the clouds of
-    experiments/results/meshes_val_v3 and fast_meshes_val
-  command: python -m normalstitch.evaluate ckpt=<this checkpoint> data=meshes variants=core renders=false
-    baselines=null shard=i/2 (i = 0, 1); experiments/results/lean_head_k64_meshes_val/
+    experiments/results/meshes_val_v3 and lean_head_k64_meshes_val
+  command: python -m normalstitch.evaluate ckpt=experiments/results/fit_head/v3_head_k64_e1.ckpt data=meshes
+    variants=core renders=false baselines=null shard=k/11
+  files: experiments/results/v3_head_k64_meshes_val/ (per_shape_shard*_11.csv, compare_default.md, compare_v3.md)
   mean+auto jet h0.08 (the shipped inference):
-    default (fast + wide jet head):
+    default (v3 + wide jet head):
+      none: 6.51
+      low: 9.77
+      med: 17.93
+      high: 25.58
+      gradient: 6.44
+      stripes: 6.19
+      average: 12.07
+      clouds: 66
+    fast_fit (fast + wide jet head, the default of the morning of 2026-12-24):
       none: 6.5
       low: 9.9
       med: 18.2
@@ -51,16 +70,7 @@ evaluation_meshes_val_66:
       stripes: 6.21
       average: 12.2
       clouds: 66
-    fast:
-      none: 6.81
-      low: 10.27
-      med: 18.22
-      high: 25.94
-      gradient: 6.7
-      stripes: 6.71
-      average: 12.44
-      clouds: 66
-    v3 (the default until 2026-12-24):
+    v3:
       none: 6.8
       low: 10.13
       med: 17.95
@@ -69,35 +79,29 @@ evaluation_meshes_val_66:
       stripes: 6.7
       average: 12.31
       clouds: 66
-    lean_head_e4 (fast + jet head k=16):
-      none: 6.76
-      low: 10.2
-      med: 18.13
-      high: 25.89
-      gradient: 6.7
-      stripes: 6.62
-      average: 12.38
-      clouds: 66
+  better_than_fast_fit_on: 46 of 66 clouds
+  better_than_v3_on: 51 of 66 clouds
   select (average):
-    default: 13.28
-    fast: 14.44
-    v3: 14.05
-  verdict: 'shipped as the default: below v3''s average on the 66 clouds with the same inference settings'
+    default: 13.02
+    fast_fit: 13.28
+  verdict: 'shipped as the default: below fast_fit''s (12.20) and v3''s (12.31) average on the 66 clouds
+    with the same inference settings, no category worse than v3'
   time:
     command: .venv/bin/python benchmarks/inference_speed.py --sizes 100000 --ckpt src/normalstitch/pretrained/v3.ckpt
-      src/normalstitch/pretrained/fast.ckpt experiments/results/fit_head/lean_head_e4.ckpt src/normalstitch/pretrained/default.ckpt
-      --options saved (then default and v3 again, in that order)
-    machine: '2-core x86_64 CPU (AMD EPYC, AVX-512 BF16: precision auto runs bf16), 2 idle threads, 2026-12-24'
+      src/normalstitch/pretrained/default.ckpt experiments/results/fit_head/v3_head_k64_e1.ckpt src/normalstitch/pretrained/fast.ckpt
+      src/normalstitch/pretrained/v3.ckpt --options saved (default.ckpt was fast_fit then; v3_head_k64_e1
+      is this model)
+    machine: '2-core x86_64 CPU (AMD EPYC, AVX2 only: precision auto runs float32), 2 idle threads, 2026-12-24'
     ms_per_point_100k:
       v3:
-      - 0.336
-      - 0.256
-      fast: 0.121
-      lean_head_e4: 0.178
-      default:
-      - 0.252
-      - 0.243
-    head_share: about half of the end-to-end time (network 22.9-23.8 s against fast's 10.6 s)
+      - 0.754
+      - 0.726
+      fast_fit: 0.601
+      default: 1.111
+      fast: 0.254
+    relative_to_v3: default 1.5x v3's time (0.65x as fast), fast_fit 0.83x, fast 0.35x
+    head_share: about a third of the end-to-end time (network 107.9 s against v3's 70.0-71.7 s, 111.1
+      s in all)
 config:
   paths:
     root_dir: ${ns_root:}
@@ -213,7 +217,7 @@ config:
       num_experts: null
       use_qst: true
       use_attention: null
-      k: 16
+      k: 20
       dilations:
       - 1
       - 1
@@ -226,7 +230,7 @@ config:
       - 32
       dropout: 0.3
       qst_k: null
-      qst_points: 64
+      qst_points: null
       qst_edge_widths:
       - 64
       - 128
@@ -257,7 +261,7 @@ config:
       expert_weight: 0.0
     inference:
       patch_size: ${data.patch_size}
-      overlap: 8
+      overlap: 12
       patch_mode: ${data.patch_mode}
       sigma: ${stitch.sigma}
       strategy: ${stitch.strategy}
@@ -271,7 +275,7 @@ config:
         gate_quantile: 0.25
         iterations: 1
         chunk_size: 65536
-      qst_points: 64
+      qst_points: null
       precision: auto
       fit_head: true
   stitch:
@@ -317,7 +321,7 @@ config:
     strategy: auto
     num_nodes: 1
     precision: 32
-    max_epochs: 5
+    max_epochs: 3
     max_steps: -1
     limit_train_batches: null
     limit_val_batches: null
@@ -333,7 +337,7 @@ config:
     benchmark: false
     plugins:
     - _target_: normalstitch.utils.checkpoint_io.AtomicCheckpointIO
-    max_time: 00:01:25:00
+    max_time: 00:01:40:00
   logger:
     csv:
       _target_: normalstitch.utils.loggers.ResumableCSVLogger
@@ -381,13 +385,13 @@ config:
         qst_points: 16
         k: 16
         qst_point_width: 256
-  task_name: default_model_next_lean_k64
+  task_name: v3_head_k64
   tags:
   - fit_head
   - jet
   seed: 48
   ckpt_path: last
-  init_from: ${paths.root_dir}/src/normalstitch/pretrained/fast.ckpt
+  init_from: ${paths.root_dir}/src/normalstitch/pretrained/v3.ckpt
   test: false
   monitor: val/rmse_avg
   render_errors: 1
@@ -550,8 +554,9 @@ chain:
         stripes: 6.98
       verdict: not shipped (average 0.13 higher than v1; better on clean and density-varied clouds, worse
         on medium and high noise)
-- name: normalstitch default model (v3, shipped 2026-12-16)
-  file: default.ckpt
+- name: normalstitch v3 (the default model from 2026-12-16 to 2026-12-24; since then pretrained/v3.ckpt,
+    checkpoint="v3")
+  file: v3.ckpt (default.ckpt when it was exported)
   command: python -m normalstitch.train +experiment=default_model_v3 hydra.run.dir=outputs/default_model_v3
     (run from a copy of the tree at the code commit, NORMALSTITCH_SHARED_DATA=../shared/data)
   export: python -m normalstitch.export outputs/default_model_v3/checkpoints/epoch005-rmse24.34.ckpt src/normalstitch/pretrained/default.ckpt
@@ -897,142 +902,3 @@ chain:
         gradient: 6.67
         stripes: 6.7
       refine_time_share: 2.1 % of the end-to-end time per point (1.5716 -> 1.6044 ms, same run)
-- name: 'normalstitch fast model (lean v3: QST on 64 of 256 points, k=16, overlap 8; shipped 2026-12-17
-    as pretrained/fast.ckpt)'
-  file: fast.ckpt
-  command: python -m normalstitch.train +experiment=default_model_lean hydra.run.dir=outputs/default_model_lean
-    (run from a copy of the tree at the code commit, NORMALSTITCH_SHARED_DATA=../shared/data)
-  export: python -m normalstitch.export outputs/default_model_lean/checkpoints/epoch001-rmse17.20.ckpt
-    src/normalstitch/pretrained/fast.ckpt --set precision=auto --set overlap=8 --provenance fast.yaml
-  code_commit: 1c7cc12 (training code) + conf/experiment/default_model_lean.yaml (committed as 188a635)
-  init_from: 'v3: src/normalstitch/pretrained/default.ckpt at the time, pretrained/v3.ckpt since 2026-12-24
-    (weights only; its provenance under chain[-1])'
-  trained:
-    date: '2026-12-17'
-    machine: 2-core x86_64 CPU without AVX-512 BF16/AMX, no GPU, torch 2.13.0+cpu; for the first 40 minutes
-      the cores were shared with one inference job (experiments/choose_overlap.py)
-    wall_minutes: 52.5
-    epochs: 2
-    steps: 646
-    batch_size: 32
-    patches_seen: 20672
-    precision: '32 (float32: bf16 is emulated, slower, on this CPU)'
-    optimizer: Adam 2e-4, cosine schedule over 4 epochs
-    seed: '44 (v2/v3: 42, v4: 43): every training cloud resampled, new patches'
-    lean_options: model.net.qst_points=64 (random 64 of 256 in training, strided at inference), model.net.k=16
-      (EdgeConv and QST neighbours); parameter shapes unchanged (1.03 M)
-  cumulative:
-    wall_minutes: 285.5
-    patches_seen: 199808
-    steps: 6244
-    runs:
-    - v1 default_model (2026-12-15)
-    - v2 default_model_v2 (2026-12-16)
-    - v3 default_model_v3 (2026-12-16)
-    - lean default_model_lean (2026-12-17)
-  checkpoint_selection: 'best val/rmse_avg on cow and homer (meshes/val) at 100,000 points in none/med/high
-    (the shipped inference: mean + jet-gated refinement, r=12); those 2 meshes are left out of the comparison
-    below. v3 on the same 6 clouds (experiments/results/meshes_val_v3): 17.22'
-  validation_history:
-    epoch_val_rmse_avg:
-    - 17.26
-    - 17.2
-    - 17.25
-    v3_on_the_same_monitor: 17.22
-  selected:
-    epoch: 1
-    val_rmse_avg: 17.2
-  inference:
-    overlap: 8.0
-    qst_points: 64
-    precision: auto
-    overlap_choice: 'the lowest r of 6 and 8 whose average on the 6 clouds below stays within 0.3 degrees
-      of v3 at r=12 (the speed issue''s budget): r=6 +0.34 (out), r=8 +0.22. On 8 meshes/train clouds
-      with v3 (experiments/choose_overlap.py): r=8 +0.10, r=6 +0.20, r=4 +0.35 against r=12'
-    training_run: stopped by hand during epoch 3 to leave time for the evaluation; epoch 2's monitor 17.25
-  evaluation:
-    clouds: 'nefertiti, spot x none, med, high (meshes/val, 100k points, PCPNet protocol, seed 1042: the
-      clouds of experiments/results/meshes_val_v3 and of the v4 comparison)'
-    command: python -m normalstitch.evaluate data=meshes variants=core renders=false baselines=null ckpt=fast
-      '+data.val_source.names=[nefertiti,spot]' 'data.val_categories=[none,med,high]' overlap=R
-    results:
-      mean+auto jet h0.08:
-        v3 r=12 (default):
-          none: 6.33
-          med: 13.62
-          high: 19.39
-          average: 13.11
-        fast r=8 (shipped fast):
-          none: 6.25
-          med: 13.93
-          high: 19.81
-          average: 13.33
-        fast r=6:
-          none: 6.26
-          med: 14.03
-          high: 20.05
-          average: 13.45
-        fast r=12:
-          none: 6.24
-          med: 13.86
-          high: 19.67
-          average: 13.25
-        v3 r=6:
-          none: 6.24
-          med: 13.71
-          high: 19.72
-          average: 13.22
-      select:
-        v3 r=12 (default):
-          none: 8.18
-          med: 14.26
-          high: 20.92
-          average: 14.45
-        fast r=8 (shipped fast):
-          none: 8.09
-          med: 14.89
-          high: 21.67
-          average: 14.89
-        fast r=6:
-          none: 8.11
-          med: 15.14
-          high: 21.9
-          average: 15.05
-        fast r=12:
-          none: 8.14
-          med: 14.73
-          high: 21.51
-          average: 14.79
-        v3 r=6:
-          none: 8.27
-          med: 14.61
-          high: 21.34
-          average: 14.74
-  evaluation_meshes_val_66:
-    date: '2026-12-17'
-    clouds: all 66 clouds of meshes/val (11 meshes x 6 categories, 100k points, seed 1042), the clouds
-      of experiments/results/meshes_val_v3
-    command: python -m normalstitch.evaluate data=meshes variants=core renders=false baselines=null ckpt=fast
-      shard=i/2 (i = 0, 1), merged; experiments/results/fast_meshes_val/
-    mean+auto jet h0.08 (the shipped inference):
-      fast:
-        none: 6.81
-        low: 10.27
-        med: 18.22
-        high: 25.94
-        gradient: 6.7
-        stripes: 6.71
-        average: 12.44
-      v3:
-        none: 6.8
-        low: 10.13
-        med: 17.95
-        high: 25.62
-        gradient: 6.67
-        stripes: 6.7
-        average: 12.31
-    select:
-      fast:
-        average: 14.44
-      v3:
-        average: 14.05
