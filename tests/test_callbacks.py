@@ -19,6 +19,7 @@ from omegaconf import OmegaConf
 from scipy.spatial import cKDTree
 from torch.utils.data import DataLoader
 
+from normalstitch.callbacks import ModelCheckpoint as LastIsNewestCheckpoint
 from normalstitch.callbacks import StitchEvalCallback
 
 K = 16
@@ -295,6 +296,34 @@ def test_checkpoint_monitors_rmse_avg(tmp_path):
     assert (tmp_path / "last.ckpt").is_file()
 
 
+class WorseningModule(FakeModule):
+    """Its monitor gets worse every epoch: only epoch 0 is ever the best."""
+
+    def validation_step(self, batch, batch_idx):
+        self.log("val/rmse_avg", 10.0 + self.current_epoch)
+
+
+@pytest.mark.parametrize("with_validation", [True, False])
+def test_last_checkpoint_is_the_newest_state_even_when_the_monitor_got_worse(tmp_path,
+                                                                             with_validation):
+    """The package's ModelCheckpoint (what conf/callbacks/default.yaml builds): last.ckpt
+    holds the final epoch although only epoch 0 was the best (Lightning 2.6's own keeps
+    last.ckpt at the best epoch then), so a resume continues where the run stopped; the
+    top-k file is still the best one. Without validation it is written at each epoch's end."""
+    ckpt = LastIsNewestCheckpoint(dirpath=tmp_path, monitor="val/rmse_avg", mode="min",
+                                  save_top_k=1, save_last=True, enable_version_counter=False,
+                                  filename="epoch{epoch:03d}", auto_insert_metric_name=False)
+    limits = {} if with_validation else {"limit_val_batches": 0}
+    trainer = make_trainer(L.Callback(), max_epochs=3,
+                           enable_checkpointing=True, extra=[ckpt], **limits)
+    trainer.fit(WorseningModule(), datamodule=FakeDataModule())
+    last = torch.load(tmp_path / "last.ckpt", map_location="cpu", weights_only=False)
+    assert (last["epoch"], last["global_step"]) == (2, trainer.global_step)
+    if with_validation:
+        assert Path(ckpt.best_model_path).name == "epoch000.ckpt"
+        assert float(ckpt.best_model_score) == 10.0
+
+
 def test_fast_dev_run_and_sanity_check_evaluate_covered_points_only():
     cb = StitchEvalCallback()
     trainer = L.Trainer(fast_dev_run=True, logger=False, callbacks=[cb], accelerator="cpu",
@@ -378,6 +407,7 @@ def test_default_callbacks_config_instantiates():
     assert (cb.sigma, cb.strategy, cb.refine.mode) == (stitch.sigma, stitch.strategy,
                                                        stitch.refine.mode)
     assert cb.refine.threshold == stitch.refine.threshold
+    assert isinstance(built["model_checkpoint"], LastIsNewestCheckpoint)
     assert built["model_checkpoint"].monitor == "val/rmse_avg"
     assert built["model_checkpoint"].dirpath.endswith("/tmp/x/checkpoints")
 

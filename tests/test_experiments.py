@@ -308,6 +308,11 @@ def test_shipped_recipes_reproduce_their_configs_key_for_key(compose_cfg, shippe
         names = list(cfg.data.train_source.sources)
         assert len(names) == len(train_parts)
         stored["data"]["train_source"]["sources"] = dict(zip(names, train_parts))
+    checkpointing = stored.get("callbacks", {}).get("model_checkpoint") or {}
+    if checkpointing.get("_target_") == "lightning.pytorch.callbacks.ModelCheckpoint":
+        # the package's subclass since 2026-12-24, same arguments: Lightning 2.6 stopped
+        # writing last.ckpt at epochs that were not the best (callbacks/checkpoint.py)
+        checkpointing["_target_"] = "normalstitch.callbacks.ModelCheckpoint"
     stored = OmegaConf.create(stored)
     stored.paths = cfg.paths  # the same folders on this machine
     with open_dict(cfg):

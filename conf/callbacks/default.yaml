@@ -10,7 +10,8 @@ stitch_eval:
 
 # Runs in on_validation_end, after stitch_eval has logged ${monitor} in on_validation_epoch_end.
 model_checkpoint:
-  _target_: lightning.pytorch.callbacks.ModelCheckpoint
+  _target_: normalstitch.callbacks.ModelCheckpoint   # Lightning's, with last.ckpt the newest
+                                                   # state (callbacks/checkpoint.py)
   dirpath: ${paths.output_dir}/checkpoints
   monitor: ${monitor}
   mode: min
