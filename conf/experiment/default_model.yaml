@@ -22,9 +22,10 @@
 #   trainer.max_epochs=5 trainer.max_time=00:01:25:00
 #
 # The next run starts from here with overrides (experiments/results/README.md, "The learned
-# fit"): a wider fit (`model.net.fit_k=128`), or the backbone unfrozen with a small rate
+# fit"): a wider fit (`model.net.fit_k=128`). The backbone unfrozen with a small rate
 # (`model.net.freeze_backbone=false model.loss.expert_weight=1.0 model.optimizer.lr=1e-4
-# init_from=<the head's checkpoint>`). A new default ships only if its meshes/val average
+# init_from=<the head's checkpoint>`) was worse both times it was measured (on the 16- and
+# the 64-neighbour head: "The second stage on the default"). A new default ships only if its meshes/val average
 # (66 clouds, `python -m normalstitch.evaluate data=meshes`) beats the shipped one's with the
 # same inference settings.
 defaults: [v3_model, _self_]
