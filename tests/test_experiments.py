@@ -265,12 +265,18 @@ def _resolved_leaves(cfg) -> dict[str, object]:
     return out
 
 
-# The fast_fit model's recipe: the default's preset on the fast model (default_model.yaml's
-# header says so; fast_fit was the default, trained as its day's default_model_next)
-FAST_FIT_OVERRIDES = (
-    "init_from=${paths.root_dir}/src/normalstitch/pretrained/fast.ckpt",
-    "model.net.qst_points=64", "model.net.k=16", "model.inference.qst_points=64",
-    "model.inference.overlap=8", "trainer.max_epochs=5", "trainer.max_time=00:01:25:00")
+def _recipe_overrides(shipped: str) -> tuple[str, ...]:
+    """The overrides of ``+experiment=default_model`` that make a shipped head model's recipe
+    (``recipe_overrides`` in pretrained/<shipped>.yaml: fast_fit was the default, trained as
+    its day's default_model_next)."""
+    import yaml
+
+    from normalstitch.inference import PRETRAINED_DIR
+
+    return tuple(yaml.safe_load((PRETRAINED_DIR / f"{shipped}.yaml").read_text())["recipe_overrides"])
+
+
+FAST_FIT_OVERRIDES = _recipe_overrides("fast_fit")
 
 
 @pytest.mark.parametrize("shipped, preset, overrides, differ", [

@@ -14,12 +14,10 @@
 #   python -m normalstitch.train +experiment=default_model hydra.run.dir=outputs/default_model
 #
 # The shipped fast_fit model (pretrained/fast_fit.ckpt: the default of the morning of
-# 2026-12-24, about half the time a point) is the same head on the fast model: these overrides
-# (tests/test_experiments.py FAST_FIT_OVERRIDES checks them against fast_fit.yaml)
-#
-#   init_from=${paths.root_dir}/src/normalstitch/pretrained/fast.ckpt model.net.qst_points=64
-#   model.net.k=16 model.inference.qst_points=64 model.inference.overlap=8
-#   trainer.max_epochs=5 trainer.max_time=00:01:25:00
+# 2026-12-24, about half the time a point) is the same head on the fast model: this preset
+# with the overrides listed as `recipe_overrides` in pretrained/fast_fit.yaml (init_from
+# fast.ckpt, QST on 64 points, k=16, overlap 8, 5 epochs; tests/test_experiments.py checks
+# them against that file's config key for key).
 #
 # The next run starts from here with overrides (experiments/results/README.md, "The learned
 # fit"): a wider fit (`model.net.fit_k=128`). The backbone unfrozen with a small rate

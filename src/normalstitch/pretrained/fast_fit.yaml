@@ -1,8 +1,18 @@
 name: 'normalstitch fast_fit model (the learned fit on fast: the fast model frozen + a jet fit head over 64
   patch neighbours; the default model from the morning to the evening of 2026-12-24, shipped as
   default.ckpt then, fast_fit.ckpt since: the commands below name the file and the preset of that day;
-  its recipe today is +experiment=default_model with the overrides in that preset''s header)'
+  its recipe today is +experiment=default_model with its recipe_overrides below)'
 file: fast_fit.ckpt
+# its recipe today: +experiment=default_model with these overrides (the one home of the
+# list: the preset's header points here, tests/test_experiments.py composes them)
+recipe_overrides:
+- init_from=${paths.root_dir}/src/normalstitch/pretrained/fast.ckpt
+- model.net.qst_points=64
+- model.net.k=16
+- model.inference.qst_points=64
+- model.inference.overlap=8
+- trainer.max_epochs=5
+- trainer.max_time=00:01:25:00
 command: 'python -m normalstitch.train +experiment=default_model_next hydra.run.dir=outputs/next (the
   run: the same as overrides of the preset of its day, experiments/results/fit_head/lean_head_k64_e3.yaml;
   OMP_NUM_THREADS=1, NORMALSTITCH_SHARED_DATA=../shared/data)'
