@@ -17,3 +17,4 @@ seed: 0               # seeds the farthest-point sampling of the patch centres
 qst_points: null      # QST subsample per patch (0 = all K; null: the checkpoint's)
 precision: null       # "32" | bf16 | auto (null: the checkpoint's)
 fit_head: null        # false: a fit-head checkpoint stitches its network's own normals (null: the checkpoint's)
+cloud_fit: null       # false: skip a checkpoint's cloud fit head (stitch -> refinement; null: the checkpoint's)

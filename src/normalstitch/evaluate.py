@@ -46,9 +46,10 @@ def network_variants(estimator, spec: dict | None) -> dict:
     Args:
         estimator: the :class:`~normalstitch.inference.NormalEstimator` (its strategy and
             refinement are the defaults of every variant).
-        spec: ``{name: {"strategy": ..., "refine": mode name or settings}}`` (the
-            ``variants`` key of ``conf/evaluate.yaml``); None: one column ``ours`` with the
-            estimator's own settings.
+        spec: ``{name: {"strategy": ..., "refine": mode name or settings, "cloud_fit":
+            false}}`` (the ``variants`` key of ``conf/evaluate.yaml``; ``cloud_fit: false``
+            skips a checkpoint's cloud fit head in that column: the ablation from the same
+            pass); None: one column ``ours`` with the estimator's own settings.
     """
     from normalstitch.inference import resolve_refine
     from normalstitch.stitching import STRATEGIES
@@ -58,10 +59,14 @@ def network_variants(estimator, spec: dict | None) -> dict:
     out = {}
     for name, item in spec.items():
         item = dict(item or {})
-        unknown = sorted(set(item) - {"strategy", "refine"})
+        unknown = sorted(set(item) - {"strategy", "refine", "cloud_fit"})
         if unknown:
             raise ValueError(f"evaluate: variant {name!r} has unknown keys {unknown} "
-                             "(known: strategy, refine)")
+                             "(known: strategy, refine, cloud_fit)")
+        cloud_fit = item.get("cloud_fit", True)
+        if not isinstance(cloud_fit, bool):
+            raise ValueError(f"evaluate: variant {name!r}: cloud_fit must be true or false, "
+                             f"got {cloud_fit!r}")
         strategy = item.get("strategy") or estimator.strategy
         if strategy not in STRATEGIES:
             raise ValueError(f"evaluate: variant {name!r}: strategy must be one of "
@@ -69,7 +74,7 @@ def network_variants(estimator, spec: dict | None) -> dict:
         refine = item.get("refine")
         options = estimator.refine if refine is None else resolve_refine(
             refine, asdict(estimator.refine))
-        out[str(name)] = (strategy, options)
+        out[str(name)] = (strategy, options) if cloud_fit else (strategy, options, False)
     return out
 
 

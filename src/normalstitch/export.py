@@ -6,7 +6,8 @@
 A Lightning checkpoint also carries optimizer moments, loop and callback state (about three
 times the weights). The export keeps what :func:`normalstitch.inference.load_model` needs:
 the weights, the hyper-parameters that rebuild the network, and the inference defaults
-(``--set key=value`` changes those, e.g. a QST subsample that was measured to be safe).
+(``--set key=value`` changes those, e.g. a QST subsample that was measured to be safe);
+``--cloud-fit HEAD.pt`` attaches a cloud fit head trained on stitched clouds.
 It loads the result back through ``load_model`` and checks that the network's outputs are
 unchanged before replacing ``OUT`` atomically. ``--provenance`` copies a YAML file (the
 command, config and measured accuracy of the run) beside it as ``OUT`` with ``.yaml``.
@@ -50,6 +51,7 @@ INFERENCE_KEYS = {
     "batch_size": int,
     "patch_mode": str,
     "fit_head": boolean,
+    "cloud_fit": boolean,
 }
 
 
@@ -123,8 +125,33 @@ def _merge_inference(saved: dict[str, Any], sets: dict[str, Any]) -> dict[str, A
         raise SystemExit(f"export: {exc}") from None
 
 
-def export_checkpoint(src: Path, dst: Path, inference: dict[str, Any] | None = None) -> dict:
+def read_cloud_fit(path: Path) -> tuple[dict[str, Any], dict[str, torch.Tensor]]:
+    """The ``(config, state_dict)`` of a cloud fit head file (``experiments/train_cloud_fit.py``
+    writes ``{"config": ..., "state_dict": ...}``), checked by building the head.
+
+    Raises:
+        SystemExit: unreadable, not such a file, or a state that does not fit its config.
+    """
+    from normalstitch.models.cloud_fit import CLOUD_FIT_KEYS, build_cloud_fit
+
+    try:
+        raw = torch.load(path, map_location="cpu", weights_only=True)
+        # every key written out: a later change of a default must not change a shipped head
+        config, state = {**CLOUD_FIT_KEYS, **dict(raw["config"])}, dict(raw["state_dict"])
+        build_cloud_fit(dict(raw["config"])).load_state_dict(state, strict=True)
+    except Exception as exc:  # torch and the head raise many types
+        raise SystemExit(f"export: --cloud-fit {path} is not a cloud fit head file "
+                         f"({type(exc).__name__}: {str(exc).splitlines()[0][:300]})") from None
+    return config, state
+
+
+def export_checkpoint(src: Path, dst: Path, inference: dict[str, Any] | None = None,
+                      cloud_fit: tuple[dict[str, Any], dict[str, torch.Tensor]] | None = None
+                      ) -> dict:
     """Writes the slim checkpoint of ``src`` to ``dst`` (atomically) and returns it.
+
+    ``cloud_fit``: a ``(config, state_dict)`` (:func:`read_cloud_fit`) attached as the
+    checkpoint's cloud fit head, replacing any it had.
 
     Raises:
         CheckpointError: ``src`` is not a loadable normalstitch checkpoint, or the exported
@@ -136,8 +163,13 @@ def export_checkpoint(src: Path, dst: Path, inference: dict[str, Any] | None = N
     model = model_from_checkpoint(raw, Path(src)).eval()
     hparams = copy.deepcopy(dict(raw["hyper_parameters"]))
     hparams["inference"] = _merge_inference(dict(hparams.get("inference") or {}), inference or {})
+    state = {k: v.detach().clone() for k, v in raw["state_dict"].items()}
+    if cloud_fit is not None:
+        hparams["cloud_fit"] = dict(cloud_fit[0])
+        state = {k: v for k, v in state.items() if not k.startswith("cloud_fit.")}
+        state.update({f"cloud_fit.{k}": v.detach().clone() for k, v in cloud_fit[1].items()})
     slim = {
-        "state_dict": {k: v.detach().clone() for k, v in raw["state_dict"].items()},
+        "state_dict": state,
         "hyper_parameters": hparams,
         "epoch": raw.get("epoch"),
         "global_step": raw.get("global_step"),
@@ -152,6 +184,9 @@ def export_checkpoint(src: Path, dst: Path, inference: dict[str, Any] | None = N
         a, b = model.predict_patches(probe), again.predict_patches(probe)
         if not all(torch.equal(x, y) for x, y in zip(a, b)):
             raise CheckpointError(f"export of {src}: the written file changes the outputs")
+        if cloud_fit is not None and not all(
+                torch.equal(v, again.state_dict()[f"cloud_fit.{k}"]) for k, v in cloud_fit[1].items()):
+            raise CheckpointError(f"export of {src}: the written cloud fit head differs")
     return slim
 
 
@@ -165,9 +200,12 @@ def main(argv: list[str] | None = None) -> None:
                     help=f"inference default to change ({', '.join(INFERENCE_KEYS)})")
     ap.add_argument("--provenance", type=Path, default=None,
                     help="YAML file copied beside the output as <dst>.yaml")
+    ap.add_argument("--cloud-fit", type=Path, default=None, dest="cloud_fit",
+                    help="a cloud fit head (experiments/train_cloud_fit.py) to attach")
     args = ap.parse_args(argv)
     check_destination(args.src, args.dst)
     sets = _parse_sets(args.set)
+    cloud_fit = read_cloud_fit(args.cloud_fit) if args.cloud_fit is not None else None
     if args.provenance is not None:
         # before writing anything: a missing or unparsable provenance must not leave a
         # checkpoint shipped without it
@@ -178,7 +216,7 @@ def main(argv: list[str] | None = None) -> None:
         except Exception as exc:  # yaml raises several types
             raise SystemExit(f"export: --provenance {args.provenance} is not valid YAML "
                              f"({type(exc).__name__}: {exc})") from None
-    slim = export_checkpoint(args.src, args.dst, sets)
+    slim = export_checkpoint(args.src, args.dst, sets, cloud_fit)
     if args.provenance is not None:
         with atomic_path(args.dst.with_suffix(".yaml")) as tmp:
             shutil.copyfile(args.provenance, tmp)

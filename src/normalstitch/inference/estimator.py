@@ -7,6 +7,7 @@ the one loop every caller goes through (``estimate_normals``, ``predict``, ``eva
 from __future__ import annotations
 
 import logging
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -28,6 +29,7 @@ from normalstitch.inference.settings import (
 )
 from normalstitch.io.cloud import PointCloud
 from normalstitch.stitching import PatchStitcher
+from normalstitch.stitching.cloud_fit import cloud_fit_normals
 from normalstitch.stitching.refine_options import RefineOptions
 from normalstitch.utils.timing import StageTimer
 
@@ -95,6 +97,9 @@ class NormalEstimator:
         fit_head: for a network with a fit head (``model.net.fit_head``), False stitches
             the network's own normals instead of the head's (the ablation); default from the
             checkpoint (True). No effect on a network without one.
+        cloud_fit: for a checkpoint with a cloud fit head (``normalstitch.export
+            --cloud-fit``), False skips it: the stitch goes straight to the refinement (the
+            ablation); default from the checkpoint (True). No effect without one.
     """
 
     def __init__(
@@ -113,6 +118,7 @@ class NormalEstimator:
         refine: str | dict | RefineOptions | None = None,
         patch_mode: str | None = None,
         fit_head: bool | None = None,
+        cloud_fit: bool | None = None,
     ) -> None:
         saved = check_inference_settings(
             dict(getattr(model.hparams, "inference", None) or {}),
@@ -121,7 +127,7 @@ class NormalEstimator:
             {"patch_size": patch_size, "overlap": overlap, "num_patches": num_patches,
              "batch_size": batch_size, "sigma": sigma, "strategy": strategy,
              "qst_points": qst_points, "precision": precision, "patch_mode": patch_mode,
-             "fit_head": fit_head},
+             "fit_head": fit_head, "cloud_fit": cloud_fit},
             "NormalEstimator: ")
         # None = "the checkpoint's"; a checkpoint made by normalstitch.train saves every
         # key but batch_size (which is not a property of the model)
@@ -150,12 +156,16 @@ class NormalEstimator:
         self.patch_mode = settings.get("patch_mode") or "euclidean"
         #: a network with a fit head stitches the head's normals unless this is False
         self.fit_head = settings.get("fit_head") is not False
+        #: the checkpoint's cloud fit head, unless switched off (None: no cloud fit)
+        head = getattr(model, "cloud_fit", None)
+        self.cloud_fit = head if settings.get("cloud_fit") is not False else None
 
     @classmethod
     def from_config(cls, model, cfg: Any) -> NormalEstimator:
         """The estimator of a ``predict`` / ``evaluate`` config (their shared inference keys:
         ``patch_size overlap num_patches batch_size sigma strategy device seed qst_points
-        precision fit_head patch_mode refine``; missing or null keys mean the checkpoint's)."""
+        precision fit_head cloud_fit patch_mode refine``; missing or null keys mean the
+        checkpoint's)."""
         from normalstitch.utils.config import to_plain
 
         get = cfg.get
@@ -164,7 +174,7 @@ class NormalEstimator:
                    sigma=get("sigma"), strategy=get("strategy"), device=get("device"),
                    seed=get("seed") or 0, qst_points=get("qst_points"),
                    precision=get("precision"), fit_head=get("fit_head"),
-                   patch_mode=get("patch_mode"), refine=to_plain(get("refine")))
+                   cloud_fit=get("cloud_fit"), patch_mode=get("patch_mode"), refine=to_plain(get("refine")))
 
     def _predict_patches(self, local: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The network on (B, K, 3) normalised patches with this estimator's QST subsample
@@ -327,7 +337,8 @@ class NormalEstimator:
 
         Args:
             points: as in :meth:`predict`.
-            variants: ``{name: (strategy, RefineOptions)}``.
+            variants: ``{name: (strategy, RefineOptions)}``, or ``(strategy, RefineOptions,
+                False)`` for a variant without the cloud fit head.
             progress: as in :meth:`predict`.
             confidence: fill every report's ``confidence`` (the same array for all).
 
@@ -354,8 +365,10 @@ class NormalEstimator:
         planned = inference_patch_count(n, self.patch_size, self.num_patches,
                                         None if self.num_patches else self.overlap)
 
-        stitcher = PatchStitcher(n, [strategy for strategy, _ in variants.values()],
-                                 sigma=self.sigma, device="cpu", confidence=confidence)
+        # the cloud fit head reads the stitch's confidence (the mean scatter)
+        stitcher = PatchStitcher(n, [spec[0] for spec in variants.values()],
+                                 sigma=self.sigma, device="cpu",
+                                 confidence=confidence or self.cloud_fit is not None)
         done = 0
         while True:
             with timer("patches"):  # FPS/kNN of the next chunk happen lazily, in next()
@@ -382,12 +395,30 @@ class NormalEstimator:
 
         per_point_confidence = cloud.to_input_rows(stitcher.confidence()) if confidence else None
         out: dict[str, tuple[np.ndarray, InferenceReport]] = {}
-        for name, (strategy, options) in variants.items():
-            normals_np, _, info = stitcher.normals(pts, options, strategy, tree=tree)
+        # the cloud fit head, once per strategy however many variants refine its output:
+        # {strategy: (normals, seconds)}
+        fitted: dict[str, tuple[np.ndarray, float]] = {}
+
+        def fit_of(strategy: str) -> Callable[[np.ndarray], np.ndarray]:
+            def fit(normals: np.ndarray) -> np.ndarray:
+                if strategy not in fitted:
+                    t0 = time.perf_counter()
+                    out = cloud_fit_normals(self.cloud_fit.cpu(), pts, normals,
+                                            stitcher.confidence(), tree=tree)
+                    fitted[strategy] = (out, time.perf_counter() - t0)
+                return fitted[strategy][0]
+            return fit
+
+        for name, (strategy, options, *fit) in variants.items():
+            use = self.cloud_fit is not None and (not fit or fit[0])
+            normals_np, _, info = stitcher.normals(pts, options, strategy, tree=tree,
+                                                   cloud_fit=fit_of(strategy) if use else None)
             full = cloud.to_input_rows(normals_np)
             seconds = {"patches": timer.seconds["patches"],
                        "network": timer.seconds.get("network", 0.0),
                        "stitching": stitcher.seconds[strategy]}
+            if use:  # the head's own time, also for the variants that reuse its output
+                seconds["cloud_fit"] = fitted[strategy][1]
             if options.active:
                 seconds["refine"] = info["refine_s"]
             out[name] = (full, InferenceReport(

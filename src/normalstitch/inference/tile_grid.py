@@ -27,6 +27,7 @@ from normalstitch.inference.tiles import (
     patch_radius,
     plan_tiles,
 )
+from normalstitch.models.cloud_fit import support_hops
 
 __all__ = ["first_copies", "fps_centres", "gather", "mark_duplicates", "plan_grid",
            "tile_fps_centres"]
@@ -52,8 +53,11 @@ def plan_grid(files: WorkFiles, n: int, estimator: Any, budget: int, chunk: int)
     sample = np.array(files.map("points")[::step])
     radius = patch_radius(sample, n, estimator.patch_size)
     refine = estimator.refine
+    head = estimator.cloud_fit
     halo = halo_width(radius, int(refine.neighbours) if refine.active else 0,
-                      refine.support_rings, estimator.patch_size)
+                      refine.support_rings, estimator.patch_size,
+                      cloud_fit_neighbours=head.k if head is not None else 0,
+                      cloud_fit_rings=support_hops(head) if head is not None else 0)
     tiles = plan_tiles(counts.reshape(shape), lo, hi, budget, halo)
     starts = np.concatenate([[0], np.cumsum(counts)])
     fill = starts[:-1].copy()

@@ -26,6 +26,7 @@ from normalstitch.inference.tile_grid import first_copies, gather
 from normalstitch.inference.tiled_files import Frame, WorkFiles
 from normalstitch.inference.tiles import Tile
 from normalstitch.stitching import PatchStitcher
+from normalstitch.stitching.cloud_fit import cloud_fit_rows, cloud_fit_support
 from normalstitch.stitching.refine import refine_support
 from normalstitch.utils.timing import StageTimer
 
@@ -108,11 +109,18 @@ def _estimate_tile(pts: np.ndarray, pos: np.ndarray, core: np.ndarray, centres: 
             del support
         else:
             needed[core_idx] = True
+        # a cloud fit head runs where the refinement reads (the needed points) and reads
+        # the stitch around them: those points need their patches too
+        head = estimator.cloud_fit
+        fit_rows = np.flatnonzero(needed) if head is not None else None
+        stitched = needed.copy()
+        if head is not None:
+            stitched[cloud_fit_support(head, pts, fit_rows, tree)] = True
         # the whole cloud's FPS centres among this tile's points, as local indices
         local = np.flatnonzero(np.isin(pos, centres, assume_unique=True))
-        covered = ~needed  # only the needed points need a patch here
+        covered = ~stitched  # only these points need a patch here
     stitcher = PatchStitcher(pts.shape[0], [estimator.strategy], sigma=estimator.sigma,
-                             device="cpu", confidence=with_confidence)
+                             device="cpu", confidence=with_confidence or head is not None)
     done = cut = 0
     batch = estimator.batch_size
 
@@ -132,7 +140,7 @@ def _estimate_tile(pts: np.ndarray, pos: np.ndarray, core: np.ndarray, centres: 
         with timer("patches"):
             c = local[start:start + batch]
             idx = members_at(pts, c, k, tree, estimator.patch_mode)
-            reach = needed[idx].any(axis=1)
+            reach = stitched[idx].any(axis=1)
             c, idx = c[reach], idx[reach]
             covered[idx.ravel()] = True
             # exact only if the patch's ball lies inside the halo box (all its points here)
@@ -145,9 +153,18 @@ def _estimate_tile(pts: np.ndarray, pos: np.ndarray, core: np.ndarray, centres: 
     for c, idx in coverage_patches(pts, covered, k, tree, estimator.seed, estimator.patch_mode):
         for start in range(0, c.size, batch):
             run(c[start:start + batch], idx[start:start + batch])
+    cloud_fit = None
+    if head is not None:
+        agreement = stitcher.confidence()
+
+        def cloud_fit(normals: np.ndarray) -> np.ndarray:
+            out = normals.copy()
+            out[fit_rows] = cloud_fit_rows(head, pts, normals, agreement, fit_rows, tree)
+            return out
+
     with timer("refine"):
         normals, _, _ = stitcher.normals(pts, refine, estimator.strategy, tree=tree, at=core_idx,
-                                         neighbours=ring)
+                                         neighbours=ring, cloud_fit=cloud_fit)
     conf = stitcher.confidence() if with_confidence else None
     return normals, conf, needed, cut, done, done - fps_done
 

@@ -210,18 +210,25 @@ def patch_radius(sample: np.ndarray, num_points: int, patch_size: int,
 
 
 def halo_width(radius: float, refine_neighbours: int = 0, refine_rings: int = 0,
-               patch_size: int = 256, safety: float = HALO_SAFETY) -> float:
+               patch_size: int = 256, safety: float = HALO_SAFETY,
+               cloud_fit_neighbours: int = 0, cloud_fit_rings: int = 0) -> float:
     """How far a tile's halo reaches beyond its core.
 
     A patch that holds a core point has its centre within one radius of it and its members
     within two; the guided refinement reads ``refine_rings`` rings of ``refine_neighbours``
-    neighbours further out, each about ``radius * sqrt(neighbours / K)`` wide (a surface).
+    neighbours further out, each about ``radius * sqrt(neighbours / K)`` wide (a surface),
+    and a cloud fit head ``cloud_fit_rings`` rings of ``cloud_fit_neighbours`` beyond those.
 
     Args:
         radius: the patch radius (:func:`patch_radius`).
         refine_neighbours, refine_rings: the refinement's reach (0: none).
-        patch_size: K, to scale the refinement's rings.
+        patch_size: K, to scale the rings.
         safety: factor on the sum (:data:`HALO_SAFETY`).
+        cloud_fit_neighbours, cloud_fit_rings: the cloud fit head's reach (0: none;
+            :func:`~normalstitch.models.cloud_fit.support_hops`).
     """
-    ring = radius * math.sqrt(max(refine_neighbours, 0) / max(patch_size, 1))
-    return safety * (2.0 * radius + refine_rings * ring)
+    def ring(neighbours: int) -> float:
+        return radius * math.sqrt(max(neighbours, 0) / max(patch_size, 1))
+
+    return safety * (2.0 * radius + refine_rings * ring(refine_neighbours)
+                     + cloud_fit_rings * ring(cloud_fit_neighbours))

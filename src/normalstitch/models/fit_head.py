@@ -12,6 +12,8 @@ keep the guide normal. Design, training and cost: docs/model.md, "The fit head".
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import torch
 from torch import Tensor, nn
 
@@ -141,47 +143,111 @@ class FitHead(nn.Module):
         # the features' part of every edge's hidden layer, A f_i + B f_j + bias, is the same
         # in every iteration: summed once
         pair = self.point_i(feat).unsqueeze(2) + gather_rows(self.point_j(feat), idx)  # (B, K, k, H)
-        geometry_weight = self.geometry.weight.t()
         distance = rel.square().sum(-1).sqrt()
         current = guide
         for _ in range(self.iterations):
-            guide_j = gather_rows(current, idx)
-            log_w = agreement_log_weights(current, guide_j, self.tau)
-            height = (rel * current.unsqueeze(2)).sum(-1).abs()
-            agreement = (guide_j * current.unsqueeze(2)).sum(-1).abs()
-            geometry = torch.stack([height, distance, agreement], dim=-1)
-            # pair + G g_ij in one fused multiply-add over the flattened edges
-            hidden = torch.addmm(pair.reshape(-1, pair.shape[-1]), geometry.reshape(-1, 3),
-                                 geometry_weight).view_as(pair)
-            hidden = self.act(hidden)
-            log_w = log_w + self.correction(hidden).squeeze(-1)
-            # a fit is invariant to a common factor of its weights: shift by the maximum so
-            # that no learned correction can underflow all of them
-            weights = torch.exp(log_w - log_w.amax(-1, keepdim=True).detach())
-            candidate, residual, fallback = self._fit(rel, weights, current)
+            candidate, residual, fallback = self._fit_step(rel, distance, pair, current,
+                                                           gather_rows(current, idx))
             out = {"candidate": candidate, "normal": candidate, "residual": residual,
                    "fallback": fallback}
             if self.gate_threshold is not None:
                 # the gated blend guides the next fit: where the fit follows noise the next
                 # weights come from the network's normals again, not from the noisy fit
-                gate = self._gate(residual, idx, feat)
-                blend = gate.unsqueeze(-1) * candidate + (1.0 - gate.unsqueeze(-1)) * current
-                out["normal"] = torch.nn.functional.normalize(blend, dim=-1, eps=1e-12)
+                around = gather_rows(residual.unsqueeze(-1), idx).squeeze(-1)  # (B, K, k)
+                gate = self._gate(around, feat)
+                out["normal"] = _blend(gate, candidate, current)
                 out["gate"] = gate
             current = out["normal"]
         return out
 
-    def _gate(self, residual: Tensor, idx: Tensor, feat: Tensor) -> Tensor:
-        """(B, K) share of the fit in the output: ``sigmoid(s (log t - log q) + g(f))`` with
-        ``q`` the ``gate_quantile`` of the jet residuals over the point's neighbours (the
-        shipped gate's statistic; inf where a jet was underdetermined), ``t`` the threshold
-        and ``g`` a learned term on the point's features (zero when untrained)."""
-        k = idx.shape[-1]
+    def forward_graph(self, points: Tensor, feat: Tensor, guide: Tensor,
+                      neighbours: Tensor | Callable[[slice], Tensor],
+                      rows_per_chunk: int | None = None) -> dict[str, Tensor]:
+        """:meth:`forward` on one neighbourhood graph of any size (a whole cloud), in chunks.
+
+        The same fits as :meth:`forward` on a single patch of ``N`` points, but the edge
+        tensors exist for ``rows_per_chunk`` points at a time (memory O(N C + chunk k H)):
+        every iteration fits all points chunk by chunk, then gates them (the gate reads
+        the neighbours' residuals of the same iteration).
+
+        Args:
+            points: (N, 3) coordinates; feat: (N, C) per-point features; guide: (N, 3)
+                unit normals to start from.
+            neighbours: (N, k) int64 indices of every point's ``k`` nearest points, itself
+                first; or a function of a ``slice`` of rows returning theirs (c, k), for
+                clouds whose whole graph would not fit in memory (it is asked for every
+                chunk twice per iteration).
+            rows_per_chunk: points per chunk (default: :data:`_EDGES_PER_CHUNK` edges).
+
+        Returns:
+            As :meth:`forward`, with (N, ...) tensors.
+        """
+        work = points.float() if points.dtype not in (torch.float32, torch.float64) else points
+        guide, feat = guide.to(work.dtype), feat.to(work.dtype)
+        graph = neighbours
+        rows_of = (lambda rows: graph[rows]) if isinstance(graph, Tensor) else graph
+        n = work.shape[0]
+        step = rows_per_chunk or max(1, _EDGES_PER_CHUNK // self.k)
+        chunks = [slice(i, min(i + step, n)) for i in range(0, n, step)]
+        tiny = torch.finfo(work.dtype).tiny
+        # B f_j: projected once per point and gathered per edge, unless the features are
+        # narrower than the projection (the cloud head's one feature): then per edge, which
+        # keeps no (N, H) array (1.3 GB at 10 million points)
+        projected_j = self.point_j(feat) if feat.shape[-1] >= self.point_j.out_features else None
+        current = guide
+        for _ in range(self.iterations):
+            parts = []
+            for rows in chunks:
+                nb = rows_of(rows)
+                rel = work[nb] - work[rows].unsqueeze(1)  # (c, k, 3)
+                radius = rel.square().sum(-1).mean(-1).sqrt()
+                rel = rel / radius.clamp_min(tiny)[..., None, None]
+                part_j = self.point_j(feat[nb]) if projected_j is None else projected_j[nb]
+                pair = self.point_i(feat[rows]).unsqueeze(1) + part_j
+                parts.append(self._fit_step(rel, rel.square().sum(-1).sqrt(), pair,
+                                            current[rows], current[nb]))
+            candidate, residual, fallback = (torch.cat(p) for p in zip(*parts))
+            out = {"candidate": candidate, "normal": candidate, "residual": residual,
+                   "fallback": fallback}
+            if self.gate_threshold is not None:
+                gate = torch.cat([self._gate(residual[rows_of(rows)], feat[rows])
+                                  for rows in chunks])
+                out["normal"] = _blend(gate, candidate, current)
+                out["gate"] = gate
+            current = out["normal"]
+        return out
+
+    def _fit_step(self, rel: Tensor, distance: Tensor, pair: Tensor, current: Tensor,
+                  current_j: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """One learned-weight fit of (..., k) neighbourhoods: ``rel (..., k, 3)`` unit-RMS
+        offsets, ``distance (..., k)`` their lengths, ``pair (..., k, H)`` the features' part
+        of the edge layer, ``current (..., 3)`` the guides and ``current_j (..., k, 3)`` the
+        neighbours' -> ``(normals, residual, fallback)`` as in :meth:`_fit`."""
+        log_w = agreement_log_weights(current, current_j, self.tau)
+        height = (rel * current.unsqueeze(-2)).sum(-1).abs()
+        agreement = (current_j * current.unsqueeze(-2)).sum(-1).abs()
+        geometry = torch.stack([height, distance, agreement], dim=-1)
+        # pair + G g_ij in one fused multiply-add over the flattened edges
+        hidden = torch.addmm(pair.reshape(-1, pair.shape[-1]), geometry.reshape(-1, 3),
+                             self.geometry.weight.t()).view_as(pair)
+        hidden = self.act(hidden)
+        log_w = log_w + self.correction(hidden).squeeze(-1)
+        # a fit is invariant to a common factor of its weights: shift by the maximum so
+        # that no learned correction can underflow all of them
+        weights = torch.exp(log_w - log_w.amax(-1, keepdim=True).detach())
+        return self._fit(rel, weights, current)
+
+    def _gate(self, around: Tensor, feat: Tensor) -> Tensor:
+        """(...) share of the fit in the output: ``sigmoid(s (log t - log q) + g(f))`` with
+        ``q`` the ``gate_quantile`` of ``around`` (..., k), the jet residuals over the point's
+        neighbours (the shipped gate's statistic; inf where a jet was underdetermined),
+        ``t`` the threshold and ``g`` a learned term on the point's features ``feat``
+        (..., C) (zero when untrained)."""
+        k = around.shape[-1]
         rank = int(self.gate_quantile * (k - 1))
-        around = gather_rows(residual.unsqueeze(-1), idx).squeeze(-1)  # (B, K, k)
         quantile = around.kthvalue(rank + 1, dim=-1).values.detach()
-        tiny = torch.finfo(residual.dtype).tiny
-        log_ratio = (torch.log(torch.tensor(self.gate_threshold, dtype=residual.dtype))
+        tiny = torch.finfo(around.dtype).tiny
+        log_ratio = (torch.log(torch.tensor(self.gate_threshold, dtype=around.dtype))
                      - torch.log(quantile.clamp(min=tiny, max=1e30)))
         logit = self.gate_scale * log_ratio + self.gate_features(feat).squeeze(-1)
         return torch.sigmoid(logit)
@@ -217,6 +283,13 @@ class FitHead(nn.Module):
         # the gate nor lower its neighbours' residual quantile
         residual = torch.where(degenerate, torch.full_like(residual, torch.inf), residual)
         return normal, residual, degenerate
+
+
+def _blend(gate: Tensor, candidate: Tensor, current: Tensor) -> Tensor:
+    """The unit gated blend ``gate * candidate + (1 - gate) * current`` (gate (...), normals
+    (..., 3))."""
+    blend = gate.unsqueeze(-1) * candidate + (1.0 - gate.unsqueeze(-1)) * current
+    return torch.nn.functional.normalize(blend, dim=-1, eps=1e-12)
 
 
 def _disc(rel: Tensor) -> Tensor:

@@ -20,6 +20,7 @@ from torchmetrics import MetricCollection
 from typing_extensions import override
 
 from normalstitch.metrics import PGP, UnorientedRMSE
+from normalstitch.models.cloud_fit import build_cloud_fit
 from normalstitch.models.loss import PatchNormalLoss
 from normalstitch.models.patch_net import PatchNet
 
@@ -83,6 +84,10 @@ class NormalStitchModule(L.LightningModule):
         inference: patch/stitching defaults saved with the checkpoint (``patch_size``,
             ``overlap``, ``sigma``, ``strategy``); read by ``normalstitch.inference``.
         scheduler_interval: step the scheduler every ``"epoch"`` or every ``"step"``.
+        cloud_fit: config of a cloud fit head (:func:`~normalstitch.models.cloud_fit.build_cloud_fit`)
+            run on the stitched cloud at inference; None (the training configs) for none.
+            It is trained apart, on stitched clouds (``experiments/train_cloud_fit.py``), and
+            attached by ``normalstitch.export --cloud-fit``: Lightning never trains it.
     """
 
     def __init__(
@@ -93,6 +98,7 @@ class NormalStitchModule(L.LightningModule):
         scheduler: dict | None = None,
         inference: dict | None = None,
         scheduler_interval: str = "epoch",
+        cloud_fit: dict | None = None,
     ) -> None:
         super().__init__()
         if scheduler_interval not in SCHEDULER_INTERVALS:
@@ -103,9 +109,13 @@ class NormalStitchModule(L.LightningModule):
         # rebinding the arguments matters: save_hyperparameters reads them from this frame
         net, loss, optimizer = _plain(net), _plain(loss or {}), _plain(optimizer)
         scheduler, inference = _plain(scheduler), _plain(inference or {})
+        cloud_fit = _plain(cloud_fit)
         self.save_hyperparameters()
         self.net: PatchNet = _build(net, PatchNet)  # type: ignore[assignment]
         self.criterion: PatchNormalLoss = _build(loss, PatchNormalLoss)  # type: ignore[assignment]
+        self.cloud_fit = build_cloud_fit(cloud_fit)
+        if self.cloud_fit is not None:
+            self.cloud_fit.requires_grad_(False)  # not Lightning's to train
         self.train_metrics = MetricCollection(
             {"rmse": UnorientedRMSE(), "pgp5": PGP(5.0), "pgp10": PGP(10.0)}, prefix="train/"
         )

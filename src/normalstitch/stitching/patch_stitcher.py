@@ -16,7 +16,7 @@ which owns the three steps between a patch batch and a normal:
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -152,6 +152,7 @@ class PatchStitcher:
         tree: cKDTree | None = None,
         at: np.ndarray | None = None,
         neighbours: np.ndarray | None = None,
+        cloud_fit: Callable[[np.ndarray], np.ndarray] | None = None,
     ) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
         """Per-point normals: the stitch, refined where its inputs are complete.
 
@@ -172,16 +173,23 @@ class PatchStitcher:
             neighbours: optional (Q, k) neighbours of the sorted unique ``at``
                 (``refine_support(..., return_neighbours=True)``'s), reused when only
                 ``at`` is refined (see :func:`~normalstitch.stitching.refine.refine_normals`).
+            cloud_fit: applied to the stitch before the refinement ((N, 3) -> (N, 3)
+                normals: the estimator's cloud fit head). It gets the stitch as it is (NaN
+                where uncovered): a partial one (a tile's) must be handled by the function.
 
         Returns:
             normals: (N, 3) float32 numpy normals (NaN rows where uncovered).
             covered: (N,) bool numpy mask.
-            info: ``{"refined_fraction", "refine_s"}`` (0 when not refined).
+            info: ``{"refined_fraction", "refine_s", "cloud_fit_s"}`` (0 when not run).
         """
         result = self.result(strategy)
         normals = result.normals.cpu().numpy()
         covered = result.covered.cpu().numpy()
-        info = {"refined_fraction": 0.0, "refine_s": 0.0}
+        info = {"refined_fraction": 0.0, "refine_s": 0.0, "cloud_fit_s": 0.0}
+        if cloud_fit is not None:
+            t0 = time.perf_counter()
+            normals = cloud_fit(normals)
+            info["cloud_fit_s"] = time.perf_counter() - t0
         if refine is None or not refine.active:
             return normals, covered, info
         t0 = time.perf_counter()
@@ -195,7 +203,7 @@ class PatchStitcher:
                 return normals, covered, info
         else:
             return normals, covered, info
-        return normals, covered, {**fit, "refine_s": time.perf_counter() - t0}
+        return normals, covered, {**info, **fit, "refine_s": time.perf_counter() - t0}
 
     def reset(self) -> None:
         """Forgets every candidate (and the timings)."""

@@ -1,0 +1,88 @@
+"""Score a cloud fit head (``train_cloud_fit.py``) on dumped stitches (experiment).
+
+    .venv/bin/python experiments/eval_cloud_fit.py --dumps outputs/stitched/v3_val \
+        --head outputs/cloud_fit/run/head_last.pt --out outputs/cloud_fit/run/val
+
+Writes ``per_shape.csv``/``results.csv`` in ``evaluate``'s format (``compare_models.py``
+reads them) with the methods ``mean`` (the dump's raw stitch), ``mean+auto jet h0.08`` (the
+shipped refinement recomputed from the dump: a check that the dump reproduces
+``evaluate``), ``cloud fit`` (the head; ``--head`` absent: untrained, the hand-set rule)
+and ``cloud fit+auto jet h0.08``. Each method's seconds are its own stage's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from train_cloud_fit import load_cloud  # noqa: E402
+
+from normalstitch.evaluate import write_csvs  # noqa: E402
+from normalstitch.export import read_cloud_fit  # noqa: E402
+from normalstitch.metrics.angles import angle_errors_deg, pgp, rmse_deg  # noqa: E402
+from normalstitch.models.cloud_fit import build_cloud_fit  # noqa: E402
+from normalstitch.stitching.evaluation import MethodResult  # noqa: E402
+from normalstitch.stitching.refine import refine_normals  # noqa: E402
+from normalstitch.stitching.refine_options import RefineOptions  # noqa: E402
+
+SHIPPED = RefineOptions(mode="auto", neighbours=16, tau=0.05, threshold=0.08, order=2,
+                        gate="jet", gate_quantile=0.25)
+
+
+def result(method: str, cloud: dict, normals: np.ndarray, seconds: float) -> MethodResult:
+    idx = cloud["eval_idx"].numpy()
+    angles = np.asarray(angle_errors_deg(normals[idx], cloud["normals"].numpy()[idx]), np.float64)
+    return MethodResult(method=method, shape=cloud["name"], category=cloud["category"],
+                        rmse=float(rmse_deg(angles)), pgp5=float(pgp(angles, 5.0)),
+                        pgp10=float(pgp(angles, 10.0)), seconds=seconds,
+                        timed_points=int(cloud["points"].shape[0]))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--dumps", type=Path, nargs="+", required=True)
+    ap.add_argument("--head", type=Path, default=None)
+    ap.add_argument("--k", type=int, default=64)
+    ap.add_argument("--iterations", type=int, default=2)
+    ap.add_argument("--tau", type=float, default=0.05)
+    ap.add_argument("--hidden", type=int, default=32)
+    ap.add_argument("--out", type=Path, required=True)
+    args = ap.parse_args()
+
+    if args.head is not None:
+        config, state = read_cloud_fit(args.head)
+        head = build_cloud_fit(config)
+        head.load_state_dict(state)
+    else:
+        head = build_cloud_fit({"k": args.k, "iterations": args.iterations, "tau": args.tau,
+                                "hidden": args.hidden})
+    head.eval()
+    results = []
+    for path in sorted(p for d in args.dumps for p in d.glob("*.npz")):
+        cloud = load_cloud(path, args.k)
+        pts, stitched = cloud["points"].numpy(), cloud["stitched"].numpy()
+        results.append(result("mean", cloud, stitched, 0.0))
+        t0 = time.perf_counter()
+        refined, _ = refine_normals(pts, stitched, SHIPPED, tree=cloud["tree"])
+        results.append(result("mean+auto jet h0.08", cloud, refined, time.perf_counter() - t0))
+        t0 = time.perf_counter()
+        with torch.inference_mode():
+            fitted = head.forward_graph(cloud["points"], cloud["feat"], cloud["stitched"],
+                                        cloud["neighbours"])["normal"].numpy()
+        results.append(result("cloud fit", cloud, fitted, time.perf_counter() - t0))
+        t0 = time.perf_counter()
+        both, _ = refine_normals(pts, fitted, SHIPPED, tree=cloud["tree"])
+        results.append(result("cloud fit+auto jet h0.08", cloud, both, time.perf_counter() - t0))
+        print(path.stem, " ".join(f"{r.method}={r.rmse:.2f}" for r in results[-4:]), flush=True)
+        write_csvs(results, args.out)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,149 @@
+"""Train a cloud-level fit head on stitched normals (experiment).
+
+    .venv/bin/python experiments/train_cloud_fit.py --train outputs/stitched/v3_train \
+        --val outputs/stitched/v3_val --out outputs/cloud_fit/run --minutes 40
+
+The fit head of :mod:`normalstitch.models.fit_head` runs once per *cloud* point, on the
+stitched normals of a network (``experiments/dump_stitched.py``) and the cloud's own kNN
+graph, instead of once per patch point inside every patch (``r`` = 12 times per point).
+Its per-point feature is the stitch's confidence (how much the candidates of the patches
+covering the point agreed). Training draws clusters of nearby cloud points and computes
+exactly the rows their loss depends on (two iterations with the neighbourhood gate reach
+three graph hops); only the head's 1.2 k parameters train. Validation scores whole clouds
+(``--val``) at their evaluation points with the benchmark's RMS angle.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from scipy.spatial import cKDTree
+
+from normalstitch.metrics.angles import angle_errors_deg, rmse_deg
+from normalstitch.models.cloud_fit import (
+    CLOUD_FIT_KEYS,
+    build_cloud_fit,
+    cloud_features,
+    cloud_fit_at,
+)
+from normalstitch.models.fit_head import FitHead
+from normalstitch.utils.atomic import atomic_write
+
+
+def load_cloud(path: Path, k: int) -> dict:
+    """A dump with its (N, k) kNN graph (itself first) as torch tensors."""
+    data = np.load(path)
+    raw = data["points"].astype(np.float64)
+    tree = cKDTree(raw)
+    # the coordinates cloud_fit_normals gives the head: float32 offsets from the centroid
+    points = (raw - raw.mean(axis=0)).astype(np.float32)
+    _, idx = tree.query(points, k=k, workers=-1)
+    return {"name": path.stem, "tree": tree, "category": str(data["category"]),
+            "points": torch.from_numpy(points),
+            "normals": torch.from_numpy(data["normals"].astype(np.float32)),
+            "stitched": torch.from_numpy(data["stitched"].astype(np.float32)),
+            "feat": cloud_features(torch.from_numpy(np.asarray(data["confidence"]))),
+            "eval_idx": torch.from_numpy(data["eval_idx"].astype(np.int64)),
+            "neighbours": torch.from_numpy(idx.astype(np.int64))}
+
+
+def evaluate_clouds(head: FitHead, clouds: list[dict]) -> dict[str, float]:
+    out = {}
+    with torch.no_grad():
+        for c in clouds:
+            normals = head.forward_graph(c["points"], c["feat"], c["stitched"],
+                                         c["neighbours"])["normal"]
+            idx = c["eval_idx"]
+            out[c["name"]] = rmse_deg(angle_errors_deg(normals[idx], c["normals"][idx]))
+    return out
+
+
+def save_head(head: FitHead, config: dict, path: Path) -> None:
+    """The file ``normalstitch.export --cloud-fit`` attaches (atomically)."""
+    with atomic_write(path) as fh:
+        torch.save({"config": config, "state_dict": head.state_dict()}, fh)
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--train", type=Path, required=True)
+    ap.add_argument("--val", type=Path, default=None)
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--k", type=int, default=64)
+    ap.add_argument("--iterations", type=int, default=2)
+    ap.add_argument("--tau", type=float, default=0.05)
+    ap.add_argument("--hidden", type=int, default=32)
+    ap.add_argument("--cluster", type=int, default=128, help="query points per cluster")
+    ap.add_argument("--clusters", type=int, default=4, help="clusters per step")
+    ap.add_argument("--lr", type=float, default=1e-3)
+    ap.add_argument("--minutes", type=float, default=30, help="wall-clock budget")
+    ap.add_argument("--steps", type=int, default=0, help="stop after this many steps (0: none)")
+    ap.add_argument("--val_every", type=int, default=0, help="steps between validations (0: end)")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+
+    torch.manual_seed(args.seed)
+    rng = np.random.default_rng(args.seed)
+    train = [load_cloud(p, args.k) for p in sorted(args.train.glob("*.npz"))]
+    val = [load_cloud(p, args.k) for p in sorted(args.val.glob("*.npz"))] if args.val else []
+    print(f"{len(train)} training clouds, {len(val)} validation clouds", flush=True)
+    config = {**CLOUD_FIT_KEYS, "k": args.k, "iterations": args.iterations, "tau": args.tau,
+              "hidden": args.hidden}
+    head = build_cloud_fit(config)
+    args.out.mkdir(parents=True, exist_ok=True)
+    log = {"args": {k: str(v) for k, v in vars(args).items()}, "config": config, "val": []}
+    if val:
+        scores = evaluate_clouds(head, val)
+        log["val"].append({"step": 0, "mean": float(np.mean(list(scores.values()))), **scores})
+        print(f"step 0 val {log['val'][-1]['mean']:.3f}", flush=True)
+    opt = torch.optim.Adam(head.parameters(), lr=args.lr)
+    t_end = time.time() + 60 * args.minutes
+    step, losses = 0, []
+    while time.time() < t_end and not (args.steps and step >= args.steps):
+        loss = 0.0
+        for _ in range(args.clusters):
+            cloud = train[rng.integers(len(train))]
+            seed = int(rng.integers(cloud["points"].shape[0]))
+            _, query = cloud["tree"].query(cloud["tree"].data[seed], k=args.cluster)
+            query = torch.from_numpy(np.asarray(query, np.int64))
+            pred = cloud_fit_at(head, cloud["points"], cloud["feat"], cloud["stitched"],
+                                cloud["neighbours"], query)
+            cos = (pred * cloud["normals"][query]).sum(-1)
+            loss = loss + (1 - cos.square()).mean() / args.clusters
+        # cosine decay of the rate over the wall-clock budget (or the step budget)
+        done = (step / args.steps if args.steps
+                else 1 - (t_end - time.time()) / (60 * args.minutes))
+        for group in opt.param_groups:
+            group["lr"] = args.lr * (0.05 + 0.95 * 0.5 * (1 + np.cos(np.pi * min(done, 1.0))))
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(loss.item())
+        step += 1
+        if step % 50 == 0:
+            print(f"step {step} loss {np.mean(losses[-50:]):.5f}", flush=True)
+        if step % 200 == 0:  # a stopped run keeps its head
+            save_head(head, config, args.out / "head_last.pt")
+        if val and args.val_every and step % args.val_every == 0:
+            scores = evaluate_clouds(head, val)
+            log["val"].append({"step": step, "mean": float(np.mean(list(scores.values()))), **scores})
+            print(f"step {step} val {log['val'][-1]['mean']:.3f}", flush=True)
+            save_head(head, config, args.out / f"head_step{step}.pt")
+    save_head(head, config, args.out / "head_last.pt")
+    if val:
+        scores = evaluate_clouds(head, val)
+        log["val"].append({"step": step, "mean": float(np.mean(list(scores.values()))), **scores})
+        print(f"step {step} val {log['val'][-1]['mean']:.3f}", flush=True)
+    log["steps"], log["losses"] = step, losses
+    with atomic_write(args.out / "log.json", "w") as fh:
+        json.dump(log, fh, indent=1)
+
+
+if __name__ == "__main__":
+    main()

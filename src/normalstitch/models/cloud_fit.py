@@ -1,0 +1,112 @@
+"""The cloud fit head: the learned fit run once per cloud point, on stitched normals.
+
+The patch fit head (:mod:`normalstitch.models.fit_head`) fits every patch point inside
+every patch, so at overlap ``r`` it fits each cloud point ``r`` times (a third of the
+default's time at ``r = 12``). The cloud fit head is the same module applied once to the
+whole stitched cloud: its guides are the stitched normals, its neighbourhoods the cloud's
+``k`` nearest points, and its per-point feature the stitch's confidence (how well the
+candidates of the patches covering a point agreed: where they disagree, a neighbour's
+normal deserves less trust). It is trained on dumped stitches of training clouds
+(``experiments/train_cloud_fit.py``) and attached to a checkpoint by
+``normalstitch.export --cloud-fit``; inference: :mod:`normalstitch.stitching.cloud_fit`.
+Design and measurements: docs/model.md, "The cloud fit head".
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from normalstitch.models.fit_head import FitHead
+
+__all__ = ["CLOUD_FIT_KEYS", "build_cloud_fit", "cloud_features", "cloud_fit_at", "support_hops"]
+
+#: The keys of a ``cloud_fit`` config (a checkpoint's hyper-parameter) and their defaults.
+CLOUD_FIT_KEYS: dict[str, Any] = {"mode": "jet", "k": 64, "iterations": 2, "tau": 0.05,
+                                  "hidden": 32, "gate_threshold": 0.08, "gate_quantile": 0.25}
+
+#: Width of :func:`cloud_features`.
+CLOUD_FEATURE_DIM = 1
+
+
+def build_cloud_fit(cfg: Mapping[str, Any] | None) -> FitHead | None:
+    """The head a ``cloud_fit`` config describes (None: no head).
+
+    Raises:
+        ValueError: unknown keys, or values :class:`FitHead` refuses.
+    """
+    if cfg is None:
+        return None
+    unknown = sorted(set(cfg) - set(CLOUD_FIT_KEYS))
+    if unknown:
+        raise ValueError(f"cloud_fit config: unknown keys {unknown} (known: {sorted(CLOUD_FIT_KEYS)})")
+    kwargs = {**CLOUD_FIT_KEYS, **dict(cfg)}
+    return FitHead(CLOUD_FEATURE_DIM, **kwargs)
+
+
+def cloud_features(confidence: Tensor) -> Tensor:
+    """(N,) stitch confidence in [0, 1] -> the head's (N, 1) per-point features (a point
+    without one, e.g. NaN, counts as no agreement: 0)."""
+    return torch.nan_to_num(confidence.float(), nan=0.0).clamp(0.0, 1.0).unsqueeze(-1)
+
+
+def support_hops(head: FitHead) -> int:
+    """Graph hops from a row to the farthest row whose *guide* its output reads: ``T``
+    iterations with the neighbourhood gate reach ``2T`` (``T`` without one)."""
+    return 2 * head.iterations if head.gate_threshold is not None else head.iterations
+
+
+def cloud_fit_at(head: FitHead, points: Tensor, feat: Tensor, guide: Tensor,
+                 neighbours: Tensor | Callable[[Tensor], Tensor], query: Tensor) -> Tensor:
+    """The head's output normals at ``query`` rows only, equal to those of
+    :meth:`FitHead.forward_graph` on the whole graph (the training step's forward).
+
+    Only the rows the query depends on are fitted: an iteration's output at a row reads its
+    neighbours' guides, and with the gate also their residuals, so ``T`` iterations reach
+    ``2T - 1`` graph hops (``T - 1`` without a gate).
+
+    Args:
+        head: the cloud fit head.
+        points: (N, 3) float32 coordinates; feat: (N, C) features; guide: (N, 3) unit
+            stitched normals; neighbours: (N, k) int64 graph (itself first).
+        query: (Q,) int64 rows.
+
+    Returns:
+        (Q, 3) normals (differentiable in the head's parameters).
+    """
+    graph = neighbours
+    rows_of = (lambda rows: graph[rows]) if isinstance(graph, Tensor) else graph
+    n, iterations = points.shape[0], head.iterations
+    gated = head.gate_threshold is not None
+    need = [query]  # need[h]: the rows within h hops of the query
+    for _ in range(support_hops(head) - 1):
+        need.append(torch.unique(rows_of(need[-1]).reshape(-1)))
+    tiny = torch.finfo(points.dtype).tiny
+    current = guide
+    for t in range(iterations):
+        fit = need[2 * (iterations - t) - 1] if gated else need[iterations - 1 - t]
+        out_rows = need[2 * (iterations - t) - 2] if gated else fit
+        nb = rows_of(fit)
+        rel = points[nb] - points[fit].unsqueeze(1)
+        radius = rel.square().sum(-1).mean(-1).sqrt()
+        rel = rel / radius.clamp_min(tiny)[..., None, None]
+        pair = head.point_i(feat[fit]).unsqueeze(1) + head.point_j(feat[nb])
+        candidate, residual, _ = head._fit_step(rel, rel.square().sum(-1).sqrt(), pair,
+                                                current[fit], current[nb])
+        if gated:
+            # rows outside ``fit`` are never read: the gate at out_rows reads their
+            # neighbours, all inside ``fit``
+            residual_all = torch.full((n,), torch.inf, dtype=residual.dtype).index_put(
+                (fit,), residual)
+            candidate_all = current.index_put((fit,), candidate)
+            gate = head._gate(residual_all[rows_of(out_rows)], feat[out_rows])
+            blend = (gate.unsqueeze(-1) * candidate_all[out_rows]
+                     + (1 - gate.unsqueeze(-1)) * current[out_rows])
+            new = torch.nn.functional.normalize(blend, dim=-1, eps=1e-12)
+        else:
+            new = candidate
+        current = current.index_put((out_rows,), new)
+    return current[query]

@@ -1,0 +1,140 @@
+"""The cloud fit head on a whole stitched cloud (see :mod:`normalstitch.models.cloud_fit`).
+
+One pass of :meth:`~normalstitch.models.fit_head.FitHead.forward_graph` over the cloud's
+kNN graph. The graph is kept (int64, N x k) when it fits :data:`GRAPH_BUDGET` entries and
+is otherwise queried chunk by chunk from the cKDTree (twice per iteration), so a
+10-million-point cloud needs O(N) memory besides one chunk's edges. A tile of a larger
+file (``normalstitch.inference.tiled``) fits only the rows its core needs
+(:func:`cloud_fit_rows`), from the stitch of :func:`cloud_fit_support` of them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from scipy.spatial import cKDTree
+
+from normalstitch.models.cloud_fit import cloud_features, cloud_fit_at, support_hops
+from normalstitch.models.fit_head import FitHead
+from normalstitch.utils.checks import rows_of_three
+
+__all__ = ["GRAPH_BUDGET", "cloud_fit_normals", "cloud_fit_rows", "cloud_fit_support"]
+
+#: Largest kNN graph (entries) kept in memory: 2**25 int64 = 256 MiB (a 500k-point cloud
+#: at k = 64); larger clouds re-query their chunks.
+GRAPH_BUDGET = 2**25
+
+# Points per cKDTree query when the whole graph is built (bounds scipy's float64 distances).
+_QUERY_CHUNK = 2**16
+
+
+@torch.inference_mode()
+def cloud_fit_normals(head: FitHead, points: np.ndarray, normals: np.ndarray,
+                      confidence: np.ndarray, tree: cKDTree | None = None,
+                      graph_budget: int = GRAPH_BUDGET) -> np.ndarray:
+    """The head's normals for every point of a stitched cloud.
+
+    Args:
+        head: a :class:`FitHead` built by :func:`~normalstitch.models.cloud_fit.build_cloud_fit`
+            (eval mode; on the CPU).
+        points: (N, 3) finite coordinates, N >= ``head.k``.
+        normals: (N, 3) unit stitched normals (the guides).
+        confidence: (N,) the stitch's confidence (:meth:`PatchStitcher.confidence`).
+        tree: a cKDTree of ``points`` to reuse.
+        graph_budget: see :data:`GRAPH_BUDGET`.
+
+    Returns:
+        (N, 3) float32 unit normals, signed like ``normals``.
+
+    Raises:
+        ValueError: bad shapes, non-finite inputs, or fewer points than ``head.k``.
+    """
+    points, normals = _checked(head, points, normals, confidence)
+    if not np.isfinite(normals).all():
+        raise ValueError("cloud_fit: normals must be finite (a partial stitch?)")
+    n, k = points.shape[0], head.k
+    if tree is None:
+        tree = cKDTree(points)
+    work = _offsets(points)
+
+    def query(rows: slice) -> torch.Tensor:
+        _, idx = tree.query(points[rows], k=k, workers=-1)
+        return torch.from_numpy(np.asarray(idx, np.int64).reshape(-1, k))
+
+    if n * k <= graph_budget:
+        graph = torch.cat([query(slice(i, i + _QUERY_CHUNK)) for i in range(0, n, _QUERY_CHUNK)])
+    else:
+        graph = query
+    out = head.forward_graph(work, cloud_features(torch.from_numpy(np.asarray(confidence))),
+                             torch.from_numpy(np.asarray(normals, np.float32)), graph)
+    return out["normal"].numpy()
+
+
+def cloud_fit_support(head: FitHead, points: np.ndarray, rows: np.ndarray,
+                      tree: cKDTree | None = None) -> np.ndarray:
+    """(S,) sorted unique indices of every point whose stitched normal the head's output at
+    ``rows`` reads (:func:`~normalstitch.models.cloud_fit.support_hops` rings of its
+    ``k`` nearest points), ``rows`` included."""
+    if tree is None:
+        tree = cKDTree(points)
+    support = np.unique(np.asarray(rows, np.int64))
+    for _ in range(support_hops(head)):
+        _, idx = tree.query(points[support], k=head.k, workers=-1)
+        support = np.union1d(support, np.asarray(idx, np.int64).ravel())
+    return support
+
+
+@torch.inference_mode()
+def cloud_fit_rows(head: FitHead, points: np.ndarray, normals: np.ndarray,
+                   confidence: np.ndarray, rows: np.ndarray, tree: cKDTree | None = None
+                   ) -> np.ndarray:
+    """The head's normals at ``rows`` only, equal to :func:`cloud_fit_normals` there.
+
+    ``normals`` and ``confidence`` must be finite on :func:`cloud_fit_support` of ``rows``
+    (a tile's partial stitch; NaN elsewhere is fine).
+
+    Returns:
+        (R, 3) float32 unit normals for the sorted unique ``rows``.
+
+    Raises:
+        ValueError: as :func:`cloud_fit_normals`, or a stitch incomplete on the support.
+    """
+    points, normals = _checked(head, points, normals, confidence)
+    if tree is None:
+        tree = cKDTree(points)
+    rows = np.unique(np.asarray(rows, np.int64))
+    support = cloud_fit_support(head, points, rows, tree)
+    if not np.isfinite(normals[support]).all():
+        raise ValueError("cloud_fit: the stitch is incomplete on the support of the rows")
+    k = head.k
+
+    def query(at: torch.Tensor) -> torch.Tensor:
+        _, idx = tree.query(points[at.numpy()], k=k, workers=-1)
+        return torch.from_numpy(np.asarray(idx, np.int64).reshape(-1, k))
+
+    guide = torch.from_numpy(np.nan_to_num(np.asarray(normals, np.float32)))
+    out = cloud_fit_at(head, _offsets(points), cloud_features(torch.from_numpy(np.asarray(confidence))),
+                       guide, query, torch.from_numpy(rows))
+    return out.numpy()
+
+
+def _checked(head: FitHead, points: np.ndarray, normals: np.ndarray, confidence: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """float64 points and float32 normals, checked against each other and the head."""
+    points = rows_of_three("cloud_fit points", points, dtype=np.float64)
+    normals = rows_of_three("cloud_fit normals", normals, dtype=np.float32)
+    n = points.shape[0]
+    if normals.shape[0] != n or np.shape(confidence) != (n,):
+        raise ValueError(f"cloud_fit: points {points.shape}, normals {normals.shape} and "
+                         f"confidence {np.shape(confidence)} must describe the same N points")
+    if n < head.k:
+        raise ValueError(f"cloud_fit: the head fits {head.k} neighbours but the cloud has {n} points")
+    if not np.isfinite(points).all():
+        raise ValueError("cloud_fit: points must be finite")
+    return points, normals
+
+
+def _offsets(points: np.ndarray) -> torch.Tensor:
+    """float32 offsets from the centroid: the fits' own differences then keep their digits
+    for clouds in georeferenced units."""
+    return torch.from_numpy((points - points.mean(axis=0)).astype(np.float32))

@@ -1,0 +1,229 @@
+"""The cloud fit head: one fit per cloud point on the stitched normals.
+
+Its whole-cloud pass is the patch head's forward on one big patch (in chunks, with a stored
+or re-queried graph), the training forward at a few rows equals the whole-cloud pass there,
+it improves noisy guides on analytic shapes, refuses bad inputs, and rides in a checkpoint
+(``export --cloud-fit``) through the estimator, where ``cloud_fit=false`` is the ablation.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from scipy.spatial import cKDTree
+
+from normalstitch.export import export_checkpoint, read_cloud_fit
+from normalstitch.inference import NormalEstimator, load_model
+from normalstitch.models.cloud_fit import build_cloud_fit, cloud_features, cloud_fit_at
+from normalstitch.stitching.cloud_fit import cloud_fit_normals
+from normalstitch.stitching.refine import refine_normals
+from tests.conftest import load_script, unit_sphere_points
+
+
+def _randomised(head):
+    """The head with every parameter random (an untrained head has a zero correction, which
+    would hide mistakes in the learned part)."""
+    gen = torch.Generator().manual_seed(1)
+    with torch.no_grad():
+        for p in head.parameters():
+            p.copy_(0.3 * torch.randn(p.shape, generator=gen))
+    return head
+
+
+def _noisy_sphere(n: int = 3000, noise: float = 0.2, seed: int = 0):
+    pts = unit_sphere_points(n, seed)
+    rng = np.random.default_rng(seed + 1000)  # not the points' own stream
+    guide = pts + rng.normal(0, noise, pts.shape)
+    guide /= np.linalg.norm(guide, axis=1, keepdims=True)
+    return pts, guide, rng.uniform(0, 1, n)
+
+
+def _angles(a, b):
+    return np.degrees(np.arccos(np.clip(np.abs((a * b).sum(1)), 0, 1)))
+
+
+@pytest.mark.parametrize("iterations,gate", [(1, 0.08), (2, 0.08), (2, None), (3, None)])
+def test_the_whole_cloud_pass_is_the_patch_forward_on_one_patch_and_the_training_rows_match(
+        iterations, gate):
+    pts, guide, conf = _noisy_sphere(1500)
+    head = _randomised(build_cloud_fit({"k": 16, "iterations": iterations,
+                                        "gate_threshold": gate}))
+    points = torch.tensor(pts, dtype=torch.float32)
+    feat = cloud_features(torch.tensor(conf))
+    guide_t = torch.tensor(guide, dtype=torch.float32)
+    _, idx = cKDTree(pts).query(pts, k=16)
+    graph = torch.from_numpy(idx.astype(np.int64))
+    with torch.no_grad():
+        whole = head.forward_graph(points, feat, guide_t, graph, rows_per_chunk=211)["normal"]
+        queried = head.forward_graph(points, feat, guide_t, lambda rows: graph[rows],
+                                     rows_per_chunk=500)["normal"]
+        patch = head(points[None], feat[None], guide_t[None], graph[None])["normal"][0]
+        rows = torch.tensor([0, 7, 400, 1499, 3])
+        at_rows = cloud_fit_at(head, points, feat, guide_t, graph, rows)
+    # (batched eigen-solvers round differently in chunks of other sizes: 1e-6)
+    torch.testing.assert_close(queried, whole, rtol=0, atol=1e-6)
+    torch.testing.assert_close(patch, whole, rtol=0, atol=1e-6)
+    # the training forward computes only what the rows depend on, and gets the same values
+    torch.testing.assert_close(at_rows, whole[rows], rtol=0, atol=1e-6)
+
+
+def test_the_training_forward_has_gradients_for_every_learned_part():
+    pts, guide, conf = _noisy_sphere(800)
+    head = _randomised(build_cloud_fit({"k": 16}))
+    _, idx = cKDTree(pts).query(pts, k=16)
+    out = cloud_fit_at(head, torch.tensor(pts, dtype=torch.float32),
+                       cloud_features(torch.tensor(conf)), torch.tensor(guide, dtype=torch.float32),
+                       torch.from_numpy(idx.astype(np.int64)), torch.arange(50))
+    (1 - (out * torch.tensor(pts[:50], dtype=torch.float32)).sum(-1).square()).mean().backward()
+    for name, p in head.named_parameters():
+        assert p.grad is not None and torch.isfinite(p.grad).all(), name
+        assert p.grad.abs().sum() > 0, name
+
+
+@pytest.mark.parametrize("budget", [2**25, 1000])
+def test_cloud_fit_normals_corrects_noisy_guides_on_a_sphere_and_a_plane(budget):
+    head = build_cloud_fit({"k": 32})  # untrained: the hand-set guided jet with its gate
+    pts, guide, conf = _noisy_sphere(4000, noise=0.1)
+    fitted = cloud_fit_normals(head, pts * 50.0 + 1e4, guide, conf, graph_budget=budget)
+    assert fitted.dtype == np.float32 and fitted.shape == pts.shape
+    np.testing.assert_allclose(np.linalg.norm(fitted, axis=1), 1.0, atol=1e-5)
+    # signed like the guides, and far closer to the truth than they are
+    assert ((fitted * guide).sum(1) > 0).all()
+    assert _angles(fitted, pts).mean() < _angles(guide, pts).mean() / 3
+    # a plane: every fit is exact
+    rng = np.random.default_rng(3)
+    plane = np.c_[rng.uniform(-1, 1, (3000, 2)), np.zeros(3000)]
+    up = np.tile([0.0, 0.0, 1.0], (3000, 1))
+    noisy = up + rng.normal(0, 0.05, up.shape)
+    noisy /= np.linalg.norm(noisy, axis=1, keepdims=True)
+    flat = cloud_fit_normals(head, plane, noisy, np.ones(3000), graph_budget=budget)
+    assert _angles(flat, up).max() < 0.1
+
+
+def test_cloud_fit_normals_names_bad_inputs():
+    head = build_cloud_fit({"k": 16})
+    pts, guide, conf = _noisy_sphere(200)
+    with pytest.raises(ValueError, match="same N points"):
+        cloud_fit_normals(head, pts, guide[:-1], conf)
+    with pytest.raises(ValueError, match="same N points"):
+        cloud_fit_normals(head, pts, guide, conf[:-1])
+    bad = guide.copy()
+    bad[5] = np.nan
+    with pytest.raises(ValueError, match="finite"):
+        cloud_fit_normals(head, pts, bad, conf)
+    with pytest.raises(ValueError, match="16 neighbours"):
+        cloud_fit_normals(head, pts[:10], guide[:10], conf[:10])
+    with pytest.raises(ValueError, match=r"\(N, 3\)"):
+        cloud_fit_normals(head, pts[:, :2], guide, conf)
+    with pytest.raises(ValueError, match="unknown keys"):
+        build_cloud_fit({"k": 16, "neighbours": 3})
+
+
+def _head_file(tmp_path, config=None):
+    head = _randomised(build_cloud_fit(config or {"k": 16}))
+    path = tmp_path / "head.pt"
+    torch.save({"config": config or {"k": 16}, "state_dict": head.state_dict()}, path)
+    return path, head
+
+
+def test_export_attaches_the_head_and_the_estimator_runs_it_before_the_refinement(
+        tiny_ckpt, tmp_path):
+    path, head = _head_file(tmp_path)
+    dst = tmp_path / "with_head.ckpt"
+    export_checkpoint(tiny_ckpt, dst, cloud_fit=read_cloud_fit(path))
+    model = load_model(dst)
+    from normalstitch.models.cloud_fit import CLOUD_FIT_KEYS
+
+    assert model.hparams.cloud_fit == {**CLOUD_FIT_KEYS, "k": 16}
+    for key, value in head.state_dict().items():
+        assert torch.equal(model.cloud_fit.state_dict()[key], value)
+    assert not any(p.requires_grad for p in model.cloud_fit.parameters())
+
+    pts = unit_sphere_points(1500, 4)
+    on = NormalEstimator(model, patch_size=64, overlap=4)
+    normals, report = on.predict(pts)
+    assert report.seconds["cloud_fit"] > 0
+    # the same as the head on the stitch, then the refinement: what cloud_fit=false skips
+    off = NormalEstimator(model, patch_size=64, overlap=4, cloud_fit=False, refine="none")
+    stitched, confidence, off_report = off.predict(pts, return_confidence=True)
+    assert "cloud_fit" not in off_report.seconds
+    expected, _ = refine_normals(pts, cloud_fit_normals(model.cloud_fit, pts, stitched, confidence),
+                                 on.refine)
+    np.testing.assert_allclose(np.abs((normals * expected).sum(1)), 1.0, atol=1e-5)
+    # a checkpoint without a head: cloud_fit=false is exactly that checkpoint
+    plain, _ = NormalEstimator(load_model(tiny_ckpt), patch_size=64, overlap=4).predict(pts)
+    skipped, _ = NormalEstimator(model, patch_size=64, overlap=4, cloud_fit=False).predict(pts)
+    np.testing.assert_array_equal(skipped, plain)
+    assert not np.allclose(np.abs((normals * plain).sum(1)), 1.0, atol=1e-4)
+    # evaluate's ablation column: the same pass with and without the head
+    from normalstitch.evaluate import network_variants
+
+    variants = network_variants(on, {"with": {"strategy": "mean"},
+                                     "without": {"strategy": "mean", "cloud_fit": False}})
+    both = on.predict_variants(pts, variants)
+    np.testing.assert_array_equal(both["with"][0], normals)
+    np.testing.assert_array_equal(both["without"][0], skipped)
+    assert "cloud_fit" not in both["without"][1].seconds
+    with pytest.raises(ValueError, match="cloud_fit must be true or false"):
+        network_variants(on, {"x": {"cloud_fit": "no"}})
+
+
+def test_export_refuses_a_file_that_is_not_a_cloud_fit_head(tiny_ckpt, tmp_path):
+    bad = tmp_path / "bad.pt"
+    torch.save({"config": {"k": 16}, "state_dict": {"nope": torch.zeros(1)}}, bad)
+    with pytest.raises(SystemExit, match="not a cloud fit head"):
+        read_cloud_fit(bad)
+    path, _ = _head_file(tmp_path)
+    from normalstitch.export import main
+
+    with pytest.raises(SystemExit, match="not a cloud fit head"):
+        main([str(tiny_ckpt), str(tmp_path / "x.ckpt"), "--cloud-fit", str(bad)])
+    assert not (tmp_path / "x.ckpt").exists()
+    main([str(tiny_ckpt), str(tmp_path / "y.ckpt"), "--cloud-fit", str(path),
+          "--set", "cloud_fit=false"])
+    assert load_model(tmp_path / "y.ckpt").hparams.inference["cloud_fit"] is False
+
+
+def test_the_training_script_learns_and_writes_a_file_export_reads(tmp_path):
+    script = load_script("experiments/train_cloud_fit.py")
+    pts, guide, conf = _noisy_sphere(2000, noise=0.15)
+    dumps = tmp_path / "dumps"
+    dumps.mkdir()
+    np.savez(dumps / "sphere.npz", points=pts, normals=pts, stitched=guide, confidence=conf,
+             eval_idx=np.arange(0, 2000, 7), category="none")
+    out = tmp_path / "run"
+    script.main(["--train", str(dumps), "--val", str(dumps), "--out", str(out), "--k", "16",
+                 "--steps", "30", "--cluster", "32", "--clusters", "2", "--lr", "1e-2"])
+    config, state = read_cloud_fit(out / "head_last.pt")
+    assert config["k"] == 16
+    import json
+
+    log = json.loads((out / "log.json").read_text())
+    assert log["steps"] == 30 and len(log["val"]) == 2
+    # training moved the learned correction off zero
+    assert state["correction.weight"].abs().sum() > 0
+
+
+def test_a_tiled_file_gets_the_head_as_the_whole_cloud_run_does(tmp_path):
+    from normalstitch.inference import estimate_tiled
+    from tests.test_tiled import _pca_predict
+
+    rng = np.random.default_rng(2)
+    xy = rng.uniform(0, 12, (100_000, 2))  # a wavy terrain, wide against a patch
+    pts = np.c_[xy, 0.4 * np.sin(xy[:, 0]) * np.cos(0.7 * xy[:, 1])]
+    pts = pts + rng.normal(scale=0.01, size=pts.shape)
+    np.save(tmp_path / "cloud.npy", pts)
+    model = load_model("fast", device="cpu")
+    model.predict_patches = _pca_predict  # cheap, and still patch-dependent
+    model.cloud_fit = _randomised(build_cloud_fit({"k": 16})).eval()
+    with_head = NormalEstimator(model, device="cpu")
+    summary = estimate_tiled(tmp_path / "cloud.npy", tmp_path / "out.npy", estimator=with_head,
+                             max_points_in_memory=50_000)
+    assert summary["tiles"] >= 2
+    tiled = np.load(tmp_path / "out.npy")[:, 3:]
+    whole, _ = with_head.predict(pts)
+    without, _ = NormalEstimator(model, device="cpu", cloud_fit=False).predict(pts)
+    assert (_angles(tiled, whole) < 0.1).mean() >= 0.999
+    # the head changed the normals, so the agreement above is the head's, tile by tile
+    assert (_angles(whole, without) > 0.5).mean() > 0.2
