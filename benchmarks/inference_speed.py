@@ -7,7 +7,7 @@
 
 Each size runs in its own subprocess so that its peak resident memory (ru_maxrss) is its own.
 Stages: I/O (write + read the cloud as binary PLY), patch set construction (FPS + kNN +
-coverage), network, stitching. Figures are printed and written as JSON
+coverage), network, stitching, the cloud fit head (a checkpoint with one), refinement. Figures are printed and written as JSON
 (benchmarks/results/inference_speed.json). Weights do not change the cost, so without
 ``--ckpt`` an untrained default model (conf/model/patch_net.yaml) is timed. Several
 checkpoints (``--ckpt A B``) run every option each, in one run, so a lean model and the
@@ -99,6 +99,7 @@ def run_one(n: int, args: argparse.Namespace) -> dict:
         "total_s": round(total, 4), "ms_per_point": round(1000 * total / n, 5),
         "stitching_share": round(stages["stitching"] / total, 4),
         "refine_share": round(stages.get("refine", 0.0) / total, 4),
+        "cloud_fit_share": round(stages.get("cloud_fit", 0.0) / total, 4),
         "pca64_s": round(pca_s, 4), "pca64_ms_per_point": round(1000 * pca_s / n, 5),
         "ratio_to_pca": round(total / pca_s, 3),
         "peak_rss_gb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20, 3),
@@ -151,6 +152,7 @@ def main() -> None:
               f"[patches {s['patches']:.2f}s, network {s['network']:.2f}s, "
               f"stitching {s['stitching']:.2f}s ({100 * row['stitching_share']:.1f}%), "
               f"refine {s.get('refine', 0.0):.2f}s ({100 * row['refine_share']:.1f}%), "
+              f"cloud fit {s.get('cloud_fit', 0.0):.2f}s ({100 * row['cloud_fit_share']:.1f}%), "
               f"io {s['io']:.2f}s]  peak {row['peak_rss_gb']:.2f} GB  "
               f"PCA(k=64) {row['pca64_s']:.2f}s -> ours/PCA = {row['ratio_to_pca']:.2f}",
               flush=True)

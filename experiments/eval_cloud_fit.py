@@ -67,7 +67,8 @@ def main() -> None:
     results = []
     for path in sorted(p for d in args.dumps for p in d.glob("*.npz")):
         cloud = load_cloud(path, args.k)
-        pts, stitched = cloud["points"].numpy(), cloud["stitched"].numpy()
+        # the refinement on the cloud's own coordinates (the head gets centred ones)
+        pts, stitched = cloud["tree"].data, cloud["stitched"].numpy()
         results.append(result("mean", cloud, stitched, 0.0))
         t0 = time.perf_counter()
         refined, _ = refine_normals(pts, stitched, SHIPPED, tree=cloud["tree"])

@@ -42,7 +42,7 @@ def load_cloud(path: Path, k: int) -> dict:
     tree = cKDTree(raw)
     # the coordinates cloud_fit_normals gives the head: float32 offsets from the centroid
     points = (raw - raw.mean(axis=0)).astype(np.float32)
-    _, idx = tree.query(points, k=k, workers=-1)
+    _, idx = tree.query(raw, k=k, workers=-1)
     return {"name": path.stem, "tree": tree, "category": str(data["category"]),
             "points": torch.from_numpy(points),
             "normals": torch.from_numpy(data["normals"].astype(np.float32)),

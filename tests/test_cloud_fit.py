@@ -190,8 +190,14 @@ def test_the_training_script_learns_and_writes_a_file_export_reads(tmp_path):
     pts, guide, conf = _noisy_sphere(2000, noise=0.15)
     dumps = tmp_path / "dumps"
     dumps.mkdir()
-    np.savez(dumps / "sphere.npz", points=pts, normals=pts, stitched=guide, confidence=conf,
-             eval_idx=np.arange(0, 2000, 7), category="none")
+    # off the origin: the head gets centred coordinates, the graph must come from the file's
+    rough = pts + np.random.default_rng(7).normal(0, 0.02, pts.shape)  # not an exact fit
+    np.savez(dumps / "sphere.npz", points=rough + [100.0, -50.0, 20.0], normals=pts,
+             stitched=guide, confidence=conf, eval_idx=np.arange(0, 2000, 7), category="none")
+    cloud = script.load_cloud(dumps / "sphere.npz", 16)
+    _, expected = cKDTree(rough).query(rough, k=16)
+    assert (cloud["neighbours"].numpy()[:, 0] == np.arange(2000)).all()
+    assert (np.sort(cloud["neighbours"].numpy(), 1) == np.sort(expected, 1)).mean() > 0.999
     out = tmp_path / "run"
     script.main(["--train", str(dumps), "--val", str(dumps), "--out", str(out), "--k", "16",
                  "--steps", "30", "--cluster", "32", "--clusters", "2", "--lr", "1e-2"])
@@ -201,6 +207,8 @@ def test_the_training_script_learns_and_writes_a_file_export_reads(tmp_path):
 
     log = json.loads((out / "log.json").read_text())
     assert log["steps"] == 30 and len(log["val"]) == 2
+    # on the cloud it trained on, the learned weights beat the hand-set ones
+    assert log["val"][-1]["mean"] < log["val"][0]["mean"]
     # training moved the learned correction off zero
     assert state["correction.weight"].abs().sum() > 0
 
