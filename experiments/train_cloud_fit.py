@@ -8,7 +8,9 @@ stitched normals of a network (``experiments/dump_stitched.py``) and the cloud's
 graph, instead of once per patch point inside every patch (``r`` = 12 times per point).
 Its per-point feature is the stitch's confidence (how much the candidates of the patches
 covering the point agreed). Training draws clusters of nearby cloud points and computes
-exactly the rows their loss depends on (two iterations with the neighbourhood gate reach
+exactly the rows their loss depends on (the loss: ``1 - (n . n_gt)^2`` over the cluster,
+divided by its cloud's stitch's own mean, ``--weighting mse``, so that the clean clouds are
+not drowned by the noisy ones) (two iterations with the neighbourhood gate reach
 three graph hops); only the head's 1.2 k parameters train. Validation scores whole clouds
 (``--val``) at their evaluation points with the benchmark's RMS angle.
 """
@@ -43,7 +45,12 @@ def load_cloud(path: Path, k: int) -> dict:
     # the coordinates cloud_fit_normals gives the head: float32 offsets from the centroid
     points = (raw - raw.mean(axis=0)).astype(np.float32)
     _, idx = tree.query(raw, k=k, workers=-1)
+    normals, stitched = data["normals"], data["stitched"]
+    # the stitch's own mean squared sine of the error, the scale of the cloud's loss
+    # (--weighting): a plain mean of sin^2 lets the noisy clouds, 10x the clean ones', decide
+    base = float(np.mean(1 - np.square((normals * stitched).sum(1))))
     return {"name": path.stem, "tree": tree, "category": str(data["category"]),
+            "stitch_mse": max(base, 1e-6),
             "points": torch.from_numpy(points),
             "normals": torch.from_numpy(data["normals"].astype(np.float32)),
             "stitched": torch.from_numpy(data["stitched"].astype(np.float32)),
@@ -86,6 +93,10 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--steps", type=int, default=0, help="stop after this many steps (0: none)")
     ap.add_argument("--val_every", type=int, default=0, help="steps between validations (0: end)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--weighting", choices=("none", "rms", "mse"), default="mse",
+                    help="each cloud's loss divided by its stitch's own RMS or MSE (sin^2)")
+    ap.add_argument("--freeze_gate", action="store_true",
+                    help="train only the weights' correction (the gate stays hand-set)")
     args = ap.parse_args(argv)
 
     torch.manual_seed(args.seed)
@@ -102,7 +113,9 @@ def main(argv: list[str] | None = None) -> None:
         scores = evaluate_clouds(head, val)
         log["val"].append({"step": 0, "mean": float(np.mean(list(scores.values()))), **scores})
         print(f"step 0 val {log['val'][-1]['mean']:.3f}", flush=True)
-    opt = torch.optim.Adam(head.parameters(), lr=args.lr)
+    trainable = [p for name, p in head.named_parameters()
+                 if not (args.freeze_gate and name.startswith("gate"))]
+    opt = torch.optim.Adam(trainable, lr=args.lr)
     t_end = time.time() + 60 * args.minutes
     step, losses = 0, []
     while time.time() < t_end and not (args.steps and step >= args.steps):
@@ -115,7 +128,9 @@ def main(argv: list[str] | None = None) -> None:
             pred = cloud_fit_at(head, cloud["points"], cloud["feat"], cloud["stitched"],
                                 cloud["neighbours"], query)
             cos = (pred * cloud["normals"][query]).sum(-1)
-            loss = loss + (1 - cos.square()).mean() / args.clusters
+            scale = {"none": 1.0, "rms": cloud["stitch_mse"] ** -0.5,
+                     "mse": 1.0 / cloud["stitch_mse"]}[args.weighting]
+            loss = loss + scale * (1 - cos.square()).mean() / args.clusters
         # cosine decay of the rate over the wall-clock budget (or the step budget)
         done = (step / args.steps if args.steps
                 else 1 - (t_end - time.time()) / (60 * args.minutes))
