@@ -403,9 +403,9 @@ class NormalEstimator:
             def fit(normals: np.ndarray) -> np.ndarray:
                 if strategy not in fitted:
                     t0 = time.perf_counter()
-                    out = cloud_fit_normals(self.cloud_fit.cpu(), pts, normals,
-                                            stitcher.confidence(), tree=tree)
-                    fitted[strategy] = (out, time.perf_counter() - t0)
+                    head_normals = cloud_fit_normals(self.cloud_fit.cpu(), pts, normals,
+                                                     stitcher.confidence(), tree=tree)
+                    fitted[strategy] = (head_normals, time.perf_counter() - t0)
                 return fitted[strategy][0]
             return fit
 

@@ -84,18 +84,11 @@ def cloud_fit_at(head: FitHead, points: Tensor, feat: Tensor, guide: Tensor,
     need = [query]  # need[h]: the rows within h hops of the query
     for _ in range(support_hops(head) - 1):
         need.append(torch.unique(rows_of(need[-1]).reshape(-1)))
-    tiny = torch.finfo(points.dtype).tiny
     current = guide
     for t in range(iterations):
         fit = need[2 * (iterations - t) - 1] if gated else need[iterations - 1 - t]
         out_rows = need[2 * (iterations - t) - 2] if gated else fit
-        nb = rows_of(fit)
-        rel = points[nb] - points[fit].unsqueeze(1)
-        radius = rel.square().sum(-1).mean(-1).sqrt()
-        rel = rel / radius.clamp_min(tiny)[..., None, None]
-        pair = head.point_i(feat[fit]).unsqueeze(1) + head.point_j(feat[nb])
-        candidate, residual, _ = head._fit_step(rel, rel.square().sum(-1).sqrt(), pair,
-                                                current[fit], current[nb])
+        candidate, residual, _ = head.fit_graph_rows(points, feat, current, fit, rows_of(fit))
         if gated:
             # rows outside ``fit`` are never read: the gate at out_rows reads their
             # neighbours, all inside ``fit``

@@ -189,23 +189,14 @@ class FitHead(nn.Module):
         n = work.shape[0]
         step = rows_per_chunk or max(1, _EDGES_PER_CHUNK // self.k)
         chunks = [slice(i, min(i + step, n)) for i in range(0, n, step)]
-        tiny = torch.finfo(work.dtype).tiny
         # B f_j: projected once per point and gathered per edge, unless the features are
         # narrower than the projection (the cloud head's one feature): then per edge, which
         # keeps no (N, H) array (1.3 GB at 10 million points)
         projected_j = self.point_j(feat) if feat.shape[-1] >= self.point_j.out_features else None
         current = guide
         for _ in range(self.iterations):
-            parts = []
-            for rows in chunks:
-                nb = rows_of(rows)
-                rel = work[nb] - work[rows].unsqueeze(1)  # (c, k, 3)
-                radius = rel.square().sum(-1).mean(-1).sqrt()
-                rel = rel / radius.clamp_min(tiny)[..., None, None]
-                part_j = self.point_j(feat[nb]) if projected_j is None else projected_j[nb]
-                pair = self.point_i(feat[rows]).unsqueeze(1) + part_j
-                parts.append(self._fit_step(rel, rel.square().sum(-1).sqrt(), pair,
-                                            current[rows], current[nb]))
+            parts = [self.fit_graph_rows(work, feat, current, rows, rows_of(rows), projected_j)
+                     for rows in chunks]
             candidate, residual, fallback = (torch.cat(p) for p in zip(*parts))
             out = {"candidate": candidate, "normal": candidate, "residual": residual,
                    "fallback": fallback}
@@ -216,6 +207,21 @@ class FitHead(nn.Module):
                 out["gate"] = gate
             current = out["normal"]
         return out
+
+    def fit_graph_rows(self, work: Tensor, feat: Tensor, current: Tensor, rows: Tensor | slice,
+                       nb: Tensor, projected_j: Tensor | None = None
+                       ) -> tuple[Tensor, Tensor, Tensor]:
+        """One fit at some rows of a graph: ``work`` (N, 3) coordinates, ``feat`` (N, C),
+        ``current`` (N, 3) guides, ``rows`` (an index or slice of R rows) and ``nb`` (R, k)
+        their neighbours; ``projected_j`` the (N, H) ``point_j(feat)`` when precomputed.
+        Returns ``(normals, residual, fallback)`` as in :meth:`_fit`, for the R rows."""
+        rel = work[nb] - work[rows].unsqueeze(1)  # (R, k, 3)
+        # unit RMS radius, as in the patch forward
+        radius = rel.square().sum(-1).mean(-1).sqrt()
+        rel = rel / radius.clamp_min(torch.finfo(work.dtype).tiny)[..., None, None]
+        part_j = self.point_j(feat[nb]) if projected_j is None else projected_j[nb]
+        pair = self.point_i(feat[rows]).unsqueeze(1) + part_j
+        return self._fit_step(rel, rel.square().sum(-1).sqrt(), pair, current[rows], current[nb])
 
     def _fit_step(self, rel: Tensor, distance: Tensor, pair: Tensor, current: Tensor,
                   current_j: Tensor) -> tuple[Tensor, Tensor, Tensor]:
