@@ -111,10 +111,10 @@ def _estimate_tile(pts: np.ndarray, pos: np.ndarray, core: np.ndarray, centres: 
             needed[core_idx] = True
         # a cloud fit head runs where the refinement reads (the needed points) and reads
         # the stitch around them: those points need their patches too
-        head = estimator.cloud_fit
-        fit_rows = np.flatnonzero(needed) if head is not None else None
-        stitched = needed.copy()
+        head, fit_rows, stitched = estimator.cloud_fit, None, needed
         if head is not None:
+            fit_rows = np.flatnonzero(needed)
+            stitched = needed.copy()
             stitched[cloud_fit_support(head, pts, fit_rows, tree)] = True
         # the whole cloud's FPS centres among this tile's points, as local indices
         local = np.flatnonzero(np.isin(pos, centres, assume_unique=True))

@@ -10,6 +10,8 @@ file (``normalstitch.inference.tiled``) fits only the rows its core needs
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import torch
 from scipy.spatial import cKDTree
@@ -56,11 +58,7 @@ def cloud_fit_normals(head: FitHead, points: np.ndarray, normals: np.ndarray,
     if tree is None:
         tree = cKDTree(points)
     work = _offsets(points)
-
-    def query(rows: slice) -> torch.Tensor:
-        _, idx = tree.query(points[rows], k=k, workers=-1)
-        return torch.from_numpy(np.asarray(idx, np.int64).reshape(-1, k))
-
+    query = _neighbour_query(tree, points, k)
     if n * k <= graph_budget:
         graph = torch.cat([query(slice(i, i + _QUERY_CHUNK)) for i in range(0, n, _QUERY_CHUNK)])
     else:
@@ -103,19 +101,27 @@ def cloud_fit_rows(head: FitHead, points: np.ndarray, normals: np.ndarray,
     if tree is None:
         tree = cKDTree(points)
     rows = np.unique(np.asarray(rows, np.int64))
-    support = cloud_fit_support(head, points, rows, tree)
-    if not np.isfinite(normals[support]).all():
-        raise ValueError("cloud_fit: the stitch is incomplete on the support of the rows")
-    k = head.k
-
-    def query(at: torch.Tensor) -> torch.Tensor:
-        _, idx = tree.query(points[at.numpy()], k=k, workers=-1)
-        return torch.from_numpy(np.asarray(idx, np.int64).reshape(-1, k))
-
+    # every row the head reads is a neighbour it queried (the last ring: the support), so
+    # the queries check the stitch there instead of a second walk over the support
+    query = _neighbour_query(tree, points, head.k, finite=np.isfinite(normals).all(axis=1))
     guide = torch.from_numpy(np.nan_to_num(np.asarray(normals, np.float32)))
     out = cloud_fit_at(head, _offsets(points), cloud_features(torch.from_numpy(np.asarray(confidence))),
                        guide, query, torch.from_numpy(rows))
     return out.numpy()
+
+
+def _neighbour_query(tree: cKDTree, points: np.ndarray, k: int,
+                     finite: np.ndarray | None = None) -> Callable[[slice | torch.Tensor], torch.Tensor]:
+    """The (R, k) int64 nearest points of a slice or an index tensor of rows, itself first;
+    with ``finite`` (N,) bool, a ValueError where one of them has no stitched normal."""
+    def query(rows: slice | torch.Tensor) -> torch.Tensor:
+        at = rows.numpy() if isinstance(rows, torch.Tensor) else rows
+        _, idx = tree.query(points[at], k=k, workers=-1)
+        idx = np.asarray(idx, np.int64).reshape(-1, k)
+        if finite is not None and not finite[idx].all():
+            raise ValueError("cloud_fit: the stitch is incomplete on the support of the rows")
+        return torch.from_numpy(idx)
+    return query
 
 
 def _checked(head: FitHead, points: np.ndarray, normals: np.ndarray, confidence: np.ndarray
