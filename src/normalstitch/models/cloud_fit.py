@@ -4,9 +4,12 @@ The patch fit head (:mod:`normalstitch.models.fit_head`) fits every patch point 
 every patch, so at overlap ``r`` it fits each cloud point ``r`` times (a third of the
 default's time at ``r = 12``). The cloud fit head is the same module applied once to the
 whole stitched cloud: its guides are the stitched normals, its neighbourhoods the cloud's
-``k`` nearest points, and its per-point feature the stitch's confidence (how well the
+``k`` nearest points, and its per-point input either the stitch's confidence (how well the
 candidates of the patches covering a point agreed: where they disagree, a neighbour's
-normal deserves less trust). It is trained on dumped stitches of training clouds
+normal deserves less trust) or the network's per-point features, stitched like the normals
+(``features: network``: the patch head's information at one fit per point; the stitch
+carries the head's linear projections of them, :meth:`FitHead.project`, 96 floats a point
+instead of 192). It is trained on dumped stitches of training clouds
 (``experiments/train_cloud_fit.py``) and attached to a checkpoint by
 ``normalstitch.export --cloud-fit``; inference: :mod:`normalstitch.stitching.cloud_fit`.
 Design and measurements: docs/model.md, "The cloud fit head".
@@ -22,17 +25,38 @@ from torch import Tensor
 
 from normalstitch.models.fit_head import FitHead
 
-__all__ = ["CLOUD_FIT_KEYS", "build_cloud_fit", "cloud_features", "cloud_fit_at", "support_hops"]
+__all__ = ["CLOUD_FIT_KEYS", "CloudFitHead", "build_cloud_fit", "cloud_features", "cloud_fit_at",
+           "head_inputs", "support_hops"]
 
 #: The keys of a ``cloud_fit`` config (a checkpoint's hyper-parameter) and their defaults.
+#: ``features``: what the head reads per point, ``"confidence"`` (the stitch's agreement,
+#: :func:`cloud_features`) or ``"network"`` (the score-weighted mean of the network's
+#: ``feature_dim`` per-point features over the candidates of the point, stitched like the
+#: normals).
 CLOUD_FIT_KEYS: dict[str, Any] = {"mode": "jet", "k": 64, "iterations": 2, "tau": 0.05,
-                                  "hidden": 32, "gate_threshold": 0.08, "gate_quantile": 0.25}
+                                  "hidden": 32, "gate_threshold": 0.08, "gate_quantile": 0.25,
+                                  "features": "confidence", "feature_dim": 1}
 
 #: Width of :func:`cloud_features`.
 CLOUD_FEATURE_DIM = 1
 
 
-def build_cloud_fit(cfg: Mapping[str, Any] | None) -> FitHead | None:
+class CloudFitHead(FitHead):
+    """A :class:`FitHead` that knows what it reads per point (``features``: ``"confidence"``
+    or ``"network"``, see :data:`CLOUD_FIT_KEYS`)."""
+
+    def __init__(self, features: str, feature_dim: int, **kwargs: Any) -> None:
+        super().__init__(feature_dim, **kwargs)
+        self.features = features
+
+    @property
+    def reads_network(self) -> bool:
+        """Whether the head reads stitched network features (the stitch must carry
+        the head's projections of them, :func:`head_inputs`)."""
+        return self.features == "network"
+
+
+def build_cloud_fit(cfg: Mapping[str, Any] | None) -> CloudFitHead | None:
     """The head a ``cloud_fit`` config describes (None: no head).
 
     Raises:
@@ -44,13 +68,48 @@ def build_cloud_fit(cfg: Mapping[str, Any] | None) -> FitHead | None:
     if unknown:
         raise ValueError(f"cloud_fit config: unknown keys {unknown} (known: {sorted(CLOUD_FIT_KEYS)})")
     kwargs = {**CLOUD_FIT_KEYS, **dict(cfg)}
-    return FitHead(CLOUD_FEATURE_DIM, **kwargs)
+    features, width = kwargs.pop("features"), kwargs.pop("feature_dim")
+    if features not in ("confidence", "network"):
+        raise ValueError(f"cloud_fit config: features must be 'confidence' or 'network', got {features!r}")
+    if features == "confidence" and width != CLOUD_FEATURE_DIM:
+        raise ValueError(f"cloud_fit config: the confidence is {CLOUD_FEATURE_DIM} feature, got "
+                         f"feature_dim={width!r}")
+    if isinstance(width, bool) or not isinstance(width, int) or width < 1:
+        raise ValueError(f"cloud_fit config: feature_dim must be an int >= 1, got {width!r}")
+    return CloudFitHead(features, width, **kwargs)
 
 
 def cloud_features(confidence: Tensor) -> Tensor:
     """(N,) stitch confidence in [0, 1] -> the head's (N, 1) per-point features (a point
     without one, e.g. NaN, counts as no agreement: 0)."""
     return torch.nan_to_num(confidence.float(), nan=0.0).clamp(0.0, 1.0).unsqueeze(-1)
+
+
+def head_inputs(head: CloudFitHead, inputs: Tensor) -> tuple[Tensor, bool]:
+    """The per-point tensor a cloud fit head reads, and whether it is projected.
+
+    Args:
+        head: the head.
+        inputs: for a confidence head the stitch's (N,) confidence; for a network head the
+            (N, ``head.projected_dim``) stitched projections of the network's features
+            (``head.project`` applied to every candidate's features, then the stitch's
+            score-weighted mean).
+
+    Returns:
+        ``(feat, projected)`` for :meth:`FitHead.forward_graph`.
+
+    Raises:
+        ValueError: inputs of the wrong kind or width, or non-finite projections.
+    """
+    if not head.reads_network:
+        if inputs.dim() != 1:
+            raise ValueError(f"cloud_fit: this head reads the stitch's (N,) confidence, got "
+                             f"{tuple(inputs.shape)}")
+        return cloud_features(inputs), False
+    if inputs.dim() != 2 or inputs.shape[1] != head.projected_dim:
+        raise ValueError(f"cloud_fit: this head reads (N, {head.projected_dim}) stitched "
+                         f"feature projections, got {tuple(inputs.shape)}")
+    return inputs.float(), True
 
 
 def support_hops(head: FitHead) -> int:
@@ -60,7 +119,8 @@ def support_hops(head: FitHead) -> int:
 
 
 def cloud_fit_at(head: FitHead, points: Tensor, feat: Tensor, guide: Tensor,
-                 neighbours: Tensor | Callable[[Tensor], Tensor], query: Tensor) -> Tensor:
+                 neighbours: Tensor | Callable[[Tensor], Tensor], query: Tensor,
+                 projected: bool = False) -> Tensor:
     """The head's output normals at ``query`` rows only, equal to those of
     :meth:`FitHead.forward_graph` on the whole graph (the training step's forward).
 
@@ -73,6 +133,7 @@ def cloud_fit_at(head: FitHead, points: Tensor, feat: Tensor, guide: Tensor,
         points: (N, 3) float32 coordinates; feat: (N, C) features; guide: (N, 3) unit
             stitched normals; neighbours: (N, k) int64 graph (itself first).
         query: (Q,) int64 rows.
+        projected: ``feat`` is the head's projection of the features (:func:`head_inputs`).
 
     Returns:
         (Q, 3) normals (differentiable in the head's parameters).
@@ -84,18 +145,26 @@ def cloud_fit_at(head: FitHead, points: Tensor, feat: Tensor, guide: Tensor,
     need = [query]  # need[h]: the rows within h hops of the query
     for _ in range(support_hops(head) - 1):
         need.append(torch.unique(rows_of(need[-1]).reshape(-1)))
+    projected_j = None
+    if not projected and feat.shape[-1] >= head.point_j.out_features:
+        # wide features: B f_j once per row the fits read (the neighbours of the widest
+        # fit set), not once per edge
+        read = torch.unique(rows_of(need[-1]).reshape(-1))
+        projected_j = torch.zeros(n, head.point_j.out_features, dtype=points.dtype).index_put(
+            (read,), head.point_j(feat[read].to(points.dtype)))
     current = guide
     for t in range(iterations):
         fit = need[2 * (iterations - t) - 1] if gated else need[iterations - 1 - t]
         out_rows = need[2 * (iterations - t) - 2] if gated else fit
-        candidate, residual, _ = head.fit_graph_rows(points, feat, current, fit, rows_of(fit))
+        candidate, residual, _ = head.fit_graph_rows(points, feat, current, fit, rows_of(fit),
+                                                     projected_j, projected)
         if gated:
             # rows outside ``fit`` are never read: the gate at out_rows reads their
             # neighbours, all inside ``fit``
             residual_all = torch.full((n,), torch.inf, dtype=residual.dtype).index_put(
                 (fit,), residual)
             candidate_all = current.index_put((fit,), candidate)
-            gate = head._gate(residual_all[rows_of(out_rows)], feat[out_rows])
+            gate = head._gate(residual_all[rows_of(out_rows)], feat[out_rows], projected)
             blend = (gate.unsqueeze(-1) * candidate_all[out_rows]
                      + (1 - gate.unsqueeze(-1)) * current[out_rows])
             new = torch.nn.functional.normalize(blend, dim=-1, eps=1e-12)

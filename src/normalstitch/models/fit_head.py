@@ -162,7 +162,8 @@ class FitHead(nn.Module):
 
     def forward_graph(self, points: Tensor, feat: Tensor, guide: Tensor,
                       neighbours: Tensor | Callable[[slice], Tensor],
-                      rows_per_chunk: int | None = None) -> dict[str, Tensor]:
+                      rows_per_chunk: int | None = None, projected: bool = False
+                      ) -> dict[str, Tensor]:
         """:meth:`forward` on one neighbourhood graph of any size (a whole cloud), in chunks.
 
         The same fits as :meth:`forward` on a single patch of ``N`` points, but the edge
@@ -171,19 +172,26 @@ class FitHead(nn.Module):
         the neighbours' residuals of the same iteration).
 
         Args:
-            points: (N, 3) coordinates; feat: (N, C) per-point features; guide: (N, 3)
-                unit normals to start from.
+            points: (N, 3) coordinates; feat: (N, C) per-point features, or with
+                ``projected`` their (N, :attr:`projected_dim`) projection (:meth:`project`);
+                guide: (N, 3) unit normals to start from.
             neighbours: (N, k) int64 indices of every point's ``k`` nearest points, itself
                 first; or a function of a ``slice`` of rows returning theirs (c, k), for
                 clouds whose whole graph would not fit in memory (it is asked for every
                 chunk twice per iteration).
             rows_per_chunk: points per chunk (default: :data:`_EDGES_PER_CHUNK` edges).
+            projected: ``feat`` is already projected (:meth:`project`; a mean of projections is
+                the projection of the mean, so a stitch can carry them instead of the
+                wider features).
 
         Returns:
             As :meth:`forward`, with (N, ...) tensors.
         """
         work = points.float() if points.dtype not in (torch.float32, torch.float64) else points
         guide, feat = guide.to(work.dtype), feat.to(work.dtype)
+        if projected and feat.shape[-1] != self.projected_dim:
+            raise ValueError(f"FitHead: projected features must be {self.projected_dim} wide, "
+                             f"got {tuple(feat.shape)}")
         graph = neighbours
         rows_of = (lambda rows: graph[rows]) if isinstance(graph, Tensor) else graph
         n = work.shape[0]
@@ -192,35 +200,57 @@ class FitHead(nn.Module):
         # B f_j: projected once per point and gathered per edge, unless the features are
         # narrower than the projection (the cloud head's one feature): then per edge, which
         # keeps no (N, H) array (1.3 GB at 10 million points)
-        projected_j = self.point_j(feat) if feat.shape[-1] >= self.point_j.out_features else None
+        projected_j = None
+        if not projected and feat.shape[-1] >= self.point_j.out_features:
+            projected_j = self.point_j(feat)
         current = guide
         for _ in range(self.iterations):
-            parts = [self.fit_graph_rows(work, feat, current, rows, rows_of(rows), projected_j)
-                     for rows in chunks]
+            parts = [self.fit_graph_rows(work, feat, current, rows, rows_of(rows), projected_j,
+                                         projected) for rows in chunks]
             candidate, residual, fallback = (torch.cat(p) for p in zip(*parts))
             out = {"candidate": candidate, "normal": candidate, "residual": residual,
                    "fallback": fallback}
             if self.gate_threshold is not None:
-                gate = torch.cat([self._gate(residual[rows_of(rows)], feat[rows])
+                gate = torch.cat([self._gate(residual[rows_of(rows)], feat[rows], projected)
                                   for rows in chunks])
                 out["normal"] = _blend(gate, candidate, current)
                 out["gate"] = gate
             current = out["normal"]
         return out
 
+    @property
+    def projected_dim(self) -> int:
+        """Width of :meth:`project`: ``A f + a``, ``B f`` and, with a gate, the gate's first
+        layer, ``hidden`` each."""
+        return self.point_i.out_features * (3 if self.gate_threshold is not None else 2)
+
+    def project(self, feat: Tensor) -> Tensor:
+        """(..., C) features -> (..., :attr:`projected_dim`): every linear map the head
+        applies to a point's features, concatenated; the head's output on them
+        (``projected=True``) equals its output on ``feat``."""
+        parts = [self.point_i(feat), self.point_j(feat)]
+        if self.gate_threshold is not None:
+            parts.append(self.gate_features[0](feat))
+        return torch.cat(parts, dim=-1)
+
     def fit_graph_rows(self, work: Tensor, feat: Tensor, current: Tensor, rows: Tensor | slice,
-                       nb: Tensor, projected_j: Tensor | None = None
+                       nb: Tensor, projected_j: Tensor | None = None, projected: bool = False
                        ) -> tuple[Tensor, Tensor, Tensor]:
-        """One fit at some rows of a graph: ``work`` (N, 3) coordinates, ``feat`` (N, C),
-        ``current`` (N, 3) guides, ``rows`` (an index or slice of R rows) and ``nb`` (R, k)
-        their neighbours; ``projected_j`` the (N, H) ``point_j(feat)`` when precomputed.
+        """One fit at some rows of a graph: ``work`` (N, 3) coordinates, ``feat`` (N, C)
+        (or with ``projected`` its projection, :meth:`project`), ``current`` (N, 3) guides, ``rows``
+        (an index or slice of R rows) and ``nb`` (R, k) their neighbours; ``projected_j``
+        the (N, H) ``point_j(feat)`` when precomputed.
         Returns ``(normals, residual, fallback)`` as in :meth:`_fit`, for the R rows."""
         rel = work[nb] - work[rows].unsqueeze(1)  # (R, k, 3)
         # unit RMS radius, as in the patch forward
         radius = rel.square().sum(-1).mean(-1).sqrt()
         rel = rel / radius.clamp_min(torch.finfo(work.dtype).tiny)[..., None, None]
-        part_j = self.point_j(feat[nb]) if projected_j is None else projected_j[nb]
-        pair = self.point_i(feat[rows]).unsqueeze(1) + part_j
+        if projected:
+            hidden = self.point_i.out_features
+            pair = feat[rows, :hidden].unsqueeze(1) + feat[nb, hidden:2 * hidden]
+        else:
+            part_j = self.point_j(feat[nb]) if projected_j is None else projected_j[nb]
+            pair = self.point_i(feat[rows]).unsqueeze(1) + part_j
         return self._fit_step(rel, rel.square().sum(-1).sqrt(), pair, current[rows], current[nb])
 
     def _fit_step(self, rel: Tensor, distance: Tensor, pair: Tensor, current: Tensor,
@@ -243,19 +273,24 @@ class FitHead(nn.Module):
         weights = torch.exp(log_w - log_w.amax(-1, keepdim=True).detach())
         return self._fit(rel, weights, current)
 
-    def _gate(self, around: Tensor, feat: Tensor) -> Tensor:
+    def _gate(self, around: Tensor, feat: Tensor, projected: bool = False) -> Tensor:
         """(...) share of the fit in the output: ``sigmoid(s (log t - log q) + g(f))`` with
         ``q`` the ``gate_quantile`` of ``around`` (..., k), the jet residuals over the point's
         neighbours (the shipped gate's statistic; inf where a jet was underdetermined),
         ``t`` the threshold and ``g`` a learned term on the point's features ``feat``
-        (..., C) (zero when untrained)."""
+        (..., C) (zero when untrained; with ``projected``, ``feat`` is its projection)."""
         k = around.shape[-1]
         rank = int(self.gate_quantile * (k - 1))
         quantile = around.kthvalue(rank + 1, dim=-1).values.detach()
         tiny = torch.finfo(around.dtype).tiny
         log_ratio = (torch.log(torch.tensor(self.gate_threshold, dtype=around.dtype))
                      - torch.log(quantile.clamp(min=tiny, max=1e30)))
-        logit = self.gate_scale * log_ratio + self.gate_features(feat).squeeze(-1)
+        if projected:
+            first = feat[..., 2 * self.point_i.out_features:]
+            term = self.gate_features[2](self.gate_features[1](first))
+        else:
+            term = self.gate_features(feat)
+        logit = self.gate_scale * log_ratio + term.squeeze(-1)
         return torch.sigmoid(logit)
 
     def _fit(self, rel: Tensor, weights: Tensor, guide: Tensor) -> tuple[Tensor, Tensor, Tensor]:
