@@ -68,6 +68,39 @@ def test_the_whole_cloud_pass_is_the_patch_forward_on_one_patch_and_the_training
     torch.testing.assert_close(at_rows, whole[rows], rtol=0, atol=1e-6)
 
 
+def test_network_features_wider_than_the_edge_layer_are_projected_once_and_match():
+    # stitched network features (40 > hidden 32): the whole-cloud pass projects B f once per
+    # point, the training rows once per row they read; both equal the per-edge projection
+    pts, guide, _ = _noisy_sphere(900)
+    head = _randomised(build_cloud_fit({"k": 16, "features": "network", "feature_dim": 40}))
+    feat = torch.randn(900, 40, generator=torch.Generator().manual_seed(4))
+    points, guide_t = (torch.tensor(a, dtype=torch.float32) for a in (pts, guide))
+    graph = torch.from_numpy(cKDTree(pts).query(pts, k=16)[1].astype(np.int64))
+    with torch.no_grad():
+        whole = head.forward_graph(points, feat, guide_t, graph, rows_per_chunk=97)["normal"]
+        patch = head(points[None], feat[None], guide_t[None], graph[None])["normal"][0]
+        rows = torch.tensor([2, 850, 11])
+        at_rows = cloud_fit_at(head, points, feat, guide_t, graph, rows)
+        # a stitch may carry the head's projections instead of the features: the same output
+        on_projected = head.forward_graph(points, head.project(feat), guide_t, graph,
+                                          projected=True)["normal"]
+        # and a weighted mean of projections is the projection of the weighted mean
+        other, w = torch.randn_like(feat), torch.tensor([0.3, 0.7])
+        mean_first = head.project(w[0] * feat + w[1] * other)
+        project_first = w[0] * head.project(feat) + w[1] * head.project(other)
+    assert head.projected_dim == 96
+    torch.testing.assert_close(on_projected, whole, rtol=0, atol=1e-5)
+    torch.testing.assert_close(mean_first, project_first, rtol=0, atol=1e-5)
+    with pytest.raises(ValueError, match="96 wide"):
+        head.forward_graph(points, feat, guide_t, graph, projected=True)
+    torch.testing.assert_close(patch, whole, rtol=0, atol=1e-5)
+    torch.testing.assert_close(at_rows, whole[rows], rtol=0, atol=1e-5)
+    with pytest.raises(ValueError, match="feature_dim"):
+        build_cloud_fit({"features": "confidence", "feature_dim": 40})
+    with pytest.raises(ValueError, match="features must be"):
+        build_cloud_fit({"features": "normals"})
+
+
 def test_the_training_forward_has_gradients_for_every_learned_part():
     pts, guide, conf = _noisy_sphere(800)
     head = _randomised(build_cloud_fit({"k": 16}))
@@ -213,6 +246,59 @@ def test_the_training_script_learns_and_writes_a_file_export_reads(tmp_path):
     assert state["correction.weight"].abs().sum() > 0
 
 
+def _pca_predict_with_features(points, qst_points=None, fit_head=True, features=False):
+    """The PCA stand-in of tests/test_tiled.py, with patch-dependent per-point features
+    (the 192 a real network makes: sines of the patch coordinates)."""
+    from tests.test_tiled import _pca_predict
+
+    normals, weights = _pca_predict(points, qst_points, fit_head)
+    if not features:
+        return normals, weights
+    freq = torch.arange(1, 65, dtype=points.dtype)
+    feat = torch.sin(points.unsqueeze(-1) * freq).flatten(2)  # (B, K, 192)
+    return normals, weights, feat
+
+
+def test_a_head_on_network_features_rides_in_a_checkpoint_and_gets_them_stitched(
+        tiny_ckpt, tmp_path, monkeypatch):
+    width = load_model(tiny_ckpt).net.feature_dim
+    config = {"k": 16, "features": "network", "feature_dim": width}
+    path, head = _head_file(tmp_path, config)
+    (tmp_path / "wrong").mkdir()
+    wrong, _ = _head_file(tmp_path / "wrong", {**config, "feature_dim": width + 1})
+    with pytest.raises(SystemExit, match="network makes"):
+        export_checkpoint(tiny_ckpt, tmp_path / "wrong.ckpt", cloud_fit=read_cloud_fit(wrong))
+    assert not (tmp_path / "wrong.ckpt").exists()
+    dst = tmp_path / "with_head.ckpt"
+    export_checkpoint(tiny_ckpt, dst, cloud_fit=read_cloud_fit(path))
+    model = load_model(dst)
+    assert model.cloud_fit.reads_network
+    pts = unit_sphere_points(1500, 4)
+    on = NormalEstimator(model, patch_size=64, overlap=4, refine="none")
+    assert on.stitch_features
+    normals, report = on.predict(pts)
+    assert report.seconds["cloud_fit"] > 0 and np.isfinite(normals).all()
+    # the stitch carried the projections of the features: the head on the raw features,
+    # stitched apart (dump_stitched.py's hook on the network), gives the same normals
+    import normalstitch.inference.estimator as estimator_module
+
+    capture = load_script("experiments/dump_stitched.py")._FeatureCapture(model.net)
+    monkeypatch.setattr(estimator_module, "PatchStitcher",
+                        capture.stitcher_class(estimator_module.PatchStitcher))
+    off = NormalEstimator(model, patch_size=64, overlap=4, refine="none", cloud_fit=False)
+    stitched, _ = off.predict(pts)
+    raw = torch.from_numpy(capture.take())
+    assert raw.shape == (1500, width)
+    with torch.no_grad():
+        expected = cloud_fit_normals(model.cloud_fit, pts, stitched,
+                                     model.cloud_fit.project(raw).numpy())
+    np.testing.assert_allclose(np.abs((normals * expected).sum(1)), 1.0, atol=1e-6)
+    assert not np.allclose(np.abs((normals * stitched).sum(1)), 1.0, atol=1e-4)
+    # a head on network features needs them: the confidence is refused
+    with pytest.raises(ValueError, match="stitched feature projections"):
+        cloud_fit_normals(model.cloud_fit, pts, stitched, np.ones(1500))
+
+
 def test_a_tiled_file_gets_the_head_as_the_whole_cloud_run_does(tmp_path):
     from normalstitch.inference import estimate_tiled
     from tests.test_tiled import _pca_predict
@@ -235,3 +321,15 @@ def test_a_tiled_file_gets_the_head_as_the_whole_cloud_run_does(tmp_path):
     assert (_angles(tiled, whole) < 0.1).mean() >= 0.999
     # the head changed the normals, so the agreement above is the head's, tile by tile
     assert (_angles(whole, without) > 0.5).mean() > 0.2
+    # a head on network features: the tiles stitch the features' projections too
+    model.predict_patches = _pca_predict_with_features
+    model.cloud_fit = _randomised(build_cloud_fit(
+        {"k": 16, "features": "network", "feature_dim": 192})).eval()
+    on_features = NormalEstimator(model, device="cpu")
+    assert on_features.stitch_features
+    estimate_tiled(tmp_path / "cloud.npy", tmp_path / "out2.npy", estimator=on_features,
+                   max_points_in_memory=50_000)
+    tiled = np.load(tmp_path / "out2.npy")[:, 3:]
+    whole_features, _ = on_features.predict(pts)
+    assert (_angles(tiled, whole_features) < 0.1).mean() >= 0.999
+    assert (_angles(whole_features, whole) > 0.5).mean() > 0.2

@@ -448,6 +448,38 @@ def test_patch_stitcher_scores_and_stitches_like_the_one_shot_functions(chunk):
     assert ps.strategy == "select" and set(ps.seconds) == {"select", "mean"}
 
 
+@pytest.mark.parametrize("chunk", [1, 4, 11])
+def test_patch_stitcher_features_are_the_score_weighted_mean_of_each_points_candidates(chunk):
+    from normalstitch.stitching import PatchStitcher
+
+    idx, normals, weights, local = _patch_chunks(7, 11, 8, 60)
+    feats = torch.randn(11, 8, 5, generator=torch.Generator().manual_seed(3))
+    ps = PatchStitcher(60, ["mean"], sigma=0.4, feature_dim=5)
+    for start in range(0, 11, chunk):
+        sl = slice(start, start + chunk)
+        ps.add(idx[sl], normals[sl], weights[sl], local[sl], features=feats[sl])
+    got = ps.features()
+    scores = weights * distance_weights_naive(local, 0.4)
+    # the naive twin: one point at a time over its candidates
+    for point in range(60):
+        where = (idx == point).nonzero().tolist()
+        if not where:
+            assert np.isnan(got[point]).all()
+            continue
+        w = torch.stack([scores[m, j] for m, j in where]).double()
+        f = torch.stack([feats[m, j] for m, j in where]).double()
+        np.testing.assert_allclose(got[point], ((w[:, None] * f).sum(0) / w.sum()).numpy(),
+                                   rtol=1e-5, atol=1e-6)
+    with pytest.raises(ValueError, match="exactly when"):
+        ps.add(idx[:1], normals[:1], weights[:1], local[:1])
+    with pytest.raises(ValueError, match=r"\(C, K, 5\)"):
+        ps.add(idx[:1], normals[:1], weights[:1], local[:1], features=feats[:1, :, :4])
+    with pytest.raises(ValueError, match="feature_dim > 0"):
+        PatchStitcher(60, ["mean"]).features()
+    with pytest.raises(ValueError, match="does not carry"):
+        ps.state()
+
+
 def test_patch_stitcher_refines_only_fully_covered_clouds():
     from normalstitch.stitching import PatchStitcher
     from normalstitch.stitching.refine import refine_normals

@@ -165,6 +165,10 @@ def export_checkpoint(src: Path, dst: Path, inference: dict[str, Any] | None = N
     hparams["inference"] = _merge_inference(dict(hparams.get("inference") or {}), inference or {})
     state = {k: v.detach().clone() for k, v in raw["state_dict"].items()}
     if cloud_fit is not None:
+        config = cloud_fit[0]
+        if config.get("features") == "network" and config.get("feature_dim") != model.net.feature_dim:
+            raise SystemExit(f"export: the cloud fit head reads {config.get('feature_dim')} network "
+                             f"features a point, {src}'s network makes {model.net.feature_dim}")
         hparams["cloud_fit"] = dict(cloud_fit[0])
         state = {k: v for k, v in state.items() if not k.startswith("cloud_fit.")}
         state.update({f"cloud_fit.{k}": v.detach().clone() for k, v in cloud_fit[1].items()})

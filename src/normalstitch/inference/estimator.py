@@ -159,6 +159,8 @@ class NormalEstimator:
         #: the checkpoint's cloud fit head, unless switched off (None: no cloud fit)
         head = getattr(model, "cloud_fit", None)
         self.cloud_fit = head if settings.get("cloud_fit") is not False else None
+        #: the stitch carries the network's features (projected) for a cloud fit head on them
+        self.stitch_features = bool(getattr(self.cloud_fit, "reads_network", False))
 
     @classmethod
     def from_config(cls, model, cfg: Any) -> NormalEstimator:
@@ -176,16 +178,25 @@ class NormalEstimator:
                    precision=get("precision"), fit_head=get("fit_head"),
                    cloud_fit=get("cloud_fit"), patch_mode=get("patch_mode"), refine=to_plain(get("refine")))
 
-    def _predict_patches(self, local: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def _predict_patches(self, local: torch.Tensor, features: bool = False
+                         ) -> tuple[torch.Tensor, ...]:
         """The network on (B, K, 3) normalised patches with this estimator's QST subsample
-        and precision; returns float32 (B, K, 3) normals and (B, K) expert weights."""
+        and precision; returns float32 (B, K, 3) normals and (B, K) expert weights, and with
+        ``features`` the cloud fit head's (B, K, P) float32 CPU projections of the
+        network's per-point features (what the stitch carries for it)."""
         with torch.autocast(self.device.type, dtype=torch.bfloat16,
                             enabled=self.precision == "bf16"):
-            normals, weights = self.model.predict_patches(local, qst_points=self.qst_points,
-                                                          fit_head=self.fit_head)
+            extra = {"features": True} if features else {}  # stand-in models lack the key
+            out = self.model.predict_patches(local, qst_points=self.qst_points,
+                                             fit_head=self.fit_head, **extra)
+        normals, weights = out[0], out[1]
         # bf16 outputs are re-normalised in float32, so callers always get unit normals
         normals = torch.nn.functional.normalize(normals.float(), dim=-1)
-        return normals, weights.float()
+        if not features:
+            return normals, weights.float()
+        with torch.inference_mode():
+            projected = self.cloud_fit.cpu().project(out[2].float().cpu())
+        return normals, weights.float(), projected
 
     def predict(
         self, points: np.ndarray, progress: Callable[[int, int], None] | None = None,
@@ -368,7 +379,8 @@ class NormalEstimator:
         # the cloud fit head reads the stitch's confidence (the mean scatter)
         stitcher = PatchStitcher(n, [spec[0] for spec in variants.values()],
                                  sigma=self.sigma, device="cpu",
-                                 confidence=confidence or self.cloud_fit is not None)
+                                 confidence=confidence or self.cloud_fit is not None,
+                                 feature_dim=self.cloud_fit.projected_dim if self.stitch_features else 0)
         done = 0
         while True:
             with timer("patches"):  # FPS/kNN of the next chunk happen lazily, in next()
@@ -379,9 +391,13 @@ class NormalEstimator:
                 local_chunk, _ = normalize_patches(pts, idx_chunk, center_chunk)
             with timer("network"):  # includes the copy to the device
                 local = torch.as_tensor(local_chunk, device=self.device)
-                normals, weights = self._predict_patches(local)
+                # (called with one argument when there are no features to stitch, as
+                # subclasses that wrap the network expect)
+                normals, weights, *projected = (self._predict_patches(local, True)
+                                                if self.stitch_features else self._predict_patches(local))
             stitcher.add(torch.as_tensor(idx_chunk), normals.cpu(), weights.cpu(),
-                         local.cpu(), slot_offset=done * self.patch_size)
+                         local.cpu(), slot_offset=done * self.patch_size,
+                         features=projected[0] if projected else None)
             done += idx_chunk.shape[0]
             if progress is not None:
                 progress(done, max(planned, done))
@@ -403,8 +419,9 @@ class NormalEstimator:
             def fit(normals: np.ndarray) -> np.ndarray:
                 if strategy not in fitted:
                     t0 = time.perf_counter()
+                    inputs = stitcher.features() if self.stitch_features else stitcher.confidence()
                     head_normals = cloud_fit_normals(self.cloud_fit.cpu(), pts, normals,
-                                                     stitcher.confidence(), tree=tree)
+                                                     inputs, tree=tree)
                     fitted[strategy] = (head_normals, time.perf_counter() - t0)
                 return fitted[strategy][0]
             return fit

@@ -120,7 +120,8 @@ def _estimate_tile(pts: np.ndarray, pos: np.ndarray, core: np.ndarray, centres: 
         local = np.flatnonzero(np.isin(pos, centres, assume_unique=True))
         covered = ~stitched  # only these points need a patch here
     stitcher = PatchStitcher(pts.shape[0], [estimator.strategy], sigma=estimator.sigma,
-                             device="cpu", confidence=with_confidence or head is not None)
+                             device="cpu", confidence=with_confidence or head is not None,
+                             feature_dim=head.projected_dim if estimator.stitch_features else 0)
     done = cut = 0
     batch = estimator.batch_size
 
@@ -130,10 +131,12 @@ def _estimate_tile(pts: np.ndarray, pos: np.ndarray, core: np.ndarray, centres: 
             local_pts, _ = normalize_patches(pts, idx, c)
         with timer("network"):
             t = torch.as_tensor(local_pts, device=estimator.device)
-            normals, weights = estimator._predict_patches(t)
+            normals, weights, *projected = (estimator._predict_patches(t, True)
+                                            if estimator.stitch_features
+                                            else estimator._predict_patches(t))
         with timer("stitching"):
             stitcher.add(torch.as_tensor(idx), normals.cpu(), weights.cpu(), t.cpu(),
-                         slot_offset=done * k)
+                         slot_offset=done * k, features=projected[0] if projected else None)
         done += idx.shape[0]
 
     for start in range(0, local.size, batch):
@@ -155,11 +158,11 @@ def _estimate_tile(pts: np.ndarray, pos: np.ndarray, core: np.ndarray, centres: 
             run(c[start:start + batch], idx[start:start + batch])
     cloud_fit = None
     if head is not None:
-        agreement = stitcher.confidence()
+        inputs = stitcher.features() if estimator.stitch_features else stitcher.confidence()
 
         def cloud_fit(normals: np.ndarray) -> np.ndarray:
             out = normals.copy()
-            out[fit_rows] = cloud_fit_rows(head, pts, normals, agreement, fit_rows, tree)
+            out[fit_rows] = cloud_fit_rows(head, pts, normals, inputs, fit_rows, tree)
             return out
 
     with timer("refine"):

@@ -116,6 +116,10 @@ class NormalStitchModule(L.LightningModule):
         self.cloud_fit = build_cloud_fit(cloud_fit)
         if self.cloud_fit is not None:
             self.cloud_fit.requires_grad_(False)  # not Lightning's to train
+            if self.cloud_fit.reads_network and self.cloud_fit.point_i.in_features != self.net.feature_dim:
+                raise ValueError(
+                    f"NormalStitchModule: the cloud fit head reads {self.cloud_fit.point_i.in_features} "
+                    f"network features a point, the network makes {self.net.feature_dim}")
         self.train_metrics = MetricCollection(
             {"rmse": UnorientedRMSE(), "pgp5": PGP(5.0), "pgp10": PGP(10.0)}, prefix="train/"
         )
@@ -127,7 +131,8 @@ class NormalStitchModule(L.LightningModule):
         return self.net(points)
 
     def predict_patches(self, points: Tensor, qst_points: int | None | str = "configured",
-                        fit_head: bool = True) -> tuple[Tensor, Tensor]:
+                        fit_head: bool = True, features: bool = False
+                        ) -> tuple[Tensor, Tensor] | tuple[Tensor, Tensor, Tensor]:
         """Inference on a batch of normalised patches (eval mode, no autograd).
 
         Args:
@@ -135,9 +140,11 @@ class NormalStitchModule(L.LightningModule):
             qst_points: the QST's point subsample (None: all K; ``"configured"``: the
                 network's own setting).
             fit_head: run the network's fit head, if it has one (False: its own normals).
+            features: also return the (B, K, C) per-point features (a cloud fit head's input).
 
         Returns:
-            ``(normals, weights)``: (B, K, 3) unit normals and (B, K) expert weights.
+            ``(normals, weights)``: (B, K, 3) unit normals and (B, K) expert weights; with
+            ``features``, ``(normals, weights, features)``.
         """
         was_training = self.training
         self.eval()
@@ -145,9 +152,12 @@ class NormalStitchModule(L.LightningModule):
             with torch.inference_mode():
                 # the inference driver validates the whole cloud once; a per-batch
                 # finiteness check would only add a device sync per chunk
-                out = self.net(points, validate=False, qst_points=qst_points, fit_head=fit_head)
+                out = self.net(points, validate=False, qst_points=qst_points, fit_head=fit_head,
+                               features=features)
         finally:
             self.train(was_training)
+        if features:
+            return out["normal"], out["weight"], out["feature"]
         return out["normal"], out["weight"]
 
     def _check_batch(self, batch: Mapping[str, Tensor], keys: tuple[str, ...]) -> None:

@@ -165,6 +165,8 @@ class PatchNet(nn.Module):
             in_channels=3, channels=edge_channels, k=k, dilations=list(dilations), num_concat=num_concat
         )
         feat_dim = self.backbone.out_channels
+        #: width of the per-point features (``forward(features=True)``)
+        self.feature_dim = feat_dim
         self.attention = (
             PointSelfAttention(
                 dim=feat_dim,
@@ -203,7 +205,7 @@ class PatchNet(nn.Module):
 
     def forward(self, points: Tensor, validate: bool | None = None,
                 qst_points: int | None | str = "configured",
-                fit_head: bool = True) -> dict[str, Tensor]:
+                fit_head: bool = True, features: bool = False) -> dict[str, Tensor]:
         """Predicts per-point normals of every patch.
 
         Args:
@@ -213,6 +215,8 @@ class PatchNet(nn.Module):
                 ``"configured"``: the QST's own ``num_points``).
             fit_head: run the fit head (when there is one); False returns the network's
                 own output (the ablation ``fit_head=none`` on the same weights).
+            features: also return ``feature (B, K, C)``, the per-point features the fit
+                head reads (a cloud fit head's input, stitched).
 
         Returns:
             Dict with ``normal (B, K, 3)``, ``weight (B, K)``, ``experts (B, E, K, 3)``,
@@ -228,6 +232,8 @@ class PatchNet(nn.Module):
                 out, feat, graph = self._network(points, qst_points)
         else:
             out, feat, graph = self._network(points, qst_points)
+        if features:
+            out["feature"] = feat
         if self.fit_head is None or not fit_head:
             return out
         with torch.autocast(device_type=points.device.type, enabled=False):

@@ -16,7 +16,7 @@ import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
-from normalstitch.models.cloud_fit import cloud_features, cloud_fit_at, support_hops
+from normalstitch.models.cloud_fit import cloud_fit_at, head_inputs, support_hops
 from normalstitch.models.fit_head import FitHead
 from normalstitch.utils.checks import rows_of_three
 
@@ -32,7 +32,7 @@ _QUERY_CHUNK = 2**16
 
 @torch.inference_mode()
 def cloud_fit_normals(head: FitHead, points: np.ndarray, normals: np.ndarray,
-                      confidence: np.ndarray, tree: cKDTree | None = None,
+                      inputs: np.ndarray, tree: cKDTree | None = None,
                       graph_budget: int = GRAPH_BUDGET) -> np.ndarray:
     """The head's normals for every point of a stitched cloud.
 
@@ -41,7 +41,10 @@ def cloud_fit_normals(head: FitHead, points: np.ndarray, normals: np.ndarray,
             (eval mode; on the CPU).
         points: (N, 3) finite coordinates, N >= ``head.k``.
         normals: (N, 3) unit stitched normals (the guides).
-        confidence: (N,) the stitch's confidence (:meth:`PatchStitcher.confidence`).
+        inputs: what the head reads per point: (N,) the stitch's confidence
+            (:meth:`PatchStitcher.confidence`), or for a head on network features the (N, P)
+            stitched projections (:meth:`PatchStitcher.features`; see
+            :func:`~normalstitch.models.cloud_fit.head_inputs`).
         tree: a cKDTree of ``points`` to reuse.
         graph_budget: see :data:`GRAPH_BUDGET`.
 
@@ -51,9 +54,12 @@ def cloud_fit_normals(head: FitHead, points: np.ndarray, normals: np.ndarray,
     Raises:
         ValueError: bad shapes, non-finite inputs, or fewer points than ``head.k``.
     """
-    points, normals = _checked(head, points, normals, confidence)
+    points, normals = _checked(head, points, normals, inputs)
     if not np.isfinite(normals).all():
         raise ValueError("cloud_fit: normals must be finite (a partial stitch?)")
+    feat, projected = head_inputs(head, torch.from_numpy(np.asarray(inputs)))
+    if projected and not torch.isfinite(feat).all():
+        raise ValueError("cloud_fit: the stitched features must be finite (a partial stitch?)")
     n, k = points.shape[0], head.k
     if tree is None:
         tree = cKDTree(points)
@@ -63,8 +69,8 @@ def cloud_fit_normals(head: FitHead, points: np.ndarray, normals: np.ndarray,
         graph = torch.cat([query(slice(i, i + _QUERY_CHUNK)) for i in range(0, n, _QUERY_CHUNK)])
     else:
         graph = query
-    out = head.forward_graph(work, cloud_features(torch.from_numpy(np.asarray(confidence))),
-                             torch.from_numpy(np.asarray(normals, np.float32)), graph)
+    out = head.forward_graph(work, feat, torch.from_numpy(np.asarray(normals, np.float32)),
+                             graph, projected=projected)
     return out["normal"].numpy()
 
 
@@ -84,12 +90,12 @@ def cloud_fit_support(head: FitHead, points: np.ndarray, rows: np.ndarray,
 
 @torch.inference_mode()
 def cloud_fit_rows(head: FitHead, points: np.ndarray, normals: np.ndarray,
-                   confidence: np.ndarray, rows: np.ndarray, tree: cKDTree | None = None
+                   inputs: np.ndarray, rows: np.ndarray, tree: cKDTree | None = None
                    ) -> np.ndarray:
     """The head's normals at ``rows`` only, equal to :func:`cloud_fit_normals` there.
 
-    ``normals`` and ``confidence`` must be finite on :func:`cloud_fit_support` of ``rows``
-    (a tile's partial stitch; NaN elsewhere is fine).
+    ``normals`` and ``inputs`` (as in :func:`cloud_fit_normals`) must be finite on
+    :func:`cloud_fit_support` of ``rows`` (a tile's partial stitch; NaN elsewhere is fine).
 
     Returns:
         (R, 3) float32 unit normals for the sorted unique ``rows``.
@@ -97,16 +103,21 @@ def cloud_fit_rows(head: FitHead, points: np.ndarray, normals: np.ndarray,
     Raises:
         ValueError: as :func:`cloud_fit_normals`, or a stitch incomplete on the support.
     """
-    points, normals = _checked(head, points, normals, confidence)
+    points, normals = _checked(head, points, normals, inputs)
     if tree is None:
         tree = cKDTree(points)
     rows = np.unique(np.asarray(rows, np.int64))
     # every row the head reads is a neighbour it queried (the last ring: the support), so
     # the queries check the stitch there instead of a second walk over the support
-    query = _neighbour_query(tree, points, head.k, finite=np.isfinite(normals).all(axis=1))
+    feat, projected = head_inputs(head, torch.from_numpy(np.asarray(inputs)))
+    finite = np.isfinite(normals).all(axis=1)
+    if projected:
+        finite &= torch.isfinite(feat).all(dim=1).numpy()
+        feat = torch.nan_to_num(feat)
+    query = _neighbour_query(tree, points, head.k, finite=finite)
     guide = torch.from_numpy(np.nan_to_num(np.asarray(normals, np.float32)))
-    out = cloud_fit_at(head, _offsets(points), cloud_features(torch.from_numpy(np.asarray(confidence))),
-                       guide, query, torch.from_numpy(rows))
+    out = cloud_fit_at(head, _offsets(points), feat, guide, query, torch.from_numpy(rows),
+                       projected)
     return out.numpy()
 
 
@@ -124,15 +135,15 @@ def _neighbour_query(tree: cKDTree, points: np.ndarray, k: int,
     return query
 
 
-def _checked(head: FitHead, points: np.ndarray, normals: np.ndarray, confidence: np.ndarray
+def _checked(head: FitHead, points: np.ndarray, normals: np.ndarray, inputs: np.ndarray
              ) -> tuple[np.ndarray, np.ndarray]:
     """float64 points and float32 normals, checked against each other and the head."""
     points = rows_of_three("cloud_fit points", points, dtype=np.float64)
     normals = rows_of_three("cloud_fit normals", normals, dtype=np.float32)
     n = points.shape[0]
-    if normals.shape[0] != n or np.shape(confidence) != (n,):
+    if normals.shape[0] != n or np.shape(inputs)[:1] != (n,):
         raise ValueError(f"cloud_fit: points {points.shape}, normals {normals.shape} and "
-                         f"confidence {np.shape(confidence)} must describe the same N points")
+                         f"inputs {np.shape(inputs)} must describe the same N points")
     if n < head.k:
         raise ValueError(f"cloud_fit: the head fits {head.k} neighbours but the cloud has {n} points")
     if not np.isfinite(points).all():

@@ -43,6 +43,9 @@ class PatchStitcher:
         device: where the accumulators live.
         confidence: also accumulate what :meth:`confidence` needs (the ``mean``
             strategy's scatter, added when ``strategies`` lacks it).
+        feature_dim: also stitch a per-candidate vector of this width (0: none), the
+            score-weighted mean over each point's candidates (:meth:`features`: what a
+            cloud fit head on network features reads).
 
     Attributes:
         seconds: per strategy, wall seconds spent scoring (shared, charged to each) and
@@ -56,6 +59,7 @@ class PatchStitcher:
         sigma: float = 0.5,
         device: torch.device | str = "cpu",
         confidence: bool = False,
+        feature_dim: int = 0,
     ) -> None:
         strategies = [strategies] if isinstance(strategies, str) else list(strategies)
         if not strategies or any(s not in STRATEGIES for s in strategies):
@@ -71,6 +75,14 @@ class PatchStitcher:
                           for s in dict.fromkeys(strategies)}
         self.seconds = dict.fromkeys(self.stitchers, 0.0)
         self._results: dict[str, StitchResult] = {}
+        if isinstance(feature_dim, bool) or not isinstance(feature_dim, int) or feature_dim < 0:
+            raise ValueError(f"feature_dim must be an int >= 0, got {feature_dim!r}")
+        self.feature_dim = feature_dim
+        # sum of score * vector and sum of score per point (float32: 4 (P + 1) bytes a point)
+        self._feature_sums = (torch.zeros(num_points, feature_dim, device=self.device)
+                              if feature_dim else None)
+        self._feature_weights = (torch.zeros(num_points, device=self.device)
+                                 if feature_dim else None)
 
     @property
     def num_points(self) -> int:
@@ -89,6 +101,7 @@ class PatchStitcher:
         weights: torch.Tensor,
         local_points: torch.Tensor,
         slot_offset: int | None = None,
+        features: torch.Tensor | None = None,
     ) -> None:
         """Adds one chunk of patch predictions.
 
@@ -101,10 +114,17 @@ class PatchStitcher:
             slot_offset: flat slot index of the chunk's first candidate (``K`` times the
                 index of its first patch in the patch set); None continues after the last
                 chunk (right when chunks arrive in order). It decides ``select``'s ties.
+            features: (C, K, P) vectors to stitch, required when ``feature_dim`` is P.
 
         Raises:
             ValueError: bad shapes or indices (from the stitchers and the distance weight).
         """
+        if (features is None) != (self._feature_sums is None):
+            raise ValueError(f"PatchStitcher(feature_dim={self.feature_dim}): pass features "
+                             "to add() exactly when the stitcher was built with a width")
+        if features is not None and tuple(features.shape) != (*normals.shape[:2], self.feature_dim):
+            raise ValueError(f"features {tuple(features.shape)} must be (C, K, "
+                             f"{self.feature_dim}) for normals {tuple(normals.shape)}")
         t0 = time.perf_counter()
         scores = weights.float() * distance_weights(local_points, self.sigma)
         score_s = time.perf_counter() - t0
@@ -112,6 +132,16 @@ class PatchStitcher:
             t1 = time.perf_counter()
             stitcher.update(patch_idx, normals, scores, slot_offset=slot_offset)
             self.seconds[strategy] += score_s + time.perf_counter() - t1
+        if features is not None:
+            # after update(), which has checked the indices and the scores
+            t1 = time.perf_counter()
+            flat = torch.as_tensor(patch_idx, device=self.device).reshape(-1)
+            w = scores.reshape(-1).to(self.device)
+            self._feature_sums.index_add_(0, flat, features.reshape(flat.shape[0], -1).to(
+                self.device, torch.float32) * w[:, None])
+            self._feature_weights.index_add_(0, flat, w)
+            for strategy in self.stitchers:
+                self.seconds[strategy] += time.perf_counter() - t1
         self._results.clear()
 
     def result(self, strategy: str | None = None) -> StitchResult:
@@ -143,6 +173,19 @@ class PatchStitcher:
             raise ValueError("confidence needs the mean scatter: build the PatchStitcher "
                              "with confidence=True")
         return self.result("mean").confidence.cpu().numpy()
+
+    def features(self) -> np.ndarray:
+        """(N, P) float32 numpy: every point's score-weighted mean of its candidates'
+        ``features`` (NaN where uncovered or where all its scores are zero).
+
+        Raises:
+            ValueError: if the stitcher was built without ``feature_dim``.
+        """
+        if self._feature_sums is None:
+            raise ValueError("features needs a PatchStitcher built with feature_dim > 0")
+        w = self._feature_weights
+        out = self._feature_sums / torch.where(w > 0, w, torch.nan).unsqueeze(-1)
+        return out.cpu().numpy()
 
     def normals(
         self,
@@ -209,11 +252,20 @@ class PatchStitcher:
         """Forgets every candidate (and the timings)."""
         for stitcher in self.stitchers.values():
             stitcher.reset()
+        if self._feature_sums is not None:
+            self._feature_sums.zero_()
+            self._feature_weights.zero_()
         self.seconds = dict.fromkeys(self.stitchers, 0.0)
         self._results.clear()
 
     def state(self) -> dict[str, torch.Tensor]:
-        """Every stitcher's accumulators, keyed ``"<strategy>/<name>"`` (for all-gathers)."""
+        """Every stitcher's accumulators, keyed ``"<strategy>/<name>"`` (for all-gathers).
+
+        Raises:
+            ValueError: for a stitcher with ``feature_dim`` (its vectors are not carried).
+        """
+        if self._feature_sums is not None:
+            raise ValueError("state() does not carry stitched features (feature_dim > 0)")
         return {f"{s}/{k}": v for s, st in self.stitchers.items() for k, v in st.state().items()}
 
     def merge_state(self, other: dict[str, torch.Tensor]) -> None:
