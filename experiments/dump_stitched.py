@@ -7,7 +7,10 @@
 One network pass per cloud (the checkpoint's own patch set and ``mean`` stitch, no
 refinement), saved as ``<out>/<shape name>.npz`` with ``points (N, 3)``, ``normals (N, 3)``
 (ground truth), ``stitched (N, 3)``, ``confidence (N,)`` (the candidates' agreement),
-``eval_idx (E,)``, ``category``. The clouds are the ones ``evaluate`` and
+``eval_idx (E,)``, ``category``; with ``--features`` also ``features (N, C)`` float16, the
+score-weighted mean of the network's per-point features (what its fit head reads) over the
+candidates of each point, with the same scores as the ``mean`` stitch (``--no-fit-head``
+stitches the network's own normals of a checkpoint with a fit head). The clouds are the ones ``evaluate`` and
 ``choose_refine.py`` score: ``--split train`` samples ``meshes/train`` as choose_refine
 does (never meshes/val for training), ``--split val`` is evaluate's ``data=meshes``.
 A cloud whose file exists is skipped, so a stopped run continues.
@@ -21,10 +24,14 @@ from pathlib import Path
 
 import hydra
 import numpy as np
+import torch
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
+from omegaconf import open_dict
 
 from normalstitch.evaluate import parse_shard
+from normalstitch.inference.inputs import prepare_cloud
+from normalstitch.stitching.weights import distance_weights
 from normalstitch.utils.atomic import atomic_write
 
 CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
@@ -48,6 +55,42 @@ def compose_config(ckpt: str, split: str, meshes: list[str] | None, points: int)
         return compose("evaluate", overrides=overrides)
 
 
+class _FeatureCapture:
+    """Keeps the per-point features of the network's last batch (a forward hook on the
+    aggregation layer, whose output is what the fit head reads) and scatters them, with
+    the stitch's scores, into a (N, C) weighted sum."""
+
+    def __init__(self, net) -> None:
+        if net.attention is None:
+            raise SystemExit("--features needs a network with the aggregation layer")
+        self.last = None
+        net.attention.register_forward_hook(lambda _m, _i, out: setattr(self, "last", out))
+        self.sums = self.weights = None
+
+    def stitcher_class(self, base):
+        capture = self
+
+        class FeatureStitcher(base):
+            def add(self, patch_idx, normals, weights, local_points, slot_offset=None,
+                    features=None):
+                super().add(patch_idx, normals, weights, local_points, slot_offset, features)
+                scores = weights.float() * distance_weights(local_points, self.sigma)
+                feat = capture.last.float().reshape(-1, capture.last.shape[-1])
+                idx = torch.as_tensor(patch_idx).reshape(-1)
+                if capture.sums is None or capture.sums.shape[0] != self.num_points:
+                    capture.sums = torch.zeros(self.num_points, feat.shape[-1])
+                    capture.weights = torch.zeros(self.num_points)
+                capture.sums.index_add_(0, idx, feat * scores.reshape(-1, 1))
+                capture.weights.index_add_(0, idx, scores.reshape(-1))
+
+        return FeatureStitcher
+
+    def take(self) -> np.ndarray:
+        out = (self.sums / self.weights.clamp_min(1e-12).unsqueeze(-1)).numpy()
+        self.sums = self.weights = None
+        return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -57,6 +100,10 @@ def main() -> None:
     ap.add_argument("--shard", default=None, help="i/n: shapes i, i+n, ... (as evaluate's)")
     ap.add_argument("--points", type=int, default=100_000)
     ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--features", action="store_true",
+                    help="also save the stitched per-point network features")
+    ap.add_argument("--no-fit-head", action="store_true",
+                    help="stitch the network's own normals (fit_head=false)")
     args = ap.parse_args()
 
     from normalstitch.inference import NormalEstimator, load_model
@@ -66,7 +113,17 @@ def main() -> None:
     if args.shard:
         index, count = parse_shard(args.shard)
         shapes = shapes[index::count]
-    estimator = NormalEstimator.from_config(load_model(cfg.ckpt, device="cpu"), cfg)
+    if args.no_fit_head:
+        with open_dict(cfg):
+            cfg.fit_head = False
+    model = load_model(cfg.ckpt, device="cpu")
+    capture = None
+    if args.features:
+        import normalstitch.inference.estimator as estimator_module
+
+        capture = _FeatureCapture(model.net)
+        estimator_module.PatchStitcher = capture.stitcher_class(estimator_module.PatchStitcher)
+    estimator = NormalEstimator.from_config(model, cfg)
     args.out.mkdir(parents=True, exist_ok=True)
     for shape in shapes:
         path = args.out / f"{shape.name}.npz"
@@ -74,9 +131,14 @@ def main() -> None:
             continue
         t0 = time.perf_counter()
         normals, confidence, report = estimator.predict(shape.points, return_confidence=True)
+        extra = {}
+        if capture is not None:  # the stitch's rows (distinct finite points) -> the input's
+            cloud = prepare_cloud(shape.points, estimator.patch_size)
+            extra["features"] = cloud.to_input_rows(capture.take()).astype(np.float16)
         with atomic_write(path) as fh:
             np.savez(fh, points=shape.points, normals=shape.normals, stitched=normals,
-                     confidence=confidence, eval_idx=shape.eval_idx, category=shape.category)
+                     confidence=confidence, eval_idx=shape.eval_idx, category=shape.category,
+                     **extra)
         print(f"{shape.name}: {time.perf_counter() - t0:.0f} s "
               f"({report.ms_per_point:.2f} ms/point)", flush=True)
 

@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from train_cloud_fit import load_cloud  # noqa: E402
+from train_cloud_fit import head_from_checkpoint, load_cloud  # noqa: E402
 
 from normalstitch.evaluate import write_csvs  # noqa: E402
 from normalstitch.export import read_cloud_fit  # noqa: E402
@@ -54,19 +54,26 @@ def main() -> None:
     ap.add_argument("--tau", type=float, default=0.05)
     ap.add_argument("--hidden", type=int, default=32)
     ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--init", default=None,
+                    help="no --head: a checkpoint's patch fit head on the stitched features")
     args = ap.parse_args()
 
     if args.head is not None:
         config, state = read_cloud_fit(args.head)
         head = build_cloud_fit(config)
         head.load_state_dict(state)
+    elif args.init is not None:
+        config, state = head_from_checkpoint(args.init)
+        head = build_cloud_fit(config)
+        head.load_state_dict(state)
     else:
         head = build_cloud_fit({"k": args.k, "iterations": args.iterations, "tau": args.tau,
                                 "hidden": args.hidden})
     head.eval()
+    config_features = "network" if head.point_i.in_features > 1 else "confidence"
     results = []
     for path in sorted(p for d in args.dumps for p in d.glob("*.npz")):
-        cloud = load_cloud(path, args.k)
+        cloud = load_cloud(path, head.k, config_features)
         # the refinement on the cloud's own coordinates (the head gets centred ones)
         pts, stitched = cloud["tree"].data, cloud["stitched"].numpy()
         results.append(result("mean", cloud, stitched, 0.0))

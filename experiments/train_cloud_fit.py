@@ -37,8 +37,10 @@ from normalstitch.models.fit_head import FitHead
 from normalstitch.utils.atomic import atomic_write
 
 
-def load_cloud(path: Path, k: int) -> dict:
-    """A dump with its (N, k) kNN graph (itself first) as torch tensors."""
+def load_cloud(path: Path, k: int, features: str = "confidence") -> dict:
+    """A dump with its (N, k) kNN graph (itself first) as torch tensors; ``features``: the
+    head's per-point input, the stitch's confidence or the stitched network features
+    (a dump written with ``dump_stitched.py --features``)."""
     data = np.load(path)
     raw = data["points"].astype(np.float64)
     tree = cKDTree(raw)
@@ -54,7 +56,9 @@ def load_cloud(path: Path, k: int) -> dict:
             "points": torch.from_numpy(points),
             "normals": torch.from_numpy(data["normals"].astype(np.float32)),
             "stitched": torch.from_numpy(data["stitched"].astype(np.float32)),
-            "feat": cloud_features(torch.from_numpy(np.asarray(data["confidence"]))),
+            "feat": (cloud_features(torch.from_numpy(np.asarray(data["confidence"])))
+                     if features == "confidence"
+                     else torch.from_numpy(data["features"].astype(np.float32))),
             "eval_idx": torch.from_numpy(data["eval_idx"].astype(np.int64)),
             "neighbours": torch.from_numpy(idx.astype(np.int64))}
 
@@ -76,6 +80,23 @@ def save_head(head: FitHead, config: dict, path: Path) -> None:
         torch.save({"config": config, "state_dict": head.state_dict()}, fh)
 
 
+def head_from_checkpoint(path: str) -> tuple[dict, dict]:
+    """The cloud fit config and weights of a checkpoint's *patch* fit head (``--init``): the
+    same module on stitched network features instead of one patch's."""
+    from normalstitch.inference import load_model
+
+    net = load_model(path, device="cpu").net
+    if net.fit_head is None:
+        raise SystemExit(f"--init {path}: the checkpoint has no fit head")
+    patch = net.fit_head
+    config = {**CLOUD_FIT_KEYS, "mode": patch.mode, "k": patch.k, "iterations": patch.iterations,
+              "tau": patch.tau, "hidden": patch.point_i.out_features,
+              "gate_threshold": patch.gate_threshold,
+              "gate_quantile": getattr(patch, "gate_quantile", CLOUD_FIT_KEYS["gate_quantile"]),
+              "features": "network", "feature_dim": patch.point_i.in_features}
+    return config, patch.state_dict()
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -95,18 +116,32 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--weighting", choices=("none", "rms", "mse"), default="mse",
                     help="each cloud's loss divided by its stitch's own RMS or MSE (sin^2)")
+    ap.add_argument("--features", choices=("confidence", "network"), default="confidence",
+                    help="the head's per-point input (network: dumps with --features)")
+    ap.add_argument("--init", default=None,
+                    help="start from this checkpoint's patch fit head (implies --features network)")
     ap.add_argument("--freeze_gate", action="store_true",
                     help="train only the weights' correction (the gate stays hand-set)")
     args = ap.parse_args(argv)
 
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)
-    train = [load_cloud(p, args.k) for p in sorted(args.train.glob("*.npz"))]
-    val = [load_cloud(p, args.k) for p in sorted(args.val.glob("*.npz"))] if args.val else []
+    state = None
+    if args.init:
+        config, state = head_from_checkpoint(args.init)
+    else:
+        config = {**CLOUD_FIT_KEYS, "k": args.k, "iterations": args.iterations, "tau": args.tau,
+                  "hidden": args.hidden, "features": args.features}
+    features = config["features"]
+    train = [load_cloud(p, config["k"], features) for p in sorted(args.train.glob("*.npz"))]
+    val = ([load_cloud(p, config["k"], features) for p in sorted(args.val.glob("*.npz"))]
+           if args.val else [])
     print(f"{len(train)} training clouds, {len(val)} validation clouds", flush=True)
-    config = {**CLOUD_FIT_KEYS, "k": args.k, "iterations": args.iterations, "tau": args.tau,
-              "hidden": args.hidden}
+    if features == "network" and not args.init:
+        config["feature_dim"] = int(train[0]["feat"].shape[-1])
     head = build_cloud_fit(config)
+    if state is not None:
+        head.load_state_dict(state)
     args.out.mkdir(parents=True, exist_ok=True)
     log = {"args": {k: str(v) for k, v in vars(args).items()}, "config": config, "val": []}
     if val:
