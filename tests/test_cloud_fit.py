@@ -244,6 +244,16 @@ def test_the_training_script_learns_and_writes_a_file_export_reads(tmp_path):
     assert log["val"][-1]["mean"] < log["val"][0]["mean"]
     # training moved the learned correction off zero
     assert state["correction.weight"].abs().sum() > 0
+    # on stitched network features (a dump with them): the head's width is the dump's
+    features = np.random.default_rng(8).normal(size=(2000, 40)).astype(np.float16)
+    np.savez(dumps / "sphere.npz", points=rough + [100.0, -50.0, 20.0], normals=pts,
+             stitched=guide, confidence=conf, eval_idx=np.arange(0, 2000, 7), category="none",
+             features=features)
+    script.main(["--train", str(dumps), "--out", str(tmp_path / "on_features"), "--k", "16",
+                 "--steps", "3", "--cluster", "32", "--clusters", "1", "--features", "network"])
+    config, state = read_cloud_fit(tmp_path / "on_features" / "head_last.pt")
+    assert (config["features"], config["feature_dim"]) == ("network", 40)
+    assert state["point_i.weight"].shape == (32, 40)
 
 
 def _pca_predict_with_features(points, qst_points=None, fit_head=True, features=False):
