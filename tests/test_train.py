@@ -128,6 +128,25 @@ def test_init_from_starts_a_run_from_given_weights_but_never_overrides_a_resume(
     assert calls == [str(tiny_ckpt)]
 
 
+def test_a_frozen_backbone_keeps_its_weights_and_batchnorm_statistics_through_training(
+        compose_cfg, tiny_ckpt):
+    """Only the fit head trains: Lightning restores every submodule's captured mode after
+    validation (the sanity check included), so the frozen backbone must already be in eval
+    mode when the module is built, or its BatchNorm statistics drift with the head's data."""
+    import torch
+
+    cfg = compose_cfg(f"init_from={tiny_ckpt}", "trainer.max_epochs=1", "model.net.fit_head=jet",
+                      "model.net.fit_k=12", "model.net.freeze_backbone=true")
+    train(cfg)
+    saved = torch.load(tiny_ckpt, map_location="cpu", weights_only=False)["state_dict"]
+    after = torch.load(Path(cfg.paths.output_dir) / "checkpoints" / "last.ckpt",
+                       map_location="cpu", weights_only=False)["state_dict"]
+    moved = [k for k, v in saved.items() if not torch.equal(v, after[k])]
+    assert not moved, moved[:5]
+    assert any(not torch.equal(v, torch.zeros_like(v)) for k, v in after.items()
+               if k.startswith("net.fit_head.correction"))  # the head did train
+
+
 def test_resume_path_logic(tmp_path):
     """ckpt_path=last resumes only where last.ckpt exists; a path is used as given; null
     never resumes."""

@@ -192,6 +192,11 @@ class PatchNet(nn.Module):
         if self.freeze_backbone:
             for name, param in self.named_parameters():
                 param.requires_grad_(name.startswith("fit_head."))
+            # eval mode from the start, not only from the first train() call: Lightning
+            # captures every submodule's mode before validation (the sanity check too) and
+            # restores the flags directly afterwards, bypassing train() below, so a backbone
+            # built in train mode stayed there and its BatchNorm statistics drifted
+            self.train(self.training)
 
     def train(self, mode: bool = True) -> PatchNet:
         """``nn.Module.train``, except that a frozen backbone stays in eval mode (its
