@@ -84,17 +84,12 @@ def head_from_checkpoint(path: str) -> tuple[dict, dict]:
     """The cloud fit config and weights of a checkpoint's *patch* fit head (``--init``): the
     same module on stitched network features instead of one patch's."""
     from normalstitch.inference import load_model
+    from normalstitch.models.cloud_fit import patch_head_as_cloud_fit
 
     net = load_model(path, device="cpu").net
     if net.fit_head is None:
         raise SystemExit(f"--init {path}: the checkpoint has no fit head")
-    patch = net.fit_head
-    config = {**CLOUD_FIT_KEYS, "mode": patch.mode, "k": patch.k, "iterations": patch.iterations,
-              "tau": patch.tau, "hidden": patch.point_i.out_features,
-              "gate_threshold": patch.gate_threshold,
-              "gate_quantile": getattr(patch, "gate_quantile", CLOUD_FIT_KEYS["gate_quantile"]),
-              "features": "network", "feature_dim": patch.point_i.in_features}
-    return config, patch.state_dict()
+    return patch_head_as_cloud_fit(net.fit_head)
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -256,6 +256,29 @@ def test_the_training_script_learns_and_writes_a_file_export_reads(tmp_path):
     assert state["point_i.weight"].shape == (32, 40)
 
 
+def test_export_moves_a_patch_fit_head_onto_the_cloud(tiny_ckpt, tmp_path):
+    from normalstitch.export import main
+
+    dst = tmp_path / "fast.ckpt"
+    main(["fast_fit", str(dst), "--cloud-fit-from-patch-head"])
+    source, moved = load_model("fast_fit"), load_model(dst)
+    assert moved.net.fit_head is None and moved.cloud_fit.reads_network
+    for key, value in source.net.fit_head.state_dict().items():
+        assert torch.equal(moved.cloud_fit.state_dict()[key], value), key
+    for key, value in moved.net.state_dict().items():
+        assert torch.equal(source.net.state_dict()[key], value), key
+    pts = unit_sphere_points(3000, 5)
+    normals, report = NormalEstimator(moved).predict(pts)
+    assert report.seconds["cloud_fit"] > 0 and _angles(normals, pts).mean() < 5
+    with pytest.raises(SystemExit, match="no patch fit head"):
+        main([str(tiny_ckpt), str(tmp_path / "x.ckpt"), "--cloud-fit-from-patch-head"])
+    path, _ = _head_file(tmp_path)
+    with pytest.raises(SystemExit, match="exclude each other"):
+        main(["fast_fit", str(tmp_path / "y.ckpt"), "--cloud-fit-from-patch-head",
+              "--cloud-fit", str(path)])
+    assert not (tmp_path / "x.ckpt").exists() and not (tmp_path / "y.ckpt").exists()
+
+
 def _pca_predict_with_features(points, qst_points=None, fit_head=True, features=False):
     """The PCA stand-in of tests/test_tiled.py, with patch-dependent per-point features
     (the 192 a real network makes: sines of the patch coordinates)."""

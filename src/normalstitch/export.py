@@ -7,7 +7,10 @@ A Lightning checkpoint also carries optimizer moments, loop and callback state (
 times the weights). The export keeps what :func:`normalstitch.inference.load_model` needs:
 the weights, the hyper-parameters that rebuild the network, and the inference defaults
 (``--set key=value`` changes those, e.g. a QST subsample that was measured to be safe);
-``--cloud-fit HEAD.pt`` attaches a cloud fit head trained on stitched clouds.
+``--cloud-fit HEAD.pt`` attaches a cloud fit head trained on stitched clouds, and
+``--cloud-fit-from-patch-head`` moves a network's patch fit head onto the stitched cloud
+(the same weights, on the stitched features: one fit per point instead of one per patch
+point; how ``fast`` is made from ``fast_fit``'s weights).
 It loads the result back through ``load_model`` and checks that the network's outputs are
 unchanged before replacing ``OUT`` atomically. ``--provenance`` copies a YAML file (the
 command, config and measured accuracy of the run) beside it as ``OUT`` with ``.yaml``.
@@ -29,6 +32,7 @@ from normalstitch.inference import (
     load_model,
     model_from_checkpoint,
     read_checkpoint,
+    resolve_checkpoint,
 )
 from normalstitch.utils.atomic import atomic_path
 
@@ -146,12 +150,15 @@ def read_cloud_fit(path: Path) -> tuple[dict[str, Any], dict[str, torch.Tensor]]
 
 
 def export_checkpoint(src: Path, dst: Path, inference: dict[str, Any] | None = None,
-                      cloud_fit: tuple[dict[str, Any], dict[str, torch.Tensor]] | None = None
-                      ) -> dict:
+                      cloud_fit: tuple[dict[str, Any], dict[str, torch.Tensor]] | None = None,
+                      cloud_fit_from_patch_head: bool = False) -> dict:
     """Writes the slim checkpoint of ``src`` to ``dst`` (atomically) and returns it.
 
     ``cloud_fit``: a ``(config, state_dict)`` (:func:`read_cloud_fit`) attached as the
-    checkpoint's cloud fit head, replacing any it had.
+    checkpoint's cloud fit head, replacing any it had. ``cloud_fit_from_patch_head``: the
+    network's patch fit head becomes its cloud fit head on network features
+    (:func:`~normalstitch.models.cloud_fit.patch_head_as_cloud_fit`): the network is written
+    without a patch head, so the stitch is its own normals and the head runs once per point.
 
     Raises:
         CheckpointError: ``src`` is not a loadable normalstitch checkpoint, or the exported
@@ -164,6 +171,16 @@ def export_checkpoint(src: Path, dst: Path, inference: dict[str, Any] | None = N
     hparams = copy.deepcopy(dict(raw["hyper_parameters"]))
     hparams["inference"] = _merge_inference(dict(hparams.get("inference") or {}), inference or {})
     state = {k: v.detach().clone() for k, v in raw["state_dict"].items()}
+    if cloud_fit_from_patch_head:
+        from normalstitch.models.cloud_fit import patch_head_as_cloud_fit
+
+        if cloud_fit is not None:
+            raise SystemExit("export: --cloud-fit and --cloud-fit-from-patch-head exclude each other")
+        if model.net.fit_head is None:
+            raise SystemExit(f"export: {src} has no patch fit head to run on the cloud")
+        cloud_fit = patch_head_as_cloud_fit(model.net.fit_head)
+        state = {k: v for k, v in state.items() if not k.startswith("net.fit_head.")}
+        hparams["net"] = {**dict(hparams["net"]), "fit_head": "none", "freeze_backbone": False}
     if cloud_fit is not None:
         config = cloud_fit[0]
         if config.get("features") == "network" and config.get("feature_dim") != model.net.feature_dim:
@@ -185,7 +202,9 @@ def export_checkpoint(src: Path, dst: Path, inference: dict[str, Any] | None = N
         again = load_model(tmp)
         probe = torch.randn(2, int(hparams["inference"].get("patch_size") or 64), 3,
                             generator=torch.Generator().manual_seed(0))
-        a, b = model.predict_patches(probe), again.predict_patches(probe)
+        # (a patch head moved to the cloud: the network's own outputs must be unchanged)
+        a = model.predict_patches(probe, fit_head=not cloud_fit_from_patch_head)
+        b = again.predict_patches(probe)
         if not all(torch.equal(x, y) for x, y in zip(a, b)):
             raise CheckpointError(f"export of {src}: the written file changes the outputs")
         if cloud_fit is not None and not all(
@@ -198,7 +217,8 @@ def main(argv: list[str] | None = None) -> None:
     """Command-line entry point."""
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("src", type=Path, help="a checkpoint written by normalstitch.train")
+    ap.add_argument("src", help="a checkpoint written by normalstitch.train (or a shipped "
+                                "model's name: default, fast, ...)")
     ap.add_argument("dst", type=Path, help="where the slim checkpoint goes")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help=f"inference default to change ({', '.join(INFERENCE_KEYS)})")
@@ -206,7 +226,11 @@ def main(argv: list[str] | None = None) -> None:
                     help="YAML file copied beside the output as <dst>.yaml")
     ap.add_argument("--cloud-fit", type=Path, default=None, dest="cloud_fit",
                     help="a cloud fit head (experiments/train_cloud_fit.py) to attach")
+    ap.add_argument("--cloud-fit-from-patch-head", action="store_true",
+                    help="run the network's patch fit head once on the stitched cloud instead "
+                         "(on its stitched features; the network is written without it)")
     args = ap.parse_args(argv)
+    args.src = resolve_checkpoint(args.src)
     check_destination(args.src, args.dst)
     sets = _parse_sets(args.set)
     cloud_fit = read_cloud_fit(args.cloud_fit) if args.cloud_fit is not None else None
@@ -220,7 +244,7 @@ def main(argv: list[str] | None = None) -> None:
         except Exception as exc:  # yaml raises several types
             raise SystemExit(f"export: --provenance {args.provenance} is not valid YAML "
                              f"({type(exc).__name__}: {exc})") from None
-    slim = export_checkpoint(args.src, args.dst, sets, cloud_fit)
+    slim = export_checkpoint(args.src, args.dst, sets, cloud_fit, args.cloud_fit_from_patch_head)
     if args.provenance is not None:
         with atomic_path(args.dst.with_suffix(".yaml")) as tmp:
             shutil.copyfile(args.provenance, tmp)

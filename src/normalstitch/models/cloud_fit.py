@@ -26,7 +26,7 @@ from torch import Tensor
 from normalstitch.models.fit_head import FitHead
 
 __all__ = ["CLOUD_FIT_KEYS", "CloudFitHead", "build_cloud_fit", "cloud_features", "cloud_fit_at",
-           "head_inputs", "support_hops"]
+           "head_inputs", "patch_head_as_cloud_fit", "support_hops"]
 
 #: The keys of a ``cloud_fit`` config (a checkpoint's hyper-parameter) and their defaults.
 #: ``features``: what the head reads per point, ``"confidence"`` (the stitch's agreement,
@@ -83,6 +83,26 @@ def cloud_features(confidence: Tensor) -> Tensor:
     """(N,) stitch confidence in [0, 1] -> the head's (N, 1) per-point features (a point
     without one, e.g. NaN, counts as no agreement: 0)."""
     return torch.nan_to_num(confidence.float(), nan=0.0).clamp(0.0, 1.0).unsqueeze(-1)
+
+
+def patch_head_as_cloud_fit(patch_head: FitHead) -> tuple[dict[str, Any], dict[str, Tensor]]:
+    """The ``(config, state_dict)`` of a cloud fit head on network features that *is* a
+    network's patch fit head: the same module and weights, run once on the stitched cloud
+    instead of in every patch (``normalstitch.export --cloud-fit-from-patch-head``; its
+    guides must then be the network's own normals, ``fit_head=false``).
+
+    Raises:
+        ValueError: the head cannot be a cloud head (its ``k`` must fit a cloud).
+    """
+    config = {**CLOUD_FIT_KEYS, "mode": patch_head.mode, "k": patch_head.k,
+              "iterations": patch_head.iterations, "tau": patch_head.tau,
+              "hidden": patch_head.point_i.out_features,
+              "gate_threshold": patch_head.gate_threshold,
+              "gate_quantile": getattr(patch_head, "gate_quantile", CLOUD_FIT_KEYS["gate_quantile"]),
+              "features": "network", "feature_dim": patch_head.point_i.in_features}
+    state = {k: v.detach().clone() for k, v in patch_head.state_dict().items()}
+    build_cloud_fit(config).load_state_dict(state, strict=True)  # the same module: checked
+    return config, state
 
 
 def head_inputs(head: CloudFitHead, inputs: Tensor) -> tuple[Tensor, bool]:
