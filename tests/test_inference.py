@@ -498,15 +498,16 @@ def test_shipped_fast_model_runs_its_lean_options():
 
 
 def test_every_shipped_model_has_its_provenance_and_loads_by_name():
-    """The four shipped models (README.md, "The shipped models"): each ``<name>.ckpt`` has a
+    """The five shipped models (README.md, "The shipped models"): each ``<name>.ckpt`` has a
     ``<name>.yaml`` that names that file and the command that trained it, stays under 10 MB,
     and loads by name; the default is the fit head on v3's network (QST on all points, r=12),
-    fast_fit the same head on fast's (QST on 64 points, r=8)."""
+    fast_fit the same head on fast's (QST on 64 points, r=8), fast_cloud fast_fit's head
+    moved onto the cloud (a cloud fit head on the network's features, no patch head)."""
     from omegaconf import OmegaConf
 
     from normalstitch.inference import PRETRAINED_DIR, pretrained_names
 
-    assert pretrained_names() == ["default", "fast", "fast_fit", "v3"]
+    assert pretrained_names() == ["default", "fast", "fast_cloud", "fast_fit", "v3"]
     settings = {}
     for name in pretrained_names():
         path = PRETRAINED_DIR / f"{name}.ckpt"
@@ -515,9 +516,11 @@ def test_every_shipped_model_has_its_provenance_and_loads_by_name():
         assert "normalstitch.train" in provenance.command and path.stat().st_size <= 10 * 2**20
         estimator = NormalEstimator(load_model(name), device="cpu")
         net = estimator.model.net
-        settings[name] = (net.fit_head is not None, estimator.qst_points, estimator.overlap)
-    assert settings == {"default": (True, None, 12), "fast_fit": (True, 64, 8),
-                        "v3": (False, None, 12), "fast": (False, 64, 8)}
+        settings[name] = (net.fit_head is not None, estimator.qst_points, estimator.overlap,
+                          estimator.stitch_features)
+    assert settings == {"default": (True, None, 12, False), "fast_fit": (True, 64, 8, False),
+                        "v3": (False, None, 12, False), "fast": (False, 64, 8, False),
+                        "fast_cloud": (False, 64, 8, True)}
 
 
 def test_no_default_model_says_how_to_get_one(ball, tmp_path, monkeypatch):

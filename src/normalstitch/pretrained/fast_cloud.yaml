@@ -1,0 +1,39 @@
+name: 'normalstitch fast_cloud model (fast_fit''s network with its patch fit head moved onto the
+  cloud: the same jet head and weights, run once per cloud point on the stitched normals and
+  stitched network features instead of in every patch; shipped 2026-12-24, night)'
+file: fast_cloud.ckpt
+command: 'no training of its own: the weights are fast_fit''s (python -m normalstitch.train
+  +experiment=default_model with the recipe_overrides of fast_fit.yaml; that file holds its
+  provenance, config and chain)'
+export: python -m normalstitch.export fast_fit src/normalstitch/pretrained/fast_cloud.ckpt
+  --cloud-fit-from-patch-head --provenance fast_cloud.yaml
+code_commit: 5090daf (export --cloud-fit-from-patch-head and the feature stitch)
+source: 'fast_fit: src/normalstitch/pretrained/fast_fit.ckpt, whose network is fast''s with the
+  BatchNorm statistics its head training moved (docs/model.md, "The fit head")'
+cloud_fit: 'jet, k 64, 2 iterations, tau 0.05, hidden 32, gate threshold 0.08 / quantile 0.25,
+  features network (192, stitched as the head''s 96 projections)'
+inference: 'fast''s own: mean + auto (jet gate 0.08), r=8, QST on 64 points, precision auto; the
+  network''s own normals stitched, then the cloud fit head, then the refinement'
+evaluation_meshes_val_66:
+  date: '2026-12-24'
+  clouds: all 66 clouds of meshes/val (11 meshes x 6 categories, 100k points), the clouds of
+    experiments/results/meshes_val_v3, fast_meshes_val and lean_head_k64_meshes_val
+  method: 'experiments/dump_stitched.py --split val --ckpt fast_fit --no-fit-head --features (the
+    network''s mean stitch and its stitched features, features stored as float16), then
+    experiments/eval_cloud_fit.py --init fast_fit (the head and the shipped refinement); the
+    library in float32 on one cloud (evaluate, beast none): 10.097 against the dump''s 10.109'
+  mean+auto jet h0.08 (the shipped inference):
+    fast_cloud: {none: 6.62, low: 9.99, med: 18.18, high: 25.91, gradient: 6.54, stripes: 6.34, average: 12.26}
+    fast: {none: 6.81, low: 10.27, med: 18.22, high: 25.94, gradient: 6.7, stripes: 6.71, average: 12.44}
+    fast_fit: {none: 6.5, low: 9.9, med: 18.2, high: 25.95, gradient: 6.43, stripes: 6.21, average: 12.2}
+    v3: {none: 6.8, low: 10.13, med: 17.95, high: 25.62, gradient: 6.67, stripes: 6.7, average: 12.31}
+    default: {none: 6.51, low: 9.77, med: 17.93, high: 25.58, gradient: 6.44, stripes: 6.19, average: 12.07}
+  clouds_better: fast 50 of 66, v3 35, fast_fit 24
+  files: experiments/results/fast_cloud_meshes_val/ (per_shape.csv, compare.md)
+timing_100k:
+  date: '2026-12-24'
+  machine: 2-core AMD EPYC (AVX2 only, float32), 2 idle threads, one run of benchmarks/inference_speed.py
+  ms_per_point: {v3: 0.671, fast_cloud: 0.280, fast: 0.231, fast_fit: 0.530, default: 1.233}
+  of_v3: 0.42
+  cloud_fit_share: 0.218
+  file: benchmarks/README.md, "The patch fit head moved onto the cloud"
