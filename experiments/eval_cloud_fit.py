@@ -70,7 +70,7 @@ def main() -> None:
         head = build_cloud_fit({"k": args.k, "iterations": args.iterations, "tau": args.tau,
                                 "hidden": args.hidden})
     head.eval()
-    config_features = "network" if head.point_i.in_features > 1 else "confidence"
+    config_features = head.features
     results = []
     for path in sorted(p for d in args.dumps for p in d.glob("*.npz")):
         cloud = load_cloud(path, head.k, config_features)
