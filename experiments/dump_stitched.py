@@ -24,14 +24,12 @@ from pathlib import Path
 
 import hydra
 import numpy as np
-import torch
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from omegaconf import open_dict
 
 from normalstitch.evaluate import parse_shard
 from normalstitch.inference.inputs import prepare_cloud
-from normalstitch.stitching.weights import distance_weights
 from normalstitch.utils.atomic import atomic_write
 
 CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
@@ -57,37 +55,33 @@ def compose_config(ckpt: str, split: str, meshes: list[str] | None, points: int)
 
 class _FeatureCapture:
     """Keeps the per-point features of the network's last batch (a forward hook on the
-    aggregation layer, whose output is what the fit head reads) and scatters them, with
-    the stitch's scores, into a (N, C) weighted sum."""
+    aggregation layer, whose output is what the fit head reads) and has the estimator's
+    stitcher stitch them beside the normals (``PatchStitcher(feature_dim=C)``)."""
 
     def __init__(self, net) -> None:
         if net.attention is None:
             raise SystemExit("--features needs a network with the aggregation layer")
-        self.last = None
+        self.width, self.last, self.stitcher = net.feature_dim, None, None
         net.attention.register_forward_hook(lambda _m, _i, out: setattr(self, "last", out))
-        self.sums = self.weights = None
 
     def stitcher_class(self, base):
         capture = self
 
         class FeatureStitcher(base):
+            def __init__(self, *args, **kwargs):
+                super().__init__(*args, **{**kwargs, "feature_dim": capture.width})
+                capture.stitcher = self
+
             def add(self, patch_idx, normals, weights, local_points, slot_offset=None,
                     features=None):
-                super().add(patch_idx, normals, weights, local_points, slot_offset, features)
-                scores = weights.float() * distance_weights(local_points, self.sigma)
-                feat = capture.last.float().reshape(-1, capture.last.shape[-1])
-                idx = torch.as_tensor(patch_idx).reshape(-1)
-                if capture.sums is None or capture.sums.shape[0] != self.num_points:
-                    capture.sums = torch.zeros(self.num_points, feat.shape[-1])
-                    capture.weights = torch.zeros(self.num_points)
-                capture.sums.index_add_(0, idx, feat * scores.reshape(-1, 1))
-                capture.weights.index_add_(0, idx, scores.reshape(-1))
+                super().add(patch_idx, normals, weights, local_points, slot_offset,
+                            capture.last.float())
 
         return FeatureStitcher
 
     def take(self) -> np.ndarray:
-        out = (self.sums / self.weights.clamp_min(1e-12).unsqueeze(-1)).numpy()
-        self.sums = self.weights = None
+        """(N, C) float32: the last stitch's features (rows of the distinct points)."""
+        out, self.stitcher = self.stitcher.features(), None
         return out
 
 

@@ -182,10 +182,12 @@ def export_checkpoint(src: Path, dst: Path, inference: dict[str, Any] | None = N
         state = {k: v for k, v in state.items() if not k.startswith("net.fit_head.")}
         hparams["net"] = {**dict(hparams["net"]), "fit_head": "none", "freeze_backbone": False}
     if cloud_fit is not None:
-        config = cloud_fit[0]
-        if config.get("features") == "network" and config.get("feature_dim") != model.net.feature_dim:
-            raise SystemExit(f"export: the cloud fit head reads {config.get('feature_dim')} network "
-                             f"features a point, {src}'s network makes {model.net.feature_dim}")
+        from normalstitch.models.cloud_fit import check_network_width
+
+        try:
+            check_network_width(cloud_fit[0], model.net.feature_dim)
+        except ValueError as exc:
+            raise SystemExit(f"export: {src}: {exc}") from None
         hparams["cloud_fit"] = dict(cloud_fit[0])
         state = {k: v for k, v in state.items() if not k.startswith("cloud_fit.")}
         state.update({f"cloud_fit.{k}": v.detach().clone() for k, v in cloud_fit[1].items()})

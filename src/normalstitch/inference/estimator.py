@@ -159,8 +159,12 @@ class NormalEstimator:
         #: the checkpoint's cloud fit head, unless switched off (None: no cloud fit)
         head = getattr(model, "cloud_fit", None)
         self.cloud_fit = head if settings.get("cloud_fit") is not False else None
-        #: the stitch carries the network's features (projected) for a cloud fit head on them
-        self.stitch_features = bool(getattr(self.cloud_fit, "reads_network", False))
+
+    @property
+    def stitch_features(self) -> bool:
+        """Whether the stitch carries the network's features (projected): for a cloud fit
+        head on them."""
+        return bool(getattr(self.cloud_fit, "reads_network", False))
 
     @classmethod
     def from_config(cls, model, cfg: Any) -> NormalEstimator:

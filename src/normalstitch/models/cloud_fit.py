@@ -25,8 +25,8 @@ from torch import Tensor
 
 from normalstitch.models.fit_head import FitHead
 
-__all__ = ["CLOUD_FIT_KEYS", "CloudFitHead", "build_cloud_fit", "cloud_features", "cloud_fit_at",
-           "head_inputs", "patch_head_as_cloud_fit", "support_hops"]
+__all__ = ["CLOUD_FIT_KEYS", "CloudFitHead", "build_cloud_fit", "check_network_width",
+           "cloud_features", "cloud_fit_at", "head_inputs", "patch_head_as_cloud_fit", "support_hops"]
 
 #: The keys of a ``cloud_fit`` config (a checkpoint's hyper-parameter) and their defaults.
 #: ``features``: what the head reads per point, ``"confidence"`` (the stitch's agreement,
@@ -77,6 +77,15 @@ def build_cloud_fit(cfg: Mapping[str, Any] | None) -> CloudFitHead | None:
     if isinstance(width, bool) or not isinstance(width, int) or width < 1:
         raise ValueError(f"cloud_fit config: feature_dim must be an int >= 1, got {width!r}")
     return CloudFitHead(features, width, **kwargs)
+
+
+def check_network_width(cfg: Mapping[str, Any], feature_dim: int) -> None:
+    """Raises ValueError unless a ``cloud_fit`` config fits a network whose per-point
+    features are ``feature_dim`` wide (only a head on network features reads them)."""
+    cfg = {**CLOUD_FIT_KEYS, **dict(cfg)}
+    if cfg["features"] == "network" and cfg["feature_dim"] != feature_dim:
+        raise ValueError(f"the cloud fit head reads {cfg['feature_dim']} network features a "
+                         f"point, the network makes {feature_dim}")
 
 
 def cloud_features(confidence: Tensor) -> Tensor:

@@ -286,8 +286,8 @@ class FitHead(nn.Module):
         log_ratio = (torch.log(torch.tensor(self.gate_threshold, dtype=around.dtype))
                      - torch.log(quantile.clamp(min=tiny, max=1e30)))
         if projected:
-            first = feat[..., 2 * self.point_i.out_features:]
-            term = self.gate_features[2](self.gate_features[1](first))
+            # the first layer is in the projection: the rest of the gate's MLP
+            term = self.gate_features[1:](feat[..., 2 * self.point_i.out_features:])
         else:
             term = self.gate_features(feat)
         logit = self.gate_scale * log_ratio + term.squeeze(-1)

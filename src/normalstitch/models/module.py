@@ -20,7 +20,7 @@ from torchmetrics import MetricCollection
 from typing_extensions import override
 
 from normalstitch.metrics import PGP, UnorientedRMSE
-from normalstitch.models.cloud_fit import build_cloud_fit
+from normalstitch.models.cloud_fit import build_cloud_fit, check_network_width
 from normalstitch.models.loss import PatchNormalLoss
 from normalstitch.models.patch_net import PatchNet
 
@@ -116,10 +116,10 @@ class NormalStitchModule(L.LightningModule):
         self.cloud_fit = build_cloud_fit(cloud_fit)
         if self.cloud_fit is not None:
             self.cloud_fit.requires_grad_(False)  # not Lightning's to train
-            if self.cloud_fit.reads_network and self.cloud_fit.point_i.in_features != self.net.feature_dim:
-                raise ValueError(
-                    f"NormalStitchModule: the cloud fit head reads {self.cloud_fit.point_i.in_features} "
-                    f"network features a point, the network makes {self.net.feature_dim}")
+            try:
+                check_network_width(cloud_fit, self.net.feature_dim)
+            except ValueError as exc:
+                raise ValueError(f"NormalStitchModule: {exc}") from None
         self.train_metrics = MetricCollection(
             {"rmse": UnorientedRMSE(), "pgp5": PGP(5.0), "pgp10": PGP(10.0)}, prefix="train/"
         )
