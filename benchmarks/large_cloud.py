@@ -14,7 +14,7 @@ not given on the command line (patch size, overlap, QST points, precision, stitc
 refinement) is the checkpoint's own, so
 
     .venv/bin/python benchmarks/large_cloud.py --sizes 10000000 --threads 1 \
-        --ckpt src/normalstitch/pretrained/fast.ckpt
+        --ckpt src/normalstitch/pretrained/fast_net.ckpt
 
 times a model exactly as it ships. ``--threads`` sets torch's intra-op threads (default: all
 cores), so a long run can leave a core free.
@@ -29,7 +29,7 @@ writing before it is timed as ``generate_s``, its memory reported as
 ``rss_after_cloud_mib``)::
 
     .venv/bin/python benchmarks/large_cloud.py --sizes 1000000 10000000 --fake-net \
-        --ckpt fast --tiled 2000000
+        --ckpt fast_net --tiled 2000000
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Floating-point work of each network against the time it takes, and the machine's limit.
 
-    .venv/bin/python benchmarks/network_flops.py --ckpt default fast RUN/last.ckpt
+    .venv/bin/python benchmarks/network_flops.py --ckpt default fast_net RUN/last.ckpt
     .venv/bin/python benchmarks/network_flops.py --ckpt HEAD.ckpt --threads 2 --json out.json
     .venv/bin/python benchmarks/network_flops.py --ckpt HEAD.ckpt --threads 1 --cpu-time  # shared cores
 
@@ -77,7 +77,7 @@ def measure(ckpt: str, batch: int, repeats: int, cpu_time: bool = False) -> list
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--ckpt", nargs="+", default=["default", "fast"],
+    ap.add_argument("--ckpt", nargs="+", default=["default", "fast_net"],
                     help="checkpoints or shipped names")
     ap.add_argument("--batch", type=int, default=64, help="patches per forward pass")
     ap.add_argument("--repeats", type=int, default=3)

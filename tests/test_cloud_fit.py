@@ -341,7 +341,7 @@ def test_a_tiled_file_gets_the_head_as_the_whole_cloud_run_does(tmp_path):
     pts = np.c_[xy, 0.4 * np.sin(xy[:, 0]) * np.cos(0.7 * xy[:, 1])]
     pts = pts + rng.normal(scale=0.01, size=pts.shape)
     np.save(tmp_path / "cloud.npy", pts)
-    model = load_model("fast", device="cpu")
+    model = load_model("fast_net", device="cpu")
     model.predict_patches = _pca_predict  # cheap, and still patch-dependent
     model.cloud_fit = _randomised(build_cloud_fit({"k": 16})).eval()
     with_head = NormalEstimator(model, device="cpu")

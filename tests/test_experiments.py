@@ -287,9 +287,9 @@ FAST_FIT_OVERRIDES = _recipe_overrides("fast_fit")
     # the preset's own name; v3 continued from the v2 candidate, which left the tree; and
     # MeshSource's `split` argument, dropped since (its root names the split folder)
     ("v3", "v3_model", (), {"task_name", "init_from", "data.train_source.sources.meshes.split"}),
-    # the preset's own name (it was default_model_lean); fast started from v3 when v3 was
-    # default.ckpt (v3.ckpt since)
-    ("fast", "fast_model", (), {"task_name", "init_from"}),
+    # the preset's own name (it was default_model_lean); fast_net (fast.ckpt then) started
+    # from v3 when v3 was default.ckpt (v3.ckpt since)
+    ("fast_net", "fast_model", (), {"task_name", "init_from"}),
 ])
 def test_shipped_recipes_reproduce_their_configs_key_for_key(compose_cfg, shipped, preset,
                                                              overrides, differ):
@@ -357,7 +357,7 @@ def test_fast_model_preset_trains_what_inference_runs(compose_cfg):
 
 
 @pytest.mark.parametrize("overrides, backbone, shipped_name", [
-    ((), "v3", "default"), (FAST_FIT_OVERRIDES, "fast", "fast_fit")])
+    ((), "v3", "default"), (FAST_FIT_OVERRIDES, "fast_net", "fast_fit")])
 def test_default_model_trains_only_a_head_on_the_shipped_network(compose_cfg, overrides,
                                                                  backbone, shipped_name):
     """The learned fit (the shipped default's recipe, and fast_fit's with its overrides): a

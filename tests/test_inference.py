@@ -471,23 +471,28 @@ def test_shipped_default_model_is_small_documented_and_accurate():
     _assert_accurate_on_analytic_shapes(lambda points: estimate_normals(points, device="cpu"))
 
 
-def test_shipped_fast_model_runs_its_lean_options():
-    """``checkpoint="fast"``: the lean network (QST on 64 of 256 points, 16 EdgeConv
-    neighbours) at a lower overlap, trained with exactly those options; small, documented,
-    and as good as the default on analytic shapes (medians within the default's limits)."""
+@pytest.mark.parametrize("name", ["fast_net", "fast"])
+def test_shipped_lean_models_run_their_lean_options(name):
+    """``checkpoint="fast_net"``: the lean network (QST on 64 of 256 points, 16 EdgeConv
+    neighbours) at a lower overlap, trained with exactly those options; ``"fast"``: that
+    network (as fast_fit trained its head on it) with the fit head on the cloud. Small,
+    documented, and as good as the default on analytic shapes (medians within the
+    default's limits)."""
     from omegaconf import OmegaConf
 
     from normalstitch.inference import PRETRAINED_DIR
 
-    path = PRETRAINED_DIR / "fast.ckpt"
-    assert path.is_file(), "the package ships src/normalstitch/pretrained/fast.ckpt"
+    path = PRETRAINED_DIR / f"{name}.ckpt"
+    assert path.is_file(), f"the package ships src/normalstitch/pretrained/{name}.ckpt"
     assert path.stat().st_size <= 10 * 2**20
     provenance = OmegaConf.load(path.with_suffix(".yaml"))
-    assert "default_model_lean" in provenance.command
-    estimator = NormalEstimator(load_model("fast"), device="cpu")
+    assert ("default_model_lean" if name == "fast_net" else "--cloud-fit-from-patch-head") in (
+        provenance.command if name == "fast_net" else provenance.export)
+    estimator = NormalEstimator(load_model(name), device="cpu")
+    assert estimator.stitch_features == (name == "fast")
     net = estimator.model.net
     assert (estimator.qst_points, net.qst.num_points, net.qst.k) == (64, 64, 16)
-    assert estimator.overlap == provenance.inference.overlap < 12
+    assert estimator.overlap == 8  # fast_net.yaml's `inference.overlap`
 
     def predict(points: np.ndarray) -> np.ndarray:
         normals, report = estimator.predict(points)
@@ -501,13 +506,13 @@ def test_every_shipped_model_has_its_provenance_and_loads_by_name():
     """The five shipped models (README.md, "The shipped models"): each ``<name>.ckpt`` has a
     ``<name>.yaml`` that names that file and the command that trained it, stays under 10 MB,
     and loads by name; the default is the fit head on v3's network (QST on all points, r=12),
-    fast_fit the same head on fast's (QST on 64 points, r=8), fast_cloud fast_fit's head
+    fast_fit the same head on fast_net's (QST on 64 points, r=8), fast fast_fit's head
     moved onto the cloud (a cloud fit head on the network's features, no patch head)."""
     from omegaconf import OmegaConf
 
     from normalstitch.inference import PRETRAINED_DIR, pretrained_names
 
-    assert pretrained_names() == ["default", "fast", "fast_cloud", "fast_fit", "v3"]
+    assert pretrained_names() == ["default", "fast", "fast_fit", "fast_net", "v3"]
     settings = {}
     for name in pretrained_names():
         path = PRETRAINED_DIR / f"{name}.ckpt"
@@ -519,8 +524,8 @@ def test_every_shipped_model_has_its_provenance_and_loads_by_name():
         settings[name] = (net.fit_head is not None, estimator.qst_points, estimator.overlap,
                           estimator.stitch_features)
     assert settings == {"default": (True, None, 12, False), "fast_fit": (True, 64, 8, False),
-                        "v3": (False, None, 12, False), "fast": (False, 64, 8, False),
-                        "fast_cloud": (False, 64, 8, True)}
+                        "v3": (False, None, 12, False), "fast_net": (False, 64, 8, False),
+                        "fast": (False, 64, 8, True)}
 
 
 def test_no_default_model_says_how_to_get_one(ball, tmp_path, monkeypatch):

@@ -35,7 +35,7 @@ def _pca_predict(points, qst_points=None, fit_head=True):
 
 @pytest.fixture(scope="module")
 def estimator() -> NormalEstimator:
-    model = load_model("fast", device="cpu")
+    model = load_model("fast_net", device="cpu")
     model.predict_patches = _pca_predict
     return NormalEstimator(model, device="cpu")
 
@@ -217,7 +217,7 @@ def test_tiled_300k_with_the_shipped_network_within_a_tenth_of_a_degree(tmp_path
     rng = np.random.default_rng(0)
     pts = _scan(300_000)
     _write_las(tmp_path / "scan.laz", pts, rng)
-    estimator = NormalEstimator(load_model("fast", device="cpu"), device="cpu")
+    estimator = NormalEstimator(load_model("fast_net", device="cpu"), device="cpu")
     summary = estimate_tiled(tmp_path / "scan.laz", tmp_path / "out.laz", estimator=estimator,
                              max_points_in_memory=100_000)
     assert summary["tiles"] >= 4 and summary["merged_duplicates"] == 2

@@ -33,7 +33,7 @@ KWARGS = {"max_points_in_memory": 20_000, "orient": "mst", "confidence": True}
 
 @pytest.fixture(scope="module")
 def estimator() -> NormalEstimator:
-    model = load_model("fast", device="cpu")
+    model = load_model("fast_net", device="cpu")
     model.predict_patches = _pca_predict  # the cheap stand-in of tests/test_tiled.py
     return NormalEstimator(model, device="cpu")
 

@@ -14,10 +14,12 @@
 #   python -m normalstitch.train +experiment=default_model hydra.run.dir=outputs/default_model
 #
 # The shipped fast_fit model (pretrained/fast_fit.ckpt: the default of the morning of
-# 2026-12-24, about half the time a point) is the same head on the fast model: this preset
-# with the overrides listed as `recipe_overrides` in pretrained/fast_fit.yaml (init_from
-# fast.ckpt, QST on 64 points, k=16, overlap 8, 5 epochs; tests/test_experiments.py checks
-# them against that file's config key for key).
+# 2026-12-24, about half the time a point) is the same head on the lean network (fast_net):
+# this preset with the overrides listed as `recipe_overrides` in pretrained/fast_fit.yaml
+# (init_from fast_net.ckpt, QST on 64 points, k=16, overlap 8, 5 epochs; tests/test_experiments.py
+# checks them against that file's config key for key). The shipped `fast` model is fast_fit's
+# head moved onto the cloud (`python -m normalstitch.export fast_fit OUT.ckpt
+# --cloud-fit-from-patch-head`, pretrained/fast.yaml).
 #
 # The next run starts from here with overrides (experiments/results/README.md, "The learned
 # fit"): a wider fit (`model.net.fit_k=128`). The backbone unfrozen with a small rate

@@ -1,7 +1,9 @@
 # @package _global_
-# The recipe of the shipped fast model (src/normalstitch/pretrained/fast.ckpt; this preset was
-# `default_model_lean` until 2026-12-24, the name its provenance's command uses), key for key
-# (tests/test_experiments.py checks it against fast.yaml's `config`): the shipped v3 trained
+# The recipe of the shipped lean network, fast_net (src/normalstitch/pretrained/fast_net.ckpt,
+# named fast.ckpt until 2026-12-25; this preset was `default_model_lean` until 2026-12-24, the
+# name its provenance's command uses), key for key (tests/test_experiments.py checks it against
+# fast_net.yaml's `config`): the first step of the shipped `fast` model, whose fit head
+# (default_model.yaml with fast_fit's overrides) trains on this network frozen. The shipped v3 trained
 # on with the lean options it runs with at inference, so that they cost no accuracy: the
 # spatial transformer on a 64-point subsample of each 256-point patch (`qst_points`) and 16
 # instead of 20 EdgeConv neighbours (`k`, also the QST's). Neither changes a parameter's

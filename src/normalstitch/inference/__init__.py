@@ -90,7 +90,7 @@ def estimate_normals(
             ``read_point_cloud`` returns). Rows containing NaN/inf are skipped and get NaN normals, so
             the result stays aligned with the input.
         checkpoint: a ``.ckpt`` from ``normalstitch.train``, or the name of a model shipped
-            with the package (``"default"``, ``"fast_fit"``, ``"fast"``, ``"v3"``:
+            with the package (``"default"``, ``"fast"``, ``"fast_fit"``, ``"fast_net"``, ``"v3"``:
             ``pretrained_names()``); ``None`` uses the default one (a clear error says how to
             get one if none ships).
         patch_size: K points per patch (default: the checkpoint's training patch size).

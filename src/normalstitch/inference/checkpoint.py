@@ -2,7 +2,7 @@
 
 A checkpoint is a path, or the name of a model shipped in the package
 (``src/normalstitch/pretrained/<name>.ckpt``, provenance beside it as ``<name>.yaml``):
-``"default"`` (what ``None`` loads), ``"fast_fit"``, ``"fast"`` and ``"v3"`` (:func:`pretrained_names`
+``"default"`` (what ``None`` loads), ``"fast"``, ``"fast_fit"``, ``"fast_net"`` and ``"v3"`` (:func:`pretrained_names`
 lists them; README.md "The shipped models" says what each is).
 
 Every failure is a :class:`CheckpointError` (a ``ValueError``) whose message names the file

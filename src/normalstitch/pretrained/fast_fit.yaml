@@ -6,7 +6,7 @@ file: fast_fit.ckpt
 # its recipe today: +experiment=default_model with these overrides (the one home of the
 # list: the preset's header points here, tests/test_experiments.py composes them)
 recipe_overrides:
-- init_from=${paths.root_dir}/src/normalstitch/pretrained/fast.ckpt
+- init_from=${paths.root_dir}/src/normalstitch/pretrained/fast_net.ckpt
 - model.net.qst_points=64
 - model.net.k=16
 - model.inference.qst_points=64
@@ -19,7 +19,8 @@ command: 'python -m normalstitch.train +experiment=default_model_next hydra.run.
 export: python -m normalstitch.export outputs/lean_head_k64/checkpoints/epoch003-rmse10.85.ckpt src/normalstitch/pretrained/default.ckpt
   --provenance default.yaml
 code_commit: 6a6bdd1 (the training code; the head's batch chunks of 9b644cd change no value)
-init_from: 'fast: src/normalstitch/pretrained/fast.ckpt (weights only, frozen; its provenance under chain[-1])'
+init_from: 'fast_net: src/normalstitch/pretrained/fast_net.ckpt, named fast.ckpt when this model was
+  trained (the same file; weights only, frozen; its provenance under chain[-1])'
 trained:
   date: '2026-12-24'
   machine: 2-core x86_64 CPU (AMD EPYC, AVX-512 BF16), torch 2.13.0+cpu, one thread; the other core ran
@@ -399,7 +400,7 @@ config:
   - jet
   seed: 48
   ckpt_path: last
-  init_from: ${paths.root_dir}/src/normalstitch/pretrained/fast.ckpt
+  init_from: ${paths.root_dir}/src/normalstitch/pretrained/fast_net.ckpt
   test: false
   monitor: val/rmse_avg
   render_errors: 1
