@@ -205,3 +205,25 @@ def test_max_values_has_amax_gradients_without_ties() -> None:
     (grad_ref,) = torch.autograd.grad((x.amax(2) * weight).sum(), x)
     torch.testing.assert_close(max_values(x, 2), x.amax(2), rtol=0, atol=0)
     torch.testing.assert_close(grad_fast, grad_ref, rtol=0, atol=0)
+
+
+def test_take_rows_equals_advanced_indexing_with_its_gradients() -> None:
+    """``take_rows`` (one flat ``index_select``, the cloud fit head's gathers) is
+    ``table[idx]`` for index tensors of 1-3 dimensions, tables of 1-2 dimensions and a
+    column-slice view of a table, and has the same gradient (repeated rows accumulate)."""
+    from normalstitch.models.ops import take_rows
+
+    gen = _gen(5)
+    base = torch.randn(50, 12, dtype=torch.float64, generator=gen)
+    tables = [base, base[:, 4:8], base[:, 0]]  # whole, a column view, one column
+    for table in tables:
+        for shape in [(7,), (6, 5), (2, 3, 4)]:
+            idx = torch.randint(0, 50, shape, generator=gen)
+            assert torch.equal(take_rows(table, idx), table[idx])
+    leaf = base.clone().requires_grad_(True)
+    idx = torch.tensor([[3, 3, 7], [0, 3, 49]])
+    weight = torch.randn(2, 3, 4, dtype=torch.float64, generator=gen)
+    (take_rows(leaf[:, 2:6], idx) * weight).sum().backward()
+    reference = base.clone().requires_grad_(True)
+    (reference[:, 2:6][idx] * weight).sum().backward()
+    assert torch.equal(leaf.grad, reference.grad) and leaf.grad[3].abs().sum() > 0

@@ -24,6 +24,7 @@ import torch
 from torch import Tensor
 
 from normalstitch.models.fit_head import FitHead
+from normalstitch.models.ops import take_rows
 
 __all__ = ["CLOUD_FIT_KEYS", "CloudFitHead", "build_cloud_fit", "check_network_width",
            "cloud_features", "cloud_fit_at", "head_inputs", "patch_head_as_cloud_fit", "support_hops"]
@@ -193,7 +194,7 @@ def cloud_fit_at(head: FitHead, points: Tensor, feat: Tensor, guide: Tensor,
             residual_all = torch.full((n,), torch.inf, dtype=residual.dtype).index_put(
                 (fit,), residual)
             candidate_all = current.index_put((fit,), candidate)
-            gate = head._gate(residual_all[rows_of(out_rows)], feat[out_rows], projected)
+            gate = head._gate(take_rows(residual_all, rows_of(out_rows)), feat[out_rows], projected)
             blend = (gate.unsqueeze(-1) * candidate_all[out_rows]
                      + (1 - gate.unsqueeze(-1)) * current[out_rows])
             new = torch.nn.functional.normalize(blend, dim=-1, eps=1e-12)

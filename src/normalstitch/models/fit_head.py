@@ -24,7 +24,7 @@ from normalstitch.geometry.fitting import (
     jet_or_plane,
     weighted_plane_fit,
 )
-from normalstitch.models.ops import feature_knn_rows, gather_rows
+from normalstitch.models.ops import feature_knn_rows, gather_rows, take_rows
 
 __all__ = ["FIT_HEADS", "FitHead"]
 
@@ -211,7 +211,7 @@ class FitHead(nn.Module):
             out = {"candidate": candidate, "normal": candidate, "residual": residual,
                    "fallback": fallback}
             if self.gate_threshold is not None:
-                gate = torch.cat([self._gate(residual[rows_of(rows)], feat[rows], projected)
+                gate = torch.cat([self._gate(take_rows(residual, rows_of(rows)), feat[rows], projected)
                                   for rows in chunks])
                 out["normal"] = _blend(gate, candidate, current)
                 out["gate"] = gate
@@ -241,17 +241,19 @@ class FitHead(nn.Module):
         (an index or slice of R rows) and ``nb`` (R, k) their neighbours; ``projected_j``
         the (N, H) ``point_j(feat)`` when precomputed.
         Returns ``(normals, residual, fallback)`` as in :meth:`_fit`, for the R rows."""
-        rel = work[nb] - work[rows].unsqueeze(1)  # (R, k, 3)
+        rel = take_rows(work, nb) - work[rows].unsqueeze(1)  # (R, k, 3)
         # unit RMS radius, as in the patch forward
         radius = rel.square().sum(-1).mean(-1).sqrt()
         rel = rel / radius.clamp_min(torch.finfo(work.dtype).tiny)[..., None, None]
         if projected:
             hidden = self.point_i.out_features
-            pair = feat[rows, :hidden].unsqueeze(1) + feat[nb, hidden:2 * hidden]
+            pair = feat[rows, :hidden].unsqueeze(1) + take_rows(feat[:, hidden:2 * hidden], nb)
         else:
-            part_j = self.point_j(feat[nb]) if projected_j is None else projected_j[nb]
+            part_j = (self.point_j(take_rows(feat, nb)) if projected_j is None
+                      else take_rows(projected_j, nb))
             pair = self.point_i(feat[rows]).unsqueeze(1) + part_j
-        return self._fit_step(rel, rel.square().sum(-1).sqrt(), pair, current[rows], current[nb])
+        return self._fit_step(rel, rel.square().sum(-1).sqrt(), pair, current[rows],
+                              take_rows(current, nb))
 
     def _fit_step(self, rel: Tensor, distance: Tensor, pair: Tensor, current: Tensor,
                   current_j: Tensor) -> tuple[Tensor, Tensor, Tensor]:
@@ -263,9 +265,10 @@ class FitHead(nn.Module):
         height = (rel * current.unsqueeze(-2)).sum(-1).abs()
         agreement = (current_j * current.unsqueeze(-2)).sum(-1).abs()
         geometry = torch.stack([height, distance, agreement], dim=-1)
-        # pair + G g_ij in one fused multiply-add over the flattened edges
+        # pair + G g_ij in one fused multiply-add over the flattened edges; G^T contiguous:
+        # addmm with the transposed (3, H) view measured 1.9x slower on the CPU
         hidden = torch.addmm(pair.reshape(-1, pair.shape[-1]), geometry.reshape(-1, 3),
-                             self.geometry.weight.t()).view_as(pair)
+                             self.geometry.weight.t().contiguous()).view_as(pair)
         hidden = self.act(hidden)
         log_w = log_w + self.correction(hidden).squeeze(-1)
         # a fit is invariant to a common factor of its weights: shift by the maximum so
