@@ -68,6 +68,41 @@ def test_the_whole_cloud_pass_is_the_patch_forward_on_one_patch_and_the_training
     torch.testing.assert_close(at_rows, whole[rows], rtol=0, atol=1e-6)
 
 
+def test_the_whole_cloud_pass_runs_its_chunks_on_one_thread_workers_with_the_same_values():
+    """Inference runs the chunks on a pool (``map_chunks``: one one-thread worker per torch
+    thread) and gets the values of the chunks run in order, bit for bit; torch's thread count
+    is restored; with autograd recording the chunks stay on the calling thread."""
+    import threading
+
+    from normalstitch.models.fit_head import map_chunks
+
+    pts, guide, _ = _noisy_sphere(1500)
+    head = _randomised(build_cloud_fit({"k": 16, "iterations": 2, "features": "network",
+                                        "feature_dim": 40}))
+    feat = head.project(torch.randn(1500, 40, generator=torch.Generator().manual_seed(6))).detach()
+    points, guide_t = (torch.tensor(a, dtype=torch.float32) for a in (pts, guide))
+    graph = torch.from_numpy(cKDTree(pts).query(pts, k=16)[1].astype(np.int64))
+    chunks = [slice(i, i + 100) for i in range(0, 1500, 100)]
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(1)
+        with torch.inference_mode():
+            in_order = head.forward_graph(points, feat, guide_t, graph, rows_per_chunk=100,
+                                          projected=True)["normal"]
+        torch.set_num_threads(2)
+        with torch.inference_mode():
+            pooled = head.forward_graph(points, feat, guide_t, graph, rows_per_chunk=100,
+                                        projected=True)["normal"]
+            workers = map_chunks(lambda rows: threading.get_ident(), chunks)
+        assert torch.get_num_threads() == 2
+        recording = map_chunks(lambda rows: threading.get_ident(), chunks)
+    finally:
+        torch.set_num_threads(before)
+    assert torch.equal(pooled, in_order)
+    assert threading.get_ident() not in workers
+    assert set(recording) == {threading.get_ident()}
+
+
 def test_network_features_wider_than_the_edge_layer_are_projected_once_and_match():
     # stitched network features (40 > hidden 32): the whole-cloud pass projects B f once per
     # point, the training rows once per row they read; both equal the per-edge projection

@@ -13,6 +13,8 @@ keep the guide normal. Design, training and cost: docs/model.md, "The fit head".
 from __future__ import annotations
 
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any
 
 import torch
 from torch import Tensor, nn
@@ -205,14 +207,14 @@ class FitHead(nn.Module):
             projected_j = self.point_j(feat)
         current = guide
         for _ in range(self.iterations):
-            parts = [self.fit_graph_rows(work, feat, current, rows, rows_of(rows), projected_j,
-                                         projected) for rows in chunks]
+            parts = map_chunks(lambda rows, guides=current: self.fit_graph_rows(
+                work, feat, guides, rows, rows_of(rows), projected_j, projected), chunks)
             candidate, residual, fallback = (torch.cat(p) for p in zip(*parts))
             out = {"candidate": candidate, "normal": candidate, "residual": residual,
                    "fallback": fallback}
             if self.gate_threshold is not None:
-                gate = torch.cat([self._gate(take_rows(residual, rows_of(rows)), feat[rows], projected)
-                                  for rows in chunks])
+                gate = torch.cat(map_chunks(lambda rows, fitted=residual: self._gate(
+                    take_rows(fitted, rows_of(rows)), feat[rows], projected), chunks))
                 out["normal"] = _blend(gate, candidate, current)
                 out["gate"] = gate
             current = out["normal"]
@@ -327,6 +329,35 @@ class FitHead(nn.Module):
         # the gate nor lower its neighbours' residual quantile
         residual = torch.where(degenerate, torch.full_like(residual, torch.inf), residual)
         return normal, residual, degenerate
+
+
+def map_chunks(fn: Callable[[slice], Any], chunks: list[slice]) -> list[Any]:
+    """``[fn(rows) for rows in chunks]``, on a pool of one-thread workers, one per torch
+    thread, where no autograd records (inference).
+
+    A chunk's fit is hundreds of small batched ops (3x3 eigen- and 6x6 solves over 512
+    rows) that torch's own threads barely split: on 2 idle cores a 100k-point cloud's head
+    took 4.7 s with 2 intra-op threads and 3.2 s on two one-thread workers (the same
+    values: chunks are independent). torch is set to one intra-op thread while they run
+    (each worker too, since a thread's OpenMP setting is its own) and restored after.
+    With gradients recorded (training), or one thread, the chunks run in order.
+    """
+    threads = torch.get_num_threads()
+    if threads < 2 or len(chunks) < 2 or torch.is_grad_enabled():
+        return [fn(rows) for rows in chunks]
+    inference = torch.is_inference_mode_enabled()  # thread-local, like the grad mode
+
+    def run(rows: slice) -> Any:
+        torch.set_num_threads(1)
+        with torch.inference_mode(inference), torch.no_grad():
+            return fn(rows)
+
+    torch.set_num_threads(1)
+    try:
+        with ThreadPoolExecutor(threads) as pool:
+            return list(pool.map(run, chunks))
+    finally:
+        torch.set_num_threads(threads)
 
 
 def _blend(gate: Tensor, candidate: Tensor, current: Tensor) -> Tensor:
