@@ -38,3 +38,11 @@ timing_100k:
   of_v3: 0.42
   cloud_fit_share: 0.218
   file: benchmarks/README.md, "The patch fit head moved onto the cloud"
+timing_100k_2026_12_25:
+  machine: 2-core AMD EPYC (AVX2 only, float32), 2 idle threads, one run of benchmarks/inference_speed.py
+    --sizes 100000 --ckpt v3 fast fast_net --options saved, after the cloud fit head's gathers
+    and workers (commits e23f766, 39caf60; no value changed)
+  ms_per_point: {v3: 0.598, fast: 0.260, fast_net: 0.208}
+  of_v3: 0.43
+  cloud_fit_share: 0.129
+  file: benchmarks/README.md, "The cloud fit head, faster"
