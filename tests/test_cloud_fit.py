@@ -96,11 +96,13 @@ def test_the_whole_cloud_pass_runs_its_chunks_on_one_thread_workers_with_the_sam
             workers = map_chunks(lambda rows: threading.get_ident(), chunks)
         assert torch.get_num_threads() == 2
         recording = map_chunks(lambda rows: threading.get_ident(), chunks)
+        with torch.inference_mode():  # a GPU's chunks stay in order too
+            on_gpu = map_chunks(lambda rows: threading.get_ident(), chunks, on_cpu=False)
     finally:
         torch.set_num_threads(before)
     assert torch.equal(pooled, in_order)
     assert threading.get_ident() not in workers
-    assert set(recording) == {threading.get_ident()}
+    assert set(recording) == set(on_gpu) == {threading.get_ident()}
 
 
 def test_network_features_wider_than_the_edge_layer_are_projected_once_and_match():

@@ -205,16 +205,16 @@ class FitHead(nn.Module):
         projected_j = None
         if not projected and feat.shape[-1] >= self.point_j.out_features:
             projected_j = self.point_j(feat)
-        current = guide
+        current, on_cpu = guide, work.device.type == "cpu"
         for _ in range(self.iterations):
             parts = map_chunks(lambda rows, guides=current: self.fit_graph_rows(
-                work, feat, guides, rows, rows_of(rows), projected_j, projected), chunks)
+                work, feat, guides, rows, rows_of(rows), projected_j, projected), chunks, on_cpu)
             candidate, residual, fallback = (torch.cat(p) for p in zip(*parts))
             out = {"candidate": candidate, "normal": candidate, "residual": residual,
                    "fallback": fallback}
             if self.gate_threshold is not None:
                 gate = torch.cat(map_chunks(lambda rows, fitted=residual: self._gate(
-                    take_rows(fitted, rows_of(rows)), feat[rows], projected), chunks))
+                    take_rows(fitted, rows_of(rows)), feat[rows], projected), chunks, on_cpu))
                 out["normal"] = _blend(gate, candidate, current)
                 out["gate"] = gate
             current = out["normal"]
@@ -331,19 +331,19 @@ class FitHead(nn.Module):
         return normal, residual, degenerate
 
 
-def map_chunks(fn: Callable[[slice], Any], chunks: list[slice]) -> list[Any]:
+def map_chunks(fn: Callable[[slice], Any], chunks: list[slice], on_cpu: bool = True) -> list[Any]:
     """``[fn(rows) for rows in chunks]``, on a pool of one-thread workers, one per torch
-    thread, where no autograd records (inference).
+    thread, where no autograd records (inference) and the work is on the CPU (``on_cpu``).
 
     A chunk's fit is hundreds of small batched ops (3x3 eigen- and 6x6 solves over 512
     rows) that torch's own threads barely split: on 2 idle cores a 100k-point cloud's head
     took 4.7 s with 2 intra-op threads and 3.2 s on two one-thread workers (the same
     values: chunks are independent). torch is set to one intra-op thread while they run
     (each worker too, since a thread's OpenMP setting is its own) and restored after.
-    With gradients recorded (training), or one thread, the chunks run in order.
+    With gradients recorded (training), one thread, or a GPU, the chunks run in order.
     """
     threads = torch.get_num_threads()
-    if threads < 2 or len(chunks) < 2 or torch.is_grad_enabled():
+    if not on_cpu or threads < 2 or len(chunks) < 2 or torch.is_grad_enabled():
         return [fn(rows) for rows in chunks]
     inference = torch.is_inference_mode_enabled()  # thread-local, like the grad mode
 
