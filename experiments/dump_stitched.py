@@ -98,6 +98,8 @@ def main() -> None:
                     help="also save the stitched per-point network features")
     ap.add_argument("--no-fit-head", action="store_true",
                     help="stitch the network's own normals (fit_head=false)")
+    ap.add_argument("--overlap", type=float, default=None,
+                    help="patches per point r (default: the checkpoint's own)")
     args = ap.parse_args()
 
     from normalstitch.inference import NormalEstimator, load_model
@@ -110,6 +112,9 @@ def main() -> None:
     if args.no_fit_head:
         with open_dict(cfg):
             cfg.fit_head = False
+    if args.overlap is not None:
+        with open_dict(cfg):
+            cfg.overlap = args.overlap
     model = load_model(cfg.ckpt, device="cpu")
     capture = None
     if args.features:
