@@ -348,13 +348,13 @@ def map_chunks(fn: Callable[[slice], Any], chunks: list[slice], on_cpu: bool = T
     inference = torch.is_inference_mode_enabled()  # thread-local, like the grad mode
 
     def run(rows: slice) -> Any:
-        torch.set_num_threads(1)
         with torch.inference_mode(inference), torch.no_grad():
             return fn(rows)
 
     torch.set_num_threads(1)
     try:
-        with ThreadPoolExecutor(threads) as pool:
+        # each worker sets its own OpenMP thread count once, when it starts
+        with ThreadPoolExecutor(threads, initializer=torch.set_num_threads, initargs=(1,)) as pool:
             return list(pool.map(run, chunks))
     finally:
         torch.set_num_threads(threads)
