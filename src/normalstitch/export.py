@@ -21,6 +21,8 @@ from __future__ import annotations
 import argparse
 import copy
 import shutil
+from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -149,9 +151,72 @@ def read_cloud_fit(path: Path) -> tuple[dict[str, Any], dict[str, torch.Tensor]]
     return config, state
 
 
+@dataclass(frozen=True)
+class BatchNormRecalibration:
+    """What ``--recalibrate-bn`` draws: ``patches`` training patches of the experiment preset
+    ``recipe`` (its ``data`` block, seeded by ``seed``; None: ``train.yaml`` alone) with the
+    further Hydra ``overrides``, ``batch_size`` a BatchNorm batch, dropout on or off
+    (:func:`~normalstitch.models.batchnorm.recalibrate_batchnorm`)."""
+
+    patches: int
+    recipe: str | None = "v3_model"
+    seed: int = 7
+    batch_size: int = 64
+    dropout: bool = False
+    overrides: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.patches < self.batch_size or self.batch_size < 2:
+            raise SystemExit(f"export: --recalibrate-bn needs at least one batch of >= 2 patches "
+                             f"(got {self.patches} patches, batch size {self.batch_size})")
+
+
+def training_patches(recalibration: BatchNormRecalibration, patch_size: int) -> Iterator[torch.Tensor]:
+    """(B, K, 3) batches of the recipe's training patches, ``recalibration.patches`` in all.
+
+    Raises:
+        SystemExit: the recipe's patches are not ``patch_size`` points (the network's K).
+    """
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    from normalstitch.train import _instantiate
+    from normalstitch.utils.config import register_resolvers
+
+    register_resolvers()
+    GlobalHydra.instance().clear()
+    conf_dir = Path(__file__).resolve().parent / "conf"
+    with initialize_config_dir(config_dir=str(conf_dir), version_base="1.3"):
+        recipe = [] if recalibration.recipe is None else [f"+experiment={recalibration.recipe}"]
+        cfg = compose("train", overrides=[*recipe, *recalibration.overrides,
+                                          f"seed={recalibration.seed}",
+                                          f"data.batch_size={recalibration.batch_size}"])
+    GlobalHydra.instance().clear()
+    if int(cfg.data.patch_size) != patch_size:
+        raise SystemExit(f"export: --recipe {recalibration.recipe} draws {cfg.data.patch_size}-point "
+                         f"patches; the network's are {patch_size}")
+    data = _instantiate(cfg.data)
+    torch.manual_seed(recalibration.seed)
+    data.setup("fit")
+    left = recalibration.patches
+    while left > 0:  # epochs of the loader until enough patches were drawn
+        before = left
+        for batch in data.train_dataloader():
+            points = batch["points"][:left]
+            if points.shape[0] < 2:  # BatchNorm needs two samples a batch
+                return
+            yield points
+            left -= points.shape[0]
+            if left <= 0:
+                return
+        if left == before:
+            raise SystemExit(f"export: --recipe {recalibration.recipe} has no training patches")
+
+
 def export_checkpoint(src: Path, dst: Path, inference: dict[str, Any] | None = None,
                       cloud_fit: tuple[dict[str, Any], dict[str, torch.Tensor]] | None = None,
-                      cloud_fit_from_patch_head: bool = False) -> dict:
+                      cloud_fit_from_patch_head: bool = False,
+                      recalibration: BatchNormRecalibration | None = None) -> dict:
     """Writes the slim checkpoint of ``src`` to ``dst`` (atomically) and returns it.
 
     ``cloud_fit``: a ``(config, state_dict)`` (:func:`read_cloud_fit`) attached as the
@@ -170,6 +235,19 @@ def export_checkpoint(src: Path, dst: Path, inference: dict[str, Any] | None = N
     model = model_from_checkpoint(raw, Path(src)).eval()
     hparams = copy.deepcopy(dict(raw["hyper_parameters"]))
     hparams["inference"] = _merge_inference(dict(hparams.get("inference") or {}), inference or {})
+    export_info: dict[str, Any] = {"source": str(src)}
+    if recalibration is not None:
+        from dataclasses import asdict
+
+        from normalstitch.models.batchnorm import recalibrate_batchnorm
+
+        patch_size = int(hparams["inference"].get("patch_size") or 256)
+        seen = recalibrate_batchnorm(model.net, training_patches(recalibration, patch_size),
+                                     dropout=recalibration.dropout, fit_head=False)
+        export_info["batchnorm_recalibration"] = {**asdict(recalibration), "patches_seen": seen,
+                                                  "overrides": list(recalibration.overrides)}
+        current = model.state_dict()
+        raw["state_dict"] = {k: current[k] for k in raw["state_dict"]}
     state = {k: v.detach().clone() for k, v in raw["state_dict"].items()}
     if cloud_fit_from_patch_head:
         from normalstitch.models.cloud_fit import patch_head_as_cloud_fit
@@ -197,7 +275,7 @@ def export_checkpoint(src: Path, dst: Path, inference: dict[str, Any] | None = N
         "epoch": raw.get("epoch"),
         "global_step": raw.get("global_step"),
         "pytorch-lightning_version": raw.get("pytorch-lightning_version"),
-        "normalstitch_export": {"source": str(src)},
+        "normalstitch_export": export_info,
     }
     with atomic_path(dst) as tmp:
         torch.save(slim, tmp)
@@ -231,8 +309,24 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--cloud-fit-from-patch-head", action="store_true",
                     help="run the network's patch fit head once on the stitched cloud instead "
                          "(on its stitched features; the network is written without it)")
+    ap.add_argument("--recalibrate-bn", type=int, default=None, metavar="PATCHES",
+                    dest="recalibrate_bn",
+                    help="recompute the network's BatchNorm statistics from this many training "
+                         "patches (e.g. 4096) with the final weights, dropout off")
+    ap.add_argument("--recipe", default="v3_model",
+                    help="experiment preset whose training data --recalibrate-bn draws from "
+                         "(the shipped networks': v3_model; 'none': train.yaml's own data)")
+    ap.add_argument("--recipe-override", action="append", default=[], metavar="KEY=VALUE",
+                    dest="recipe_overrides", help="a Hydra override of that recipe (repeatable)")
+    ap.add_argument("--recalibrate-seed", type=int, default=7, dest="recalibrate_seed")
+    ap.add_argument("--recalibrate-dropout", action="store_true", dest="recalibrate_dropout",
+                    help="run dropout as in training while recalibrating (off: as at inference)")
     args = ap.parse_args(argv)
     args.src = resolve_checkpoint(args.src)
+    recalibration = (None if args.recalibrate_bn is None else BatchNormRecalibration(
+        args.recalibrate_bn, None if args.recipe.lower() == "none" else args.recipe,
+        args.recalibrate_seed, dropout=args.recalibrate_dropout,
+        overrides=tuple(args.recipe_overrides)))
     check_destination(args.src, args.dst)
     sets = _parse_sets(args.set)
     cloud_fit = read_cloud_fit(args.cloud_fit) if args.cloud_fit is not None else None
@@ -246,7 +340,8 @@ def main(argv: list[str] | None = None) -> None:
         except Exception as exc:  # yaml raises several types
             raise SystemExit(f"export: --provenance {args.provenance} is not valid YAML "
                              f"({type(exc).__name__}: {exc})") from None
-    slim = export_checkpoint(args.src, args.dst, sets, cloud_fit, args.cloud_fit_from_patch_head)
+    slim = export_checkpoint(args.src, args.dst, sets, cloud_fit, args.cloud_fit_from_patch_head,
+                             recalibration)
     if args.provenance is not None:
         with atomic_path(args.dst.with_suffix(".yaml")) as tmp:
             shutil.copyfile(args.provenance, tmp)
