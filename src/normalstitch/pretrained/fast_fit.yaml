@@ -20,7 +20,10 @@ export: python -m normalstitch.export outputs/lean_head_k64/checkpoints/epoch003
   --provenance default.yaml
 code_commit: 6a6bdd1 (the training code; the head's batch chunks of 9b644cd change no value)
 init_from: 'fast_net: src/normalstitch/pretrained/fast_net.ckpt, named fast.ckpt when this model was
-  trained (the same file; weights only, frozen; its provenance under chain[-1])'
+  trained (the same weights; weights only, frozen; its provenance under chain[-1]). Since
+  2026-12-25 that file has recomputed BatchNorm statistics (fast_net.yaml,
+  batchnorm_recalibration); the file this model started from is
+  git show 8219ad8:src/normalstitch/pretrained/fast_net.ckpt'
 trained:
   date: '2026-12-24'
   machine: 2-core x86_64 CPU (AMD EPYC, AVX-512 BF16), torch 2.13.0+cpu, one thread; the other core ran

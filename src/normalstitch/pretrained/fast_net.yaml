@@ -1,6 +1,7 @@
 name: 'normalstitch fast_net model (lean v3: QST on 64 of 256 points, k=16, overlap 8, the
   network alone; shipped 2026-12-17 as pretrained/fast.ckpt, named fast_net.ckpt since
-  2026-12-25, the same file: the name fast went to the lean model with the cloud fit head)'
+  2026-12-25, the same file: the name fast went to the lean model with the cloud fit head;
+  its BatchNorm statistics recomputed on 2026-12-25: batchnorm_recalibration below)'
 file: fast_net.ckpt (fast.ckpt until 2026-12-25; the commands below name the file of their day)
 command: python -m normalstitch.train +experiment=default_model_lean hydra.run.dir=outputs/default_model_lean
   (run from a copy of the tree at the code commit, NORMALSTITCH_SHARED_DATA=../shared/data)
@@ -117,6 +118,27 @@ evaluation:
         med: 14.61
         high: 21.34
         average: 14.74
+batchnorm_recalibration:
+  date: '2026-12-25'
+  what: 'the BatchNorm running statistics (13 layers: QST, backbone, experts) recomputed with
+    the final weights as a plain average over 4,096 training patches, dropout off; no weight
+    changed (docs/model.md, "BatchNorm statistics, recomputed"). The file before it:
+    git show 8219ad8:src/normalstitch/pretrained/fast_net.ckpt'
+  export: 'python -m normalstitch.export fast_net fast_net.ckpt --recalibrate-bn 4096 (--recipe
+    v3_model, --recalibrate-seed 7, batches of 64: the defaults), one thread'
+  code_commit: the commit that adds normalstitch.models.batchnorm (the same change as this file)
+  choice: 'dropout off against on, on 12 meshes/train clouds (fertility, angle-block x 6
+    categories; experiments/dump_stitched.py --split train, then eval_cloud_fit.py), mean +
+    auto jet h0.08: before 11.79, dropout on 11.70, dropout off 11.69'
+  evaluation_meshes_val_66:
+    method: 'experiments/dump_stitched.py --split val --ckpt <the file> --features --shard i/2,
+      then experiments/eval_cloud_fit.py --init fast_fit (the network''s rows: mean + the
+      shipped refinement recomputed from the dump); the same clouds as evaluation_meshes_val_66
+      below'
+    mean+auto jet h0.08:
+      before: {none: 6.82, low: 10.27, med: 18.22, high: 25.94, gradient: 6.70, stripes: 6.70, average: 12.44}
+      recalibrated: {none: 6.77, low: 10.15, med: 18.16, high: 25.90, gradient: 6.66, stripes: 6.61, average: 12.37}
+    files: experiments/results/bn_recalibration/
 evaluation_meshes_val_66:
   date: '2026-12-17'
   clouds: all 66 clouds of meshes/val (11 meshes x 6 categories, 100k points, seed 1042), the
