@@ -174,6 +174,9 @@ class BatchNormRecalibration:
 def training_patches(recalibration: BatchNormRecalibration, patch_size: int) -> Iterator[torch.Tensor]:
     """(B, K, 3) batches of the recipe's training patches, ``recalibration.patches`` in all.
 
+    The patches are drawn by the datamodule's own seeded generators; torch's global generator
+    is seeded too (it drives dropout, when ``dropout`` is on), so an export is reproducible.
+
     Raises:
         SystemExit: the recipe's patches are not ``patch_size`` points (the network's K).
     """
