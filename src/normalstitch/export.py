@@ -22,7 +22,7 @@ import argparse
 import copy
 import shutil
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -116,8 +116,6 @@ def _merge_inference(saved: dict[str, Any], sets: dict[str, Any]) -> dict[str, A
     """The checkpoint's inference block with ``sets`` applied; a ``refine`` part changes only
     the fields it names (over the saved block, or the defaults of a checkpoint without one)
     and is validated here, so a bad value fails the export rather than the first user."""
-    from dataclasses import asdict
-
     from normalstitch.inference import check_inference_settings
     from normalstitch.stitching.refine_options import RefineOptions
 
@@ -240,8 +238,6 @@ def export_checkpoint(src: Path, dst: Path, inference: dict[str, Any] | None = N
     hparams["inference"] = _merge_inference(dict(hparams.get("inference") or {}), inference or {})
     export_info: dict[str, Any] = {"source": str(src)}
     if recalibration is not None:
-        from dataclasses import asdict
-
         from normalstitch.models.batchnorm import recalibrate_batchnorm
 
         patch_size = int(hparams["inference"].get("patch_size") or 256)
