@@ -40,10 +40,14 @@ def parse_option(name: str) -> dict:
     subsample and overlap: what a user of that checkpoint gets). ``rN`` sets the overlap
     (``r6``, ``r4.5``). Stitching parts: ``select`` / ``mean`` set the strategy,
     ``norefine`` / ``plane`` / ``jet`` / ``auto`` the guided refinement (unset: the
-    checkpoint's); ``head`` / ``nohead`` run or skip a fit head (unset: the checkpoint's).
+    checkpoint's); ``wideN`` sets its ``wide_neighbours`` (``wide0``: off, ``wide256``: the
+    wide fit on noisy regions over 256); ``head`` / ``nohead`` run or skip a fit head
+    (unset: the checkpoint's); ``nowidehead`` runs the wide fit with its hand-set weights
+    instead of a checkpoint's wide fit head.
     """
     parts = name.split("+")
     out: dict = {} if "saved" in parts else {"precision": "32", "qst_points": 0}
+    wide = None
     for part in parts:
         if part in ("plain", "saved"):
             continue
@@ -57,11 +61,19 @@ def parse_option(name: str) -> dict:
             out["strategy"] = part
         elif part in ("norefine", "plane", "jet", "auto"):
             out["refine"] = "none" if part == "norefine" else part
+        elif m := re.fullmatch(r"wide(\d+)", part):
+            wide = int(m.group(1))
         elif part in ("head", "nohead"):
             out["fit_head"] = part == "head"
+        elif part == "nowidehead":
+            out["wide_head"] = False
         else:
             raise SystemExit(f"unknown option part {part!r} in {name!r} (plain, saved, bf16, "
-                             "qstN, rN, select, mean, norefine, plane, jet, auto, head, nohead)")
+                             "qstN, rN, select, mean, norefine, plane, jet, auto, wideN, head, "
+                             "nohead, nowidehead)")
+    if wide is not None:  # a mapping changes only the fields it names of the checkpoint's block
+        mode = out.get("refine")
+        out["refine"] = {"wide_neighbours": wide, **({"mode": mode} if mode else {})}
     return out
 
 

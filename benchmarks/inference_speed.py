@@ -63,7 +63,7 @@ def run_one(n: int, args: argparse.Namespace) -> dict:
     from normalstitch.io import read_point_cloud, write_point_cloud
 
     torch.set_num_threads(os.cpu_count() or 1)
-    shape = SyntheticSource(shapes=[args.shape], num_points=n, categories=["low"],
+    shape = SyntheticSource(shapes=[args.shape], num_points=n, categories=[args.category],
                             eval_points=min(n, 5000), seed=0).shapes()[0]
     points = shape.points
     with tempfile.TemporaryDirectory() as tmp:
@@ -115,6 +115,8 @@ def main() -> None:
                         help="overlap r (default: each checkpoint's own; 12 untrained)")
     parser.add_argument("--batch-size", type=int, default=64)
     parser.add_argument("--shape", default="torus")
+    parser.add_argument("--category", default="low",
+                        help="the cloud's noise/density category (none, low, med, high, ...)")
     parser.add_argument("--ckpt", nargs="+", default=[None],
                         help="checkpoint(s); default: an untrained default model")
     parser.add_argument("--options", nargs="+", default=["plain"],
@@ -135,7 +137,8 @@ def main() -> None:
     rows = []
     for n, ckpt, option in runs:
         cmd = [sys.executable, __file__, "--single", str(n), "--patch-size", str(args.patch_size),
-               "--batch-size", str(args.batch_size), "--shape", args.shape, "--option", option]
+               "--batch-size", str(args.batch_size), "--shape", args.shape,
+               "--category", args.category, "--option", option]
         cmd += ["--overlap", str(args.overlap)] if args.overlap is not None else []
         cmd += ["--ckpt", ckpt] if ckpt else []
         proc = subprocess.run(cmd, capture_output=True, text=True, check=False)

@@ -24,7 +24,7 @@ from normalstitch.io.text import read_text_matrix_naive  # noqa: F401
 from normalstitch.metrics.angles import angle_errors_deg_naive  # noqa: F401
 from normalstitch.models.ops import edge_conv_naive, feature_knn_naive  # noqa: F401
 from normalstitch.stitching.mean import stitch_mean_naive  # noqa: F401
-from normalstitch.stitching.refine import guided_fit_naive  # noqa: F401
+from normalstitch.stitching.refine import guided_fit_naive, wide_fit_naive  # noqa: F401
 from normalstitch.stitching.select import stitch_select_naive  # noqa: F401
 from normalstitch.stitching.weights import distance_weights_naive  # noqa: F401
 

@@ -27,12 +27,14 @@ def test_saved_overrides_nothing_but_what_it_names():
     ("plain+r12", {"precision": "32", "qst_points": 0, "overlap": 12.0}),
     ("bf16+qst64+r4.5", {"precision": "bf16", "qst_points": 64, "overlap": 4.5}),
     ("mean+norefine", {"precision": "32", "qst_points": 0, "strategy": "mean", "refine": "none"}),
+    ("saved+wide256", {"refine": {"wide_neighbours": 256}}),
+    ("saved+auto+wide0", {"refine": {"mode": "auto", "wide_neighbours": 0}}),
 ])
 def test_parts_combine(name, expected):
     assert parse_option(name) == expected
 
 
-@pytest.mark.parametrize("name", ["r", "rx", "qst", "fp8", "plain+median"])
+@pytest.mark.parametrize("name", ["r", "rx", "qst", "fp8", "plain+median", "wide"])
 def test_unknown_parts_are_refused_by_name(name):
     with pytest.raises(SystemExit, match="unknown option part"):
         parse_option(name)
@@ -98,3 +100,9 @@ def test_large_cloud_runs_a_checkpoint_with_its_own_settings(tiny_ckpt):
 def test_the_fit_head_parts():
     assert parse_option("saved+nohead") == {"fit_head": False}
     assert parse_option("saved+head+norefine") == {"fit_head": True, "refine": "none"}
+
+
+def test_the_wide_head_part():
+    assert parse_option("saved+nowidehead") == {"wide_head": False}
+    assert parse_option("saved+wide256+nowidehead") == {"wide_head": False,
+                                                        "refine": {"wide_neighbours": 256}}

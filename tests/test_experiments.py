@@ -364,6 +364,8 @@ def test_default_model_trains_only_a_head_on_the_shipped_network(compose_cfg, ov
     shipped network's weights frozen, a jet head over 64 neighbours, no expert term, that
     network's inference settings, and the sampled 100k monitor on two monitor meshes whose
     cut reaches as far as the refinement validation runs with (the jet gate's 2-ring)."""
+    from dataclasses import replace
+
     import hydra
     import torch
 
@@ -378,7 +380,11 @@ def test_default_model_trains_only_a_head_on_the_shipped_network(compose_cfg, ov
     frozen = torch.load(cfg.init_from, weights_only=True)["hyper_parameters"]
     for key in ("precision", "sigma", "strategy", "overlap", "patch_size", "qst_points"):
         assert cfg.model.inference[key] == frozen["inference"][key], key
-    assert dict(cfg.model.inference.refine) == frozen["inference"]["refine"]
+    # The wide fit is an export-time option of the shipped files (export --set); training's
+    # validation and the checkpoints it writes keep it off (conf/stitch/default.yaml), so the
+    # recipe runs the network's refinement with the wide fit off and everything else the same.
+    assert RefineOptions.from_config(cfg.model.inference.refine) == replace(
+        RefineOptions.from_config(frozen["inference"]["refine"]), wide_neighbours=0)
     for key, value in frozen["net"].items():
         if not key.startswith("fit_") and key != "freeze_backbone":
             assert cfg.model.net[key] == value, key  # the architecture init_from loads

@@ -67,6 +67,21 @@ def test_estimator_report(tiny_model, ball):
     assert abs(report.refined_fraction - changed) <= 2.0 / ball.shape[0]
 
 
+def test_estimator_reports_the_wide_fits_share(tiny_model, ball):
+    """A mapping changes only the fields it names: with a gate that refuses every point
+    and a noise test that every point passes, the wide fit replaces every row, and the
+    report says so."""
+    _, plain = NormalEstimator(tiny_model, device="cpu").predict(ball)
+    assert plain.wide_fraction == 0.0  # the tiny checkpoint's block has no wide fit
+    unrefined, _ = NormalEstimator(tiny_model, device="cpu", refine="none").predict(ball)
+    normals, report = NormalEstimator(
+        tiny_model, device="cpu", refine={"mode": "auto", "gate": "jet", "threshold": 0.0,
+                                          "wide_neighbours": 48, "wide_threshold": 0.0},
+    ).predict(ball)
+    assert report.refined_fraction == 0.0 and report.wide_fraction == 1.0
+    assert (_angle_deg(normals, unrefined) > 1e-3).mean() > 0.5
+
+
 def test_nan_and_inf_rows_dropped_with_warning_and_stay_aligned(tiny_model, ball):
     pts = ball.copy()
     bad = np.array([0, 5, 17, 399])
@@ -436,7 +451,18 @@ def test_export_slims_checkpoint_and_sets_inference_defaults(tiny_ckpt, tmp_path
         export_main([str(tiny_ckpt), str(out), "--set", "refine.mode=spline"])
     with pytest.raises(SystemExit, match="strategy"):
         export_main([str(tiny_ckpt), str(out), "--set", "strategy=vote"])
+    with pytest.raises(SystemExit, match="wide_tau"):
+        export_main([str(tiny_ckpt), str(out), "--set", "refine.mode=auto", "--set",
+                     "refine.wide_neighbours=64", "--set", "refine.wide_tau=0"])
     assert out.read_bytes() == before
+    # every RefineOptions field is settable, the wide fit's included
+    export_main([str(tiny_ckpt), str(out), "--set", "refine.wide_neighbours=64"])
+    assert load_model(out).hparams.inference["refine"]["wide_neighbours"] == 64
+    # an exported file exported again keeps the earlier export's record
+    again = tmp_path / "again.ckpt"
+    export_main([str(out), str(again), "--set", "refine.wide_tau=0.5"])
+    record = torch.load(again, map_location="cpu", weights_only=True)["normalstitch_export"]
+    assert record["source"] == str(out) and record["previous"]["source"] == str(tiny_ckpt)
     with pytest.raises(CheckpointError):
         export_main([str(tmp_path / "missing.ckpt"), str(out)])
 

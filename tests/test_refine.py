@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from normalstitch.stitching.refine import guided_fit, refine_normals
+from normalstitch.stitching.refine import guided_fit, refine_normals, wide_fit
 from normalstitch.stitching.refine_options import RefineOptions
-from tests.reference import guided_fit_naive
+from tests.reference import guided_fit_naive, wide_fit_naive
 
 
 def _angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -215,6 +215,13 @@ def test_none_is_the_identity_and_refined_normals_are_unit_float32():
         ({"order": 3}, "order"),
         ({"iterations": 0}, "iterations"),
         ({"chunk_size": 0}, "chunk_size"),
+        ({"wide_neighbours": -1}, "wide_neighbours"),
+        ({"mode": "auto", "gate": "jet", "wide_neighbours": 8}, "at least refine.neighbours"),
+        ({"mode": "auto", "gate": "jet", "wide_neighbours": 64, "wide_frame_neighbours": 65},
+         "wide_frame_neighbours"),
+        ({"mode": "auto", "gate": "jet", "wide_neighbours": 64, "wide_tau": 0.0}, "wide_tau"),
+        ({"mode": "auto", "gate": "jet", "wide_neighbours": 64, "wide_threshold": -0.1},
+         "wide_threshold"),
     ],
 )
 def test_bad_options(kwargs, match):
@@ -257,38 +264,43 @@ def test_collinear_neighbourhoods_fall_back_to_finite_normals():
     assert np.isfinite(out).all()
 
 
-def _two_ring_naive(points: np.ndarray, at: np.ndarray, k: int, rings: int) -> set[int]:
-    """The support of refine_support by brute force: rings of k nearest neighbours."""
+def _rings_naive(points: np.ndarray, at: np.ndarray, sizes: tuple[int, ...]) -> set[int]:
+    """The support of refine_support by brute force: rings of nearest neighbours, the k of
+    each ring in order."""
     support = {int(i) for i in at}
-    for _ in range(rings):
+    for k in sizes:
         for i in list(support):
             d = np.linalg.norm(points - points[i], axis=1)
             support |= {int(j) for j in np.argsort(d, kind="stable")[:k]}
     return support
 
 
-@pytest.mark.parametrize("opts,rings", [
-    ({"mode": "none"}, 0), ({"mode": "plane"}, 1), ({"mode": "jet"}, 1),
-    ({"mode": "auto", "gate": "plane"}, 1), ({"mode": "auto", "gate": "jet"}, 2),
-    ({"mode": "jet", "iterations": 2}, 2)])
-def test_refine_support_matches_brute_force_rings(opts, rings):
+@pytest.mark.parametrize("opts,sizes", [
+    ({"mode": "none"}, ()), ({"mode": "plane"}, (8,)), ({"mode": "jet"}, (8,)),
+    ({"mode": "auto", "gate": "plane"}, (8,)), ({"mode": "auto", "gate": "jet"}, (8, 8)),
+    ({"mode": "jet", "iterations": 2}, (8, 8)),
+    ({"mode": "auto", "gate": "jet", "wide_neighbours": 40}, (40, 8, 8))])
+def test_refine_support_matches_brute_force_rings(opts, sizes):
     from normalstitch.stitching.refine import refine_support
 
     rng = np.random.default_rng(3)
     pts = rng.normal(size=(600, 3)).astype(np.float32)
     at = rng.choice(600, 7, replace=False)
     options = RefineOptions(neighbours=8, **opts)
-    assert options.support_rings == rings
+    assert options.support_ring_sizes == sizes and options.support_rings == len(sizes)
     got = refine_support(pts, at, options)
-    assert set(got.tolist()) == _two_ring_naive(pts, at, 8, rings)
+    assert set(got.tolist()) == _rings_naive(pts, at, sizes)
     assert (np.diff(got) > 0).all()
     with pytest.raises(ValueError, match="indices must be in"):
         refine_support(pts, np.array([600]), options)
 
 
+WIDE = {"mode": "auto", "gate": "jet", "wide_neighbours": 48, "wide_threshold": 0.05}
+
+
 @pytest.mark.parametrize("opts", [{"mode": "plane"}, {"mode": "jet"},
                                   {"mode": "auto", "gate": "plane"},
-                                  {"mode": "auto", "gate": "jet"}])
+                                  {"mode": "auto", "gate": "jet"}, WIDE])
 def test_refining_at_a_subset_equals_refining_everything_there(opts):
     """refine_normals(at=S) gives at S the rows of the whole-cloud refinement, needs finite
     normals only on refine_support(S), and leaves the other rows as given."""
@@ -304,6 +316,8 @@ def test_refining_at_a_subset_equals_refining_everything_there(opts):
     full, full_info = refine_normals(pts, guide, options)
     if options.mode == "auto":
         assert 0.2 < full_info["refined_fraction"] < 0.8
+    if options.wide:  # the noisy half
+        assert 0.2 < full_info["wide_fraction"] < 0.8
     noisy = pts
     at = rng.choice(3000, 40, replace=False)
     support = refine_support(noisy, at, options)
@@ -325,7 +339,7 @@ def test_refining_at_a_subset_equals_refining_everything_there(opts):
 
 @pytest.mark.parametrize("opts", [{"mode": "plane"}, {"mode": "jet"},
                                   {"mode": "auto", "gate": "plane"},
-                                  {"mode": "auto", "gate": "jet"}])
+                                  {"mode": "auto", "gate": "jet"}, WIDE])
 def test_reusing_the_support_neighbours_gives_the_query_paths_normals(opts):
     """refine_normals(at=S, neighbours=refine_support(S, return_neighbours=True)[1]) (what a
     tile runs, one kNN query of S fewer or two with the jet gate) equals the path that
@@ -356,3 +370,86 @@ def test_reusing_the_support_neighbours_gives_the_query_paths_normals(opts):
     with pytest.raises(ValueError, match="pass `at` too"):
         refine_normals(pts, guide, options, neighbours=ring)
     assert refine_support(pts, at, RefineOptions(), return_neighbours=True)[1] is None
+
+
+def _noisy_sphere(n: int, noise: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """A unit sphere with Gaussian noise of ``noise`` (a fraction of the radius) on each
+    coordinate, and its exact normals."""
+    rng = np.random.default_rng(seed)
+    gt = rng.standard_normal((n, 3))
+    gt /= np.linalg.norm(gt, axis=1, keepdims=True)
+    return gt + noise * rng.standard_normal((n, 3)), gt
+
+
+def test_wide_fit_equals_the_naive_reference():
+    pts, gt = _noisy_sphere(3000, 0.01, seed=21)
+    guide = _perturb(gt, 15.0, seed=22)
+    at = np.random.default_rng(23).choice(len(pts), 25, replace=False)
+    from scipy.spatial import cKDTree
+
+    _, nbr = cKDTree(pts).query(pts[at], k=64)
+    got = wide_fit(pts[at], pts[nbr], guide[at], guide[nbr], frame_neighbours=16, tau=0.3)
+    ref = wide_fit_naive(pts, guide, at, k=64, frame_neighbours=16, tau=0.3)
+    assert got.dtype == np.float32
+    np.testing.assert_allclose(got, ref, atol=2e-4)  # float32 vs the float64 reference
+    assert ((got * guide[at]).sum(axis=1) > 0).all()
+
+
+def test_wide_fit_on_a_noisy_sphere_beats_the_stitch_and_the_plain_refinement():
+    """Noise the clean-surface test refuses (the guide is a noisy stitch's, 15 degrees off):
+    the wide fit is what gains there, and it is the only thing that changes."""
+    pts, gt = _noisy_sphere(20000, 0.03, seed=24)  # a median jet-gate statistic of 0.3
+    guide = _perturb(gt, 15.0, seed=25)
+    plain, plain_info = refine_normals(pts, guide, RefineOptions(mode="auto", gate="jet",
+                                                                 threshold=0.08))
+    wide, info = refine_normals(pts, guide, RefineOptions(
+        mode="auto", gate="jet", threshold=0.08, wide_neighbours=128))
+    assert plain_info["refined_fraction"] < 0.05 and info["wide_fraction"] > 0.9
+    err_guide, err_plain, err_wide = (_angle_deg(n, gt).mean() for n in (guide, plain, wide))
+    assert err_plain > 0.9 * err_guide
+    assert err_wide < 0.5 * err_guide
+    np.testing.assert_allclose(np.linalg.norm(wide, axis=1), 1.0, atol=1e-5)
+
+
+@pytest.mark.parametrize("shape", ["crease", "sphere"])
+def test_wide_fit_leaves_clean_surfaces_alone(shape):
+    """On clean surfaces the noise test fails everywhere (a clean edge included): the result
+    is the plain refinement's, bit for bit."""
+    if shape == "crease":
+        pts, gt = _crease(4000, seed=26)
+    else:
+        pts, gt = _noisy_sphere(8000, 0.0, seed=26)
+    guide = _perturb(gt, 2.0, seed=27)
+    base = RefineOptions(mode="auto", gate="jet", threshold=0.08)
+    plain, _ = refine_normals(pts, guide, base)
+    wide, info = refine_normals(pts, guide, RefineOptions(**{**base.__dict__,
+                                                             "wide_neighbours": 96}))
+    assert info["wide_fraction"] == 0.0
+    np.testing.assert_array_equal(wide, plain)
+
+
+def test_wide_settings_outside_auto_with_the_jet_gate_change_nothing():
+    pts, gt = _noisy_sphere(3000, 0.03, seed=31)
+    guide = _perturb(gt, 15.0, seed=32)
+    for opts in ({"mode": "jet"}, {"mode": "plane"}, {"mode": "auto", "gate": "plane"}):
+        wide = RefineOptions(**opts, wide_neighbours=64)
+        assert not wide.wide and wide.support_ring_sizes == RefineOptions(**opts).support_ring_sizes
+        got, info = refine_normals(pts, guide, wide)
+        np.testing.assert_array_equal(got, refine_normals(pts, guide, RefineOptions(**opts))[0])
+        assert "wide_fraction" not in info
+
+
+def test_wide_fit_on_tiny_and_degenerate_clouds():
+    """Fewer points than wide_neighbours: the wide fit takes them all; a collinear cloud
+    (a noisy line) gives finite unit normals, never NaN."""
+    pts, gt = _noisy_sphere(60, 0.05, seed=28)
+    out, info = refine_normals(pts, _perturb(gt, 10.0, seed=29), RefineOptions(
+        mode="auto", gate="jet", wide_neighbours=256, wide_threshold=0.0))
+    assert info["wide_fraction"] > 0.5 and np.isfinite(out).all()
+    line = np.c_[np.linspace(-1, 1, 300), np.zeros(300), np.zeros(300)]
+    line += 1e-3 * np.random.default_rng(30).standard_normal(line.shape)
+    normals = np.tile([0.0, 0.0, 1.0], (300, 1))
+    out, info = refine_normals(line, normals, RefineOptions(
+        mode="auto", gate="jet", wide_neighbours=64, wide_threshold=0.0))
+    assert np.isfinite(out).all()
+    np.testing.assert_allclose(np.linalg.norm(out, axis=1), 1.0, atol=1e-5)

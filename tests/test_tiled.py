@@ -37,7 +37,9 @@ def _pca_predict(points, qst_points=None, fit_head=True):
 def estimator() -> NormalEstimator:
     model = load_model("fast_net", device="cpu")
     model.predict_patches = _pca_predict
-    return NormalEstimator(model, device="cpu")
+    # the budgets here are sized for the jet gate's reach; the shipped wide fit's 256-neighbour
+    # ring would need larger tiles (its subset exactness: tests/test_refine.py)
+    return NormalEstimator(model, device="cpu", refine={"wide_neighbours": 0})
 
 
 def _angles(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -79,7 +81,7 @@ def test_plan_covers_every_cell_once_with_a_patch_wide_halo() -> None:
     # the sampled radius is the cloud's 256th-neighbour distance (90th percentile), roughly
     true = np.quantile(cKDTree(pts).query(pts[::40], k=256)[0][:, -1], 0.9)
     assert 0.7 * true < radius < 1.5 * true
-    halo = halo_width(radius, 16, 2, 256)
+    halo = halo_width(radius, (16, 16), 256)
     assert halo >= 2 * radius
     tiles = plan_tiles(counts, lo, hi, 30_000, halo)
     assert len(tiles) >= 4
@@ -217,7 +219,8 @@ def test_tiled_300k_with_the_shipped_network_within_a_tenth_of_a_degree(tmp_path
     rng = np.random.default_rng(0)
     pts = _scan(300_000)
     _write_las(tmp_path / "scan.laz", pts, rng)
-    estimator = NormalEstimator(load_model("fast_net", device="cpu"), device="cpu")
+    estimator = NormalEstimator(load_model("fast_net", device="cpu"), device="cpu",
+                                refine={"wide_neighbours": 0})  # as the fixture
     summary = estimate_tiled(tmp_path / "scan.laz", tmp_path / "out.laz", estimator=estimator,
                              max_points_in_memory=100_000)
     assert summary["tiles"] >= 4 and summary["merged_duplicates"] == 2

@@ -35,7 +35,9 @@ KWARGS = {"max_points_in_memory": 20_000, "orient": "mst", "confidence": True}
 def estimator() -> NormalEstimator:
     model = load_model("fast_net", device="cpu")
     model.predict_patches = _pca_predict  # the cheap stand-in of tests/test_tiled.py
-    return NormalEstimator(model, device="cpu")
+    # the budgets here are sized for the jet gate's reach; the shipped wide fit's 256-neighbour
+    # ring would need larger tiles (its subset exactness: tests/test_refine.py)
+    return NormalEstimator(model, device="cpu", refine={"wide_neighbours": 0})
 
 
 @pytest.fixture(scope="module")
@@ -112,8 +114,9 @@ def test_ddp_cpu_two_processes_split_the_tiles_of_one_file(tmp_path, monkeypatch
     bytes, one summary line, both ranks joined and both ran tiles."""
     monkeypatch.setenv("OMP_NUM_THREADS", "1")  # the same arithmetic in every process
     _write_las(tmp_path / "scan.laz", _scan(40_000), np.random.default_rng(0))
+    # the wide fit off, as the fixture: the budget is sized for the jet gate's reach
     common = [f"input={tmp_path / 'scan.laz'}", "max_points_in_memory=20000", "orient=mst",
-              "confidence=true"]
+              "confidence=true", "refine={wide_neighbours: 0}"]
     one = _cli(tmp_path, *common, f"output={tmp_path / 'one.laz'}")
     two = _cli(tmp_path, *common, f"output={tmp_path / 'two.laz'}", "trainer=ddp_cpu")
     logs = two.stdout + two.stderr

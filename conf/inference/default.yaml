@@ -18,3 +18,4 @@ qst_points: null      # QST subsample per patch (0 = all K; null: the checkpoint
 precision: null       # "32" | bf16 | auto (null: the checkpoint's)
 fit_head: null        # false: a fit-head checkpoint stitches its network's own normals (null: the checkpoint's)
 cloud_fit: null       # false: skip a checkpoint's cloud fit head (stitch -> refinement; null: the checkpoint's)
+wide_head: null       # false: the wide fit's hand-set weights instead of a checkpoint's learned ones (null: the checkpoint's)

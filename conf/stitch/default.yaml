@@ -23,3 +23,17 @@ refine:               # guided fit after stitching (normalstitch.stitching.refin
   gate_quantile: 0.25
   iterations: 1
   chunk_size: 65536   # points per batched fit (memory)
+  # The wide fit on noisy regions (docs/stitching.md): where a point fails the gate and the
+  # median gate statistic of its wide_neighbours nearest points is at least wide_threshold
+  # (noise, not a clean edge), a jet over those neighbours, weighted at wide_tau, in the
+  # frame of the mean stitched normal of the nearest wide_frame_neighbours. Chosen on 24
+  # meshes/train clouds (experiments/results/README.md, "The wide fit on noisy regions");
+  # 0 turns it off (what checkpoints without the key do). The shipped default, fast and
+  # fast_net carry 256 in their own blocks (measured on meshes/val); here, for training's
+  # validation and new checkpoints, it stays 0 until set: it widens a sampled monitor's
+  # support about tenfold and, at small patch sizes, a tile's halo (docs/stitching.md).
+  # stitch.refine.wide_neighbours=256 turns it on.
+  wide_neighbours: 0
+  wide_frame_neighbours: 32
+  wide_tau: 0.3
+  wide_threshold: 0.25

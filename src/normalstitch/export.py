@@ -10,10 +10,13 @@ the weights, the hyper-parameters that rebuild the network, and the inference de
 ``--cloud-fit HEAD.pt`` attaches a cloud fit head trained on stitched clouds, and
 ``--cloud-fit-from-patch-head`` moves a network's patch fit head onto the stitched cloud
 (the same weights, on the stitched features: one fit per point instead of one per patch
-point; how ``fast`` is made from ``fast_fit``'s weights).
+point; how ``fast`` is made from ``fast_fit``'s weights); ``--wide-head HEAD.pt`` attaches
+a wide fit head (learned weights of the refinement's wide fit on noisy regions).
 It loads the result back through ``load_model`` and checks that the network's outputs are
 unchanged before replacing ``OUT`` atomically. ``--provenance`` copies a YAML file (the
 command, config and measured accuracy of the run) beside it as ``OUT`` with ``.yaml``.
+What the export did is recorded in the file's ``normalstitch_export`` (its source, a
+BatchNorm recalibration), with an exported source's own record kept under ``previous``.
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ import argparse
 import copy
 import shutil
 from collections.abc import Iterator
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -36,6 +39,7 @@ from normalstitch.inference import (
     read_checkpoint,
     resolve_checkpoint,
 )
+from normalstitch.stitching.refine_options import RefineOptions
 from normalstitch.utils.atomic import atomic_path
 
 
@@ -58,12 +62,14 @@ INFERENCE_KEYS = {
     "patch_mode": str,
     "fit_head": boolean,
     "cloud_fit": boolean,
+    "wide_head": boolean,
 }
 
 
-#: Fields of the ``refine`` block (``--set refine.mode=auto``), with their parsers.
-REFINE_KEYS = {"mode": str, "neighbours": int, "tau": float, "threshold": float, "order": int,
-               "gate": str, "gate_quantile": float, "iterations": int, "chunk_size": int}
+#: Fields of the ``refine`` block (``--set refine.mode=auto``), with their parsers: every
+#: field of :class:`RefineOptions`, read from the dataclass so a new setting is settable here
+REFINE_KEYS = {f.name: {"int": int, "float": float, "str": str}[getattr(f.type, "__name__", f.type)]
+               for f in fields(RefineOptions)}
 
 
 def _parse_value(item: str, key: str, parser: Any, value: str) -> Any:
@@ -117,7 +123,6 @@ def _merge_inference(saved: dict[str, Any], sets: dict[str, Any]) -> dict[str, A
     the fields it names (over the saved block, or the defaults of a checkpoint without one)
     and is validated here, so a bad value fails the export rather than the first user."""
     from normalstitch.inference import check_inference_settings
-    from normalstitch.stitching.refine_options import RefineOptions
 
     merged = {**saved, **{k: v for k, v in sets.items() if k != "refine"}}
     try:
@@ -138,13 +143,33 @@ def read_cloud_fit(path: Path) -> tuple[dict[str, Any], dict[str, torch.Tensor]]
     """
     from normalstitch.models.cloud_fit import CLOUD_FIT_KEYS, build_cloud_fit
 
+    return _read_head_file(path, "--cloud-fit", "cloud fit head", CLOUD_FIT_KEYS, build_cloud_fit)
+
+
+def read_wide_head(path: Path) -> tuple[dict[str, Any], dict[str, torch.Tensor]]:
+    """The ``(config, state_dict)`` of a wide fit head file (``experiments/train_wide_head.py``
+    writes ``{"config": ..., "state_dict": ..., "provenance": ...}``), checked by building
+    the head and loading the state into it.
+
+    Raises:
+        SystemExit: unreadable, not such a file, or a state that does not fit its config.
+    """
+    from normalstitch.models.wide_head import WIDE_HEAD_KEYS, build_wide_head
+
+    return _read_head_file(path, "--wide-head", "wide fit head", WIDE_HEAD_KEYS, build_wide_head)
+
+
+def _read_head_file(path: Path, option: str, what: str, defaults: dict[str, Any], build
+                    ) -> tuple[dict[str, Any], dict[str, torch.Tensor]]:
+    """A head file's ``(config with every key of defaults, state_dict)``, checked by
+    ``build(config)`` loading the state strictly; ``option``/``what`` name it in the error."""
     try:
         raw = torch.load(path, map_location="cpu", weights_only=True)
         # every key written out: a later change of a default must not change a shipped head
-        config, state = {**CLOUD_FIT_KEYS, **dict(raw["config"])}, dict(raw["state_dict"])
-        build_cloud_fit(dict(raw["config"])).load_state_dict(state, strict=True)
+        config, state = {**defaults, **dict(raw["config"])}, dict(raw["state_dict"])
+        build(dict(raw["config"])).load_state_dict(state, strict=True)
     except Exception as exc:  # torch and the head raise many types
-        raise SystemExit(f"export: --cloud-fit {path} is not a cloud fit head file "
+        raise SystemExit(f"export: {option} {path} is not a {what} file "
                          f"({type(exc).__name__}: {str(exc).splitlines()[0][:300]})") from None
     return config, state
 
@@ -217,7 +242,9 @@ def training_patches(recalibration: BatchNormRecalibration, patch_size: int) -> 
 def export_checkpoint(src: Path, dst: Path, inference: dict[str, Any] | None = None,
                       cloud_fit: tuple[dict[str, Any], dict[str, torch.Tensor]] | None = None,
                       cloud_fit_from_patch_head: bool = False,
-                      recalibration: BatchNormRecalibration | None = None) -> dict:
+                      recalibration: BatchNormRecalibration | None = None,
+                      wide_head: tuple[dict[str, Any], dict[str, torch.Tensor]] | None = None,
+                      ) -> dict:
     """Writes the slim checkpoint of ``src`` to ``dst`` (atomically) and returns it.
 
     ``cloud_fit``: a ``(config, state_dict)`` (:func:`read_cloud_fit`) attached as the
@@ -225,6 +252,9 @@ def export_checkpoint(src: Path, dst: Path, inference: dict[str, Any] | None = N
     network's patch fit head becomes its cloud fit head on network features
     (:func:`~normalstitch.models.cloud_fit.patch_head_as_cloud_fit`): the network is written
     without a patch head, so the stitch is its own normals and the head runs once per point.
+    ``wide_head``: a ``(config, state_dict)`` (:func:`read_wide_head`) attached as the
+    checkpoint's wide fit head (the learned weights of its refinement's wide fit), replacing
+    any it had.
 
     Raises:
         CheckpointError: ``src`` is not a loadable normalstitch checkpoint, or the exported
@@ -237,6 +267,8 @@ def export_checkpoint(src: Path, dst: Path, inference: dict[str, Any] | None = N
     hparams = copy.deepcopy(dict(raw["hyper_parameters"]))
     hparams["inference"] = _merge_inference(dict(hparams.get("inference") or {}), inference or {})
     export_info: dict[str, Any] = {"source": str(src)}
+    if raw.get("normalstitch_export"):  # an exported file exported again keeps its history
+        export_info["previous"] = copy.deepcopy(raw["normalstitch_export"])
     if recalibration is not None:
         from normalstitch.models.batchnorm import recalibrate_batchnorm
 
@@ -268,6 +300,10 @@ def export_checkpoint(src: Path, dst: Path, inference: dict[str, Any] | None = N
         hparams["cloud_fit"] = dict(cloud_fit[0])
         state = {k: v for k, v in state.items() if not k.startswith("cloud_fit.")}
         state.update({f"cloud_fit.{k}": v.detach().clone() for k, v in cloud_fit[1].items()})
+    if wide_head is not None:
+        hparams["wide_head"] = dict(wide_head[0])
+        state = {k: v for k, v in state.items() if not k.startswith("wide_head.")}
+        state.update({f"wide_head.{k}": v.detach().clone() for k, v in wide_head[1].items()})
     slim = {
         "state_dict": state,
         "hyper_parameters": hparams,
@@ -289,6 +325,9 @@ def export_checkpoint(src: Path, dst: Path, inference: dict[str, Any] | None = N
         if cloud_fit is not None and not all(
                 torch.equal(v, again.state_dict()[f"cloud_fit.{k}"]) for k, v in cloud_fit[1].items()):
             raise CheckpointError(f"export of {src}: the written cloud fit head differs")
+        if wide_head is not None and not all(
+                torch.equal(v, again.state_dict()[f"wide_head.{k}"]) for k, v in wide_head[1].items()):
+            raise CheckpointError(f"export of {src}: the written wide fit head differs")
     return slim
 
 
@@ -308,6 +347,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--cloud-fit-from-patch-head", action="store_true",
                     help="run the network's patch fit head once on the stitched cloud instead "
                          "(on its stitched features; the network is written without it)")
+    ap.add_argument("--wide-head", type=Path, default=None, dest="wide_head",
+                    help="a wide fit head (experiments/train_wide_head.py) to attach: learned "
+                         "weights for the refinement's wide fit")
     ap.add_argument("--recalibrate-bn", type=int, default=None, metavar="PATCHES",
                     dest="recalibrate_bn",
                     help="recompute the network's BatchNorm statistics from this many training "
@@ -329,6 +371,7 @@ def main(argv: list[str] | None = None) -> None:
     check_destination(args.src, args.dst)
     sets = _parse_sets(args.set)
     cloud_fit = read_cloud_fit(args.cloud_fit) if args.cloud_fit is not None else None
+    wide_head = read_wide_head(args.wide_head) if args.wide_head is not None else None
     if args.provenance is not None:
         # before writing anything: a missing or unparsable provenance must not leave a
         # checkpoint shipped without it
@@ -340,7 +383,7 @@ def main(argv: list[str] | None = None) -> None:
             raise SystemExit(f"export: --provenance {args.provenance} is not valid YAML "
                              f"({type(exc).__name__}: {exc})") from None
     slim = export_checkpoint(args.src, args.dst, sets, cloud_fit, args.cloud_fit_from_patch_head,
-                             recalibration)
+                             recalibration, wide_head)
     if args.provenance is not None:
         with atomic_path(args.dst.with_suffix(".yaml")) as tmp:
             shutil.copyfile(args.provenance, tmp)

@@ -110,6 +110,7 @@ def predict_file(cfg: DictConfig, *, estimator=None,
         "ms_per_usable_point": round(report.ms_per_usable_point, 4),
         "method": method, "refine": refine_mode,
         "refined_fraction": round(report.refined_fraction, 4),
+        "wide_fraction": round(report.wide_fraction, 4),
         "orient": orient.mode,
         "kept_attributes": keep and cloud.record is not None,
     }
@@ -239,6 +240,7 @@ class _BaselineReport:
     num_patches: int | None = None
     overlap: float = 0.0
     refined_fraction: float = 0.0
+    wide_fraction: float = 0.0
     confidence: None = None
 
     @property

@@ -103,6 +103,10 @@ def _instantiate(node: DictConfig):
         raise
 
 
+#: State-dict prefixes of the heads ``normalstitch.export`` attaches for inference only.
+INFERENCE_ONLY_PREFIXES = ("cloud_fit.", "wide_head.")
+
+
 def init_weights(model, path: str | Path) -> None:
     """Loads the network weights of a full or slim checkpoint into ``model`` (weights only:
     optimiser, scheduler, epoch and step start afresh).
@@ -115,10 +119,15 @@ def init_weights(model, path: str | Path) -> None:
 
     path = Path(path)
     raw = read_checkpoint(path)
+    # the inference-only heads an export attaches (cloud fit, wide fit) are not the network
+    # a run trains: a shipped file with them initialises the same network as without
+    own = model.state_dict().keys()
+    state = {k: v for k, v in raw["state_dict"].items()
+             if not k.startswith(INFERENCE_ONLY_PREFIXES) or k in own}
     try:
         # a fit head is new on top of a trained network: only its own weights may be
         # missing (they start from the head's initialisation, which is the hand-set fit)
-        result = model.load_state_dict(raw["state_dict"], strict=False)
+        result = model.load_state_dict(state, strict=False)
         missing = [key for key in result.missing_keys if not key.startswith("net.fit_head.")]
         if missing or result.unexpected_keys:
             raise RuntimeError(f"missing keys {missing}, unexpected keys {result.unexpected_keys}")

@@ -10,6 +10,9 @@ any device.
 
 - :func:`weighted_plane_fit`: the weighted covariance's eigen-decomposition; the normal is
   the eigenvector of the smallest eigenvalue.
+- :func:`frames_about`: orthonormal frames whose height axis is a given normal (a jet's
+  frame when the normal is known better than the neighbourhood's covariance says);
+  :func:`mean_normal_frames`: those about the sign-aligned mean of nearby normals.
 - :func:`weighted_jet_fit`: a height function ``z = sum c_ab x^a y^b`` (``a + b <= order``)
   in a given frame, fitted by weighted least squares; the normal at the origin is
   ``(-c_10, -c_01, 1)`` in that frame.
@@ -26,8 +29,11 @@ from torch import Tensor
 __all__ = [
     "agreement_log_weights",
     "effective_count",
+    "frames_about",
     "jet_or_plane",
+    "mean_normal_frames",
     "monomial_exponents",
+    "oriented_jet",
     "weighted_jet_fit",
     "weighted_plane_fit",
 ]
@@ -95,10 +101,63 @@ def weighted_plane_fit(rel: Tensor, weights: Tensor) -> tuple[Tensor, Tensor, Te
     return evecs[..., 0], evals.clamp_min(0.0), evecs
 
 
+def frames_about(normals: Tensor) -> Tensor:
+    """Orthonormal frames with the given unit normals as their height axis.
+
+    Args:
+        normals: (..., 3) unit normals.
+
+    Returns:
+        (..., 3, 3) frames, columns (normal, second, first in-plane axis), as
+        :func:`weighted_jet_fit` takes them; the first in-plane axis is ``normal x e``
+        normalised, ``e`` the z axis, or the x axis where the normal is within about 25
+        degrees of z (so the cross product never degenerates).
+    """
+    z_axis = torch.zeros_like(normals)
+    z_axis[..., 2] = 1.0
+    x_axis = torch.zeros_like(normals)
+    x_axis[..., 0] = 1.0
+    helper = torch.where(normals[..., 2:3].abs() < 0.9, z_axis, x_axis)
+    first = torch.linalg.cross(normals, helper)
+    first = first / torch.linalg.vector_norm(first, dim=-1, keepdim=True)
+    second = torch.linalg.cross(normals, first)
+    return torch.stack([normals, second, first], dim=-1)
+
+
+def mean_normal_frames(guide: Tensor, near: Tensor, count: int) -> Tensor:
+    """:func:`frames_about` the sign-aligned mean of nearby normals (the wide fit's frame).
+
+    Args:
+        guide: (..., 3) each point's unit normal; the first ``count`` of its neighbours'
+            normals ``near`` (..., k, 3) are each flipped to agree with it, then averaged.
+        count: how many of the nearest neighbours' normals make the axis.
+
+    Returns:
+        (..., 3, 3) frames whose height axis is that mean, normalised, or ``guide`` where
+        the normals cancel out (never on a surface).
+    """
+    head = near[..., :count, :]
+    sign = torch.where((head * guide.unsqueeze(-2)).sum(-1, keepdim=True) < 0, -1.0, 1.0)
+    mean = (head * sign.to(head.dtype)).sum(-2)
+    length = torch.linalg.vector_norm(mean, dim=-1, keepdim=True)
+    tiny = torch.finfo(mean.dtype).tiny
+    return frames_about(torch.where(length > 1e-6, mean / length.clamp_min(tiny), guide))
+
+
+def oriented_jet(rel: Tensor, weights: Tensor, frames: Tensor, like: Tensor,
+                 ridge: float = JET_RIDGE) -> tuple[Tensor, Tensor]:
+    """:func:`jet_or_plane`'s normals, the frame's axis where they are not finite, each
+    signed to agree with ``like`` (..., 3); returns ``(normals, determined)``."""
+    normal, _, determined = jet_or_plane(rel, weights, frames, ridge=ridge)
+    normal = torch.where(torch.isfinite(normal).all(-1, keepdim=True), normal, frames[..., 0])
+    flip = torch.where((normal * like).sum(-1, keepdim=True) < 0, -1.0, 1.0).to(normal.dtype)
+    return normal * flip, determined
+
+
 def weighted_jet_fit(
     rel: Tensor, weights: Tensor, frames: Tensor, order: int = 2,
-    ridge: float = JET_RIDGE,
-) -> tuple[Tensor, Tensor]:
+    ridge: float = JET_RIDGE, return_misfit: bool = False,
+) -> tuple[Tensor, Tensor] | tuple[Tensor, Tensor, Tensor]:
     """Weighted n-jet normals at the origin of each neighbourhood.
 
     The neighbourhood is expressed in ``frames`` (its third axis, column 0, is the height
@@ -113,6 +172,7 @@ def weighted_jet_fit(
             in-plane axis), e.g. :func:`weighted_plane_fit`'s eigenvectors.
         order: polynomial degree (1: a plane through the point, 2: the benchmark's jet).
         ridge: Tikhonov term relative to the normal equations' trace.
+        return_misfit: also return every neighbour's height misfit.
 
     Returns:
         normals: (..., 3) unit jet normals in the input coordinates, signed along the
@@ -120,6 +180,8 @@ def weighted_jet_fit(
         residual: (..., ) the weighted RMS height misfit in units of the weighted RMS
             in-plane radius (a local noise level; about 0.01 on a clean 100k-point cloud
             at 16 neighbours, 0.1 at 0.5 % noise).
+        misfit: with ``return_misfit``, (..., k) each neighbour's signed height above the
+            fitted surface, in the same units.
     """
     _check_neighbourhoods("weighted_jet_fit", rel, weights)
     if frames.shape != rel.shape[:-2] + (3, 3):
@@ -146,7 +208,7 @@ def weighted_jet_fit(
     local_normal = torch.stack([torch.ones_like(a), -b, -a], dim=-1)
     normal = torch.matmul(frames, local_normal.unsqueeze(-1))[..., 0]
     normal = normal / torch.linalg.vector_norm(normal, dim=-1, keepdim=True)
-    return normal, residual
+    return (normal, residual, misfit) if return_misfit else (normal, residual)
 
 
 def jet_or_plane(rel: Tensor, weights: Tensor, frames: Tensor, ridge: float = JET_RIDGE

@@ -48,6 +48,8 @@ class InferenceReport:
     seconds: dict[str, float] = field(default_factory=dict)
     #: share of points whose normal the guided refinement replaced (0 without refinement)
     refined_fraction: float = 0.0
+    #: share of points whose normal the wide fit on noisy regions replaced (0 when off)
+    wide_fraction: float = 0.0
     #: (N,) float32 per-point confidence in [0, 1] (NaN rows where the input was not
     #: finite) when it was asked for, else None; see ``PatchStitcher.confidence``
     confidence: np.ndarray | None = field(default=None, repr=False)
@@ -100,6 +102,10 @@ class NormalEstimator:
         cloud_fit: for a checkpoint with a cloud fit head (``normalstitch.export
             --cloud-fit``), False skips it: the stitch goes straight to the refinement (the
             ablation); default from the checkpoint (True). No effect without one.
+        wide_head: for a checkpoint with a wide fit head (``normalstitch.export
+            --wide-head``), False runs the refinement's wide fit with its hand-set weights
+            instead of the learned ones (the ablation); default from the checkpoint (True).
+            No effect without one, or where the refinement runs no wide fit.
     """
 
     def __init__(
@@ -119,6 +125,7 @@ class NormalEstimator:
         patch_mode: str | None = None,
         fit_head: bool | None = None,
         cloud_fit: bool | None = None,
+        wide_head: bool | None = None,
     ) -> None:
         saved = check_inference_settings(
             dict(getattr(model.hparams, "inference", None) or {}),
@@ -127,7 +134,7 @@ class NormalEstimator:
             {"patch_size": patch_size, "overlap": overlap, "num_patches": num_patches,
              "batch_size": batch_size, "sigma": sigma, "strategy": strategy,
              "qst_points": qst_points, "precision": precision, "patch_mode": patch_mode,
-             "fit_head": fit_head, "cloud_fit": cloud_fit},
+             "fit_head": fit_head, "cloud_fit": cloud_fit, "wide_head": wide_head},
             "NormalEstimator: ")
         # None = "the checkpoint's"; a checkpoint made by normalstitch.train saves every
         # key but batch_size (which is not a property of the model)
@@ -159,6 +166,10 @@ class NormalEstimator:
         #: the checkpoint's cloud fit head, unless switched off (None: no cloud fit)
         head = getattr(model, "cloud_fit", None)
         self.cloud_fit = head if settings.get("cloud_fit") is not False else None
+        #: the checkpoint's wide fit head (learned weights of the refinement's wide fit),
+        #: unless switched off (None: the hand-set weights)
+        wide = getattr(model, "wide_head", None)
+        self.wide_head = wide if settings.get("wide_head") is not False else None
 
     @property
     def stitch_features(self) -> bool:
@@ -170,7 +181,7 @@ class NormalEstimator:
     def from_config(cls, model, cfg: Any) -> NormalEstimator:
         """The estimator of a ``predict`` / ``evaluate`` config (their shared inference keys:
         ``patch_size overlap num_patches batch_size sigma strategy device seed qst_points
-        precision fit_head cloud_fit patch_mode refine``; missing or null keys mean the
+        precision fit_head cloud_fit wide_head patch_mode refine``; missing or null keys mean the
         checkpoint's)."""
         from normalstitch.utils.config import to_plain
 
@@ -180,7 +191,8 @@ class NormalEstimator:
                    sigma=get("sigma"), strategy=get("strategy"), device=get("device"),
                    seed=get("seed") or 0, qst_points=get("qst_points"),
                    precision=get("precision"), fit_head=get("fit_head"),
-                   cloud_fit=get("cloud_fit"), patch_mode=get("patch_mode"), refine=to_plain(get("refine")))
+                   cloud_fit=get("cloud_fit"), wide_head=get("wide_head"),
+                   patch_mode=get("patch_mode"), refine=to_plain(get("refine")))
 
     def _predict_patches(self, local: torch.Tensor, features: bool = False
                          ) -> tuple[torch.Tensor, ...]:
@@ -433,7 +445,8 @@ class NormalEstimator:
         for name, (strategy, options, *fit) in variants.items():
             use = self.cloud_fit is not None and (not fit or fit[0])
             normals_np, _, info = stitcher.normals(pts, options, strategy, tree=tree,
-                                                   cloud_fit=fit_of(strategy) if use else None)
+                                                   cloud_fit=fit_of(strategy) if use else None,
+                                                   wide_head=self.wide_head)
             full = cloud.to_input_rows(normals_np)
             seconds = {"patches": timer.seconds["patches"],
                        "network": timer.seconds.get("network", 0.0),
@@ -446,7 +459,8 @@ class NormalEstimator:
                 num_points=int(cloud.finite.shape[0]), num_dropped=int((~cloud.finite).sum()),
                 patch_size=self.patch_size, num_patches=done,
                 overlap=done * self.patch_size / n, seconds=seconds,
-                refined_fraction=info["refined_fraction"], confidence=per_point_confidence,
+                refined_fraction=info["refined_fraction"],
+                wide_fraction=info.get("wide_fraction", 0.0), confidence=per_point_confidence,
             ))
         return out
 

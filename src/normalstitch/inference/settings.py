@@ -32,7 +32,7 @@ def check_inference_settings(settings: dict[str, Any], where: str = "") -> dict[
 
     Args:
         settings: any of ``patch_size``, ``overlap``, ``num_patches``, ``batch_size``,
-            ``sigma``, ``strategy``, ``precision``, ``qst_points``, ``patch_mode``, ``fit_head``, ``cloud_fit`` (``refine`` is checked by
+            ``sigma``, ``strategy``, ``precision``, ``qst_points``, ``patch_mode``, ``fit_head``, ``cloud_fit``, ``wide_head`` (``refine`` is checked by
             :class:`RefineOptions`).
         where: prefix for messages, e.g. ``"checkpoint x.ckpt: "``.
 
@@ -60,7 +60,7 @@ def check_inference_settings(settings: dict[str, Any], where: str = "") -> dict[
             check_patch_mode(out["patch_mode"])
         if out.get("precision") is not None and str(out["precision"]) not in PRECISIONS:
             raise ValueError(f"precision must be one of {PRECISIONS}, got {out['precision']!r}")
-        for key in ("fit_head", "cloud_fit"):
+        for key in ("fit_head", "cloud_fit", "wide_head"):
             if out.get(key) is not None and not isinstance(out[key], bool):
                 raise ValueError(f"{key} must be true or false, got {out[key]!r}")
     except ValueError as exc:

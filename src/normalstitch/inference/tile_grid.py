@@ -54,8 +54,7 @@ def plan_grid(files: WorkFiles, n: int, estimator: Any, budget: int, chunk: int)
     radius = patch_radius(sample, n, estimator.patch_size)
     refine = estimator.refine
     head = estimator.cloud_fit
-    halo = halo_width(radius, int(refine.neighbours) if refine.active else 0,
-                      refine.support_rings, estimator.patch_size,
+    halo = halo_width(radius, refine.support_ring_sizes, estimator.patch_size,
                       cloud_fit_neighbours=head.k if head is not None else 0,
                       cloud_fit_rings=support_hops(head) if head is not None else 0)
     tiles = plan_tiles(counts.reshape(shape), lo, hi, budget, halo)

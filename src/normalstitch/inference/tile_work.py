@@ -167,7 +167,8 @@ def _estimate_tile(pts: np.ndarray, pos: np.ndarray, core: np.ndarray, centres: 
 
     with timer("refine"):
         normals, _, _ = stitcher.normals(pts, refine, estimator.strategy, tree=tree, at=core_idx,
-                                         neighbours=ring, cloud_fit=cloud_fit)
+                                         neighbours=ring, cloud_fit=cloud_fit,
+                                         wide_head=estimator.wide_head)
     conf = stitcher.confidence() if with_confidence else None
     return normals, conf, needed, cut, done, done - fps_done
 

@@ -15,6 +15,7 @@ files in tiles").
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -209,19 +210,21 @@ def patch_radius(sample: np.ndarray, num_points: int, patch_size: int,
     return radius * math.sqrt(wanted / k) if wanted < k else radius
 
 
-def halo_width(radius: float, refine_neighbours: int = 0, refine_rings: int = 0,
+def halo_width(radius: float, refine_rings: Sequence[int] = (),
                patch_size: int = 256, safety: float = HALO_SAFETY,
                cloud_fit_neighbours: int = 0, cloud_fit_rings: int = 0) -> float:
     """How far a tile's halo reaches beyond its core.
 
     A patch that holds a core point has its centre within one radius of it and its members
-    within two; the guided refinement reads ``refine_rings`` rings of ``refine_neighbours``
-    neighbours further out, each about ``radius * sqrt(neighbours / K)`` wide (a surface),
-    and a cloud fit head ``cloud_fit_rings`` rings of ``cloud_fit_neighbours`` beyond those.
+    within two; the guided refinement reads rings of nearest neighbours further out
+    (``refine_rings``, the k of each ring:
+    :attr:`~normalstitch.stitching.refine_options.RefineOptions.support_ring_sizes`), a
+    ring of k about ``radius * sqrt(k / K)`` wide (a surface), and a cloud fit head
+    ``cloud_fit_rings`` rings of ``cloud_fit_neighbours`` beyond those.
 
     Args:
         radius: the patch radius (:func:`patch_radius`).
-        refine_neighbours, refine_rings: the refinement's reach (0: none).
+        refine_rings: the refinement's rings (empty: none).
         patch_size: K, to scale the rings.
         safety: factor on the sum (:data:`HALO_SAFETY`).
         cloud_fit_neighbours, cloud_fit_rings: the cloud fit head's reach (0: none;
@@ -230,5 +233,5 @@ def halo_width(radius: float, refine_neighbours: int = 0, refine_rings: int = 0,
     def ring(neighbours: int) -> float:
         return radius * math.sqrt(max(neighbours, 0) / max(patch_size, 1))
 
-    return safety * (2.0 * radius + refine_rings * ring(refine_neighbours)
+    return safety * (2.0 * radius + sum(ring(int(k)) for k in refine_rings)
                      + cloud_fit_rings * ring(cloud_fit_neighbours))

@@ -23,6 +23,7 @@ from normalstitch.metrics import PGP, UnorientedRMSE
 from normalstitch.models.cloud_fit import build_cloud_fit, check_network_width
 from normalstitch.models.loss import PatchNormalLoss
 from normalstitch.models.patch_net import PatchNet
+from normalstitch.models.wide_head import build_wide_head
 
 __all__ = ["NormalStitchModule"]
 
@@ -88,6 +89,10 @@ class NormalStitchModule(L.LightningModule):
             run on the stitched cloud at inference; None (the training configs) for none.
             It is trained apart, on stitched clouds (``experiments/train_cloud_fit.py``), and
             attached by ``normalstitch.export --cloud-fit``: Lightning never trains it.
+        wide_head: config of a wide fit head (:func:`~normalstitch.models.wide_head.
+            build_wide_head`): learned weights for the refinement's wide fit at inference;
+            None for none. Trained apart (``experiments/train_wide_head.py``), attached by
+            ``normalstitch.export --wide-head``: Lightning never trains it.
     """
 
     def __init__(
@@ -99,6 +104,7 @@ class NormalStitchModule(L.LightningModule):
         inference: dict | None = None,
         scheduler_interval: str = "epoch",
         cloud_fit: dict | None = None,
+        wide_head: dict | None = None,
     ) -> None:
         super().__init__()
         if scheduler_interval not in SCHEDULER_INTERVALS:
@@ -109,7 +115,7 @@ class NormalStitchModule(L.LightningModule):
         # rebinding the arguments matters: save_hyperparameters reads them from this frame
         net, loss, optimizer = _plain(net), _plain(loss or {}), _plain(optimizer)
         scheduler, inference = _plain(scheduler), _plain(inference or {})
-        cloud_fit = _plain(cloud_fit)
+        cloud_fit, wide_head = _plain(cloud_fit), _plain(wide_head)
         self.save_hyperparameters()
         self.net: PatchNet = _build(net, PatchNet)  # type: ignore[assignment]
         self.criterion: PatchNormalLoss = _build(loss, PatchNormalLoss)  # type: ignore[assignment]
@@ -120,6 +126,9 @@ class NormalStitchModule(L.LightningModule):
                 check_network_width(cloud_fit, self.net.feature_dim)
             except ValueError as exc:
                 raise ValueError(f"NormalStitchModule: {exc}") from None
+        self.wide_head = build_wide_head(wide_head)
+        if self.wide_head is not None:
+            self.wide_head.requires_grad_(False)  # not Lightning's to train either
         self.train_metrics = MetricCollection(
             {"rmse": UnorientedRMSE(), "pgp5": PGP(5.0), "pgp10": PGP(10.0)}, prefix="train/"
         )

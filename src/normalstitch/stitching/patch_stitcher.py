@@ -23,7 +23,7 @@ import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
-from normalstitch.stitching.refine import IncompleteSupportError, refine_normals
+from normalstitch.stitching.refine import IncompleteSupportError, WideFit, refine_normals
 from normalstitch.stitching.refine_options import RefineOptions
 from normalstitch.stitching.result import StitchResult
 from normalstitch.stitching.stitcher import STRATEGIES, Stitcher
@@ -196,6 +196,7 @@ class PatchStitcher:
         at: np.ndarray | None = None,
         neighbours: np.ndarray | None = None,
         cloud_fit: Callable[[np.ndarray], np.ndarray] | None = None,
+        wide_head: WideFit | None = None,
     ) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
         """Per-point normals: the stitch, refined where its inputs are complete.
 
@@ -216,6 +217,8 @@ class PatchStitcher:
             neighbours: optional (Q, k) neighbours of the sorted unique ``at``
                 (``refine_support(..., return_neighbours=True)``'s), reused when only
                 ``at`` is refined (see :func:`~normalstitch.stitching.refine.refine_normals`).
+            wide_head: the learned weights of the refinement's wide fit (see
+                :func:`~normalstitch.stitching.refine.refine_normals`); None: hand-set.
             cloud_fit: applied to the stitch before the refinement ((N, 3) -> (N, 3)
                 normals: the estimator's cloud fit head). It gets the stitch as it is (NaN
                 where uncovered): a partial one (a tile's) must be handled by the function.
@@ -237,11 +240,12 @@ class PatchStitcher:
             return normals, covered, info
         t0 = time.perf_counter()
         if bool(covered.all()):
-            normals, fit = refine_normals(points, normals, refine, tree=tree)
+            normals, fit = refine_normals(points, normals, refine, tree=tree,
+                                          wide_head=wide_head)
         elif at is not None and refine.iterations == 1:
             try:  # uncovered points carry NaN normals: refine_normals checks the support
                 normals, fit = refine_normals(points, normals, refine, tree=tree, at=at,
-                                              neighbours=neighbours)
+                                              neighbours=neighbours, wide_head=wide_head)
             except IncompleteSupportError:
                 return normals, covered, info
         else:

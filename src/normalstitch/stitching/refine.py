@@ -3,16 +3,21 @@
 Every point's ``k`` nearest neighbours are weighted by how well their stitched normals
 agree with its own, ``w_ij = exp(-(1 - |n_i . n_j|) / tau)``, and a weighted plane or
 second-order jet through them gives the refined normal; ``mode="auto"`` refines only where
-a clean-surface statistic (``gate``: ``plane`` or ``jet``) is below ``threshold``. Why the
-weights keep edges sharp, what the two gates measure, and the cost: docs/stitching.md,
-"Guided refinement". Vectorised over chunks of points (one cKDTree query per chunk, the
-batched fits of :mod:`normalstitch.geometry.fitting`), so memory is O(N + chunk * k);
-:func:`guided_fit_naive` is the per-point reference of the tests.
+a clean-surface statistic (``gate``: ``plane`` or ``jet``) is below ``threshold``. Where the
+jet gate finds a noisy region instead, the optional wide fit (``wide_neighbours``) fits a jet
+over many more neighbours in the frame of the mean stitched normal (with learned weights when
+given a wide fit head, :mod:`normalstitch.models.wide_head`). Why the weights keep
+edges sharp, what the two gates measure, and the cost: docs/stitching.md, "Guided
+refinement" and "The wide fit on noisy regions". Vectorised over chunks of points (one
+cKDTree query per chunk, the batched fits of :mod:`normalstitch.geometry.fitting`), so
+memory is O(N + chunk * k); :func:`guided_fit_naive` and :func:`wide_fit_naive` are the
+per-point references of the tests.
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterator
+from typing import Protocol
 
 import numpy as np
 import torch
@@ -23,6 +28,9 @@ from normalstitch.geometry.fitting import (
     MIN_JET_NEIGHBOURS,
     agreement_log_weights,
     jet_or_plane,
+    mean_normal_frames,
+    oriented_jet,
+    weighted_jet_fit_naive,
     weighted_plane_fit,
 )
 from normalstitch.stitching.refine_options import RefineOptions
@@ -30,10 +38,22 @@ from normalstitch.utils.checks import rows_of_three
 
 __all__ = [
     "IncompleteSupportError",
+    "WideFit",
     "guided_fit",
     "refine_normals",
     "refine_support",
+    "wide_fit",
 ]
+
+
+class WideFit(Protocol):
+    """What the wide stage calls instead of :func:`wide_fit` when given a head
+    (:class:`~normalstitch.models.wide_head.WideFitHead`): the same arguments but the frame
+    size and temperature, the same contract."""
+
+    def fit(self, points_i: np.ndarray, neighbours: np.ndarray, normals_i: np.ndarray,
+            neighbour_normals: np.ndarray) -> np.ndarray: ...
+
 
 class IncompleteSupportError(ValueError):
     """``refine_normals(..., at=)``: a point of the refinement support of ``at`` has no
@@ -97,6 +117,79 @@ def guided_fit(
     return normal * sign[:, None], statistic
 
 
+def wide_fit(
+    points_i: np.ndarray,
+    neighbours: np.ndarray,
+    normals_i: np.ndarray,
+    neighbour_normals: np.ndarray,
+    frame_neighbours: int,
+    tau: float,
+) -> np.ndarray:
+    """The wide fit of a chunk of points on a noisy region (vectorised).
+
+    A jet over all ``neighbours``, weighted by normal agreement with the point's own
+    stitched normal (as :func:`guided_fit`), in the frame of the sign-aligned mean normal
+    of its ``frame_neighbours`` nearest neighbours: on noise that mean is a steadier height
+    axis than the point's own normal or the covariance of a wide neighbourhood. Float32 on
+    neighbourhoods moved to the point and scaled to unit RMS radius, as :func:`guided_fit`.
+
+    Args:
+        points_i: (C, 3) the points.
+        neighbours: (C, k, 3) their neighbours' positions, nearest first (the point itself
+            included).
+        normals_i: (C, 3) their current unit normals (the guide).
+        neighbour_normals: (C, k, 3) the neighbours' current unit normals.
+        frame_neighbours: how many of the nearest neighbours' normals give the frame.
+        tau: weight temperature.
+
+    Returns:
+        (C, 3) float32 unit normals, signed to agree with ``normals_i``; the frame's normal
+        where the weights leave fewer than :data:`~normalstitch.geometry.fitting.
+        MIN_JET_NEIGHBOURS` effective neighbours (the jet is then underdetermined).
+    """
+    tiny = np.finfo(np.float32).tiny
+    rel = np.asarray(neighbours, np.float32) - np.asarray(points_i, np.float32)[:, None, :]
+    radius = np.sqrt((rel * rel).sum(axis=2).mean(axis=1))
+    rel /= np.maximum(radius, tiny)[:, None, None]
+    guide = torch.from_numpy(np.asarray(normals_i, np.float32))
+    near = torch.from_numpy(np.asarray(neighbour_normals, np.float32))
+    # the same frame and orientation as the learned wide fit (models/wide_head.py)
+    frames = mean_normal_frames(guide, near, frame_neighbours)
+    weights = torch.exp(agreement_log_weights(guide, near, tau))
+    normal, _ = oriented_jet(torch.from_numpy(rel), weights, frames, guide)
+    return normal.numpy()
+
+
+def wide_fit_naive(
+    points: np.ndarray, normals: np.ndarray, at: np.ndarray, k: int, frame_neighbours: int,
+    tau: float,
+) -> np.ndarray:
+    """Per-point reference of :func:`wide_fit` at the points ``at`` (tests only).
+
+    Brute-force neighbours and the frame built by hand, per point; the jet is
+    :func:`~normalstitch.geometry.fitting.weighted_jet_fit_naive` (float64 ``lstsq``).
+
+    Returns:
+        (len(at), 3) unit normals signed to agree with ``normals[at]``.
+    """
+    points = np.asarray(points, np.float64)
+    normals = np.asarray(normals, np.float64)
+    out = np.zeros((len(at), 3))
+    for row, i in enumerate(at):
+        nb = np.argsort(np.linalg.norm(points - points[i], axis=1), kind="stable")[:k]
+        guide = normals[i]
+        mean = sum(nj if nj @ guide >= 0 else -nj for nj in normals[nb[:frame_neighbours]])
+        axis = mean / np.linalg.norm(mean)
+        helper = np.array([0.0, 0.0, 1.0]) if abs(axis[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+        first = np.cross(axis, helper)
+        first /= np.linalg.norm(first)
+        frame = np.stack([axis, np.cross(axis, first), first], axis=1)
+        w = np.array([np.exp(-(1.0 - min(abs(guide @ normals[j]), 1.0)) / tau) for j in nb])
+        n = weighted_jet_fit_naive((points[nb] - points[i])[None], w[None], frame[None])[0][0]
+        out[row] = n if n @ guide >= 0 else -n
+    return out
+
+
 def guided_fit_naive(
     points: np.ndarray, normals: np.ndarray, k: int, tau: float, order: int,
     gate: str = "plane",
@@ -158,7 +251,8 @@ def refine_support(
 
     A guided fit at ``i`` reads the normals of its ``neighbours`` nearest points; the jet
     gate's statistic at ``i`` is a quantile of its neighbours' fit residuals, so it reaches
-    their neighbours too (:attr:`RefineOptions.support_rings`). Where every point of the
+    their neighbours too, and the wide fit reads that statistic at each of its
+    ``wide_neighbours`` (:attr:`RefineOptions.support_ring_sizes`). Where every point of the
     support carries the normal a complete stitch gives it, ``refine_normals(..., at=at)``
     returns at ``at`` exactly what refining the whole cloud would.
 
@@ -182,19 +276,22 @@ def refine_support(
     if support.size and (support[0] < 0 or support[-1] >= len(points)):
         raise ValueError(f"refine_support: indices must be in [0, {len(points)}), got "
                          f"[{support[0]}, {support[-1]}]")
-    rings = options.support_rings
+    sizes = options.support_ring_sizes
     first = None
-    if rings:
+    if sizes:
         if tree is None:
             from normalstitch.geometry.knn import build_tree
 
             tree = build_tree(points)
-        k = min(int(options.neighbours), len(points))
-        for ring in range(rings):
-            _, nbr = tree.query(points[support], k=k, workers=-1)
+        for ring, size in enumerate(sizes):
+            size = min(int(size), len(points))
+            _, nbr = tree.query(points[support], k=size, workers=-1)
+            nbr = np.asarray(nbr, dtype=np.int64).reshape(len(support), size)
             if ring == 0 and return_neighbours:
-                first = nbr.astype(_index_dtype(len(points)))
-            support = np.union1d(support, np.asarray(nbr, dtype=np.int64).ravel())
+                # the fit's own neighbours: the nearest `neighbours` of a wider first ring
+                first = nbr[:, :min(int(options.neighbours), len(points))].astype(
+                    _index_dtype(len(points)))
+            support = np.union1d(support, nbr.ravel())
     return (support, first) if return_neighbours else support
 
 
@@ -205,6 +302,7 @@ def refine_normals(
     tree: cKDTree | None = None,
     at: np.ndarray | None = None,
     neighbours: np.ndarray | None = None,
+    wide_head: WideFit | None = None,
 ) -> tuple[np.ndarray, dict[str, float]]:
     """Refines stitched normals with the guided fit (see the module docstring).
 
@@ -223,11 +321,17 @@ def refine_normals(
             True)``'s), so they are not queried again: the jet gate's quantile and the
             fitted points' set read them, and without the jet gate they are the fits'
             neighbourhoods. The same rows as the query, so the same result.
+        wide_head: with the wide fit on, the learned weights that replace its hand-set
+            ones (a :class:`~normalstitch.models.wide_head.WideFitHead`, or anything with
+            its ``fit`` method); the head brings its own frame size and temperature, so
+            ``wide_frame_neighbours`` and ``wide_tau`` are then unused. None: the hand-set
+            :func:`wide_fit`.
 
     Returns:
         normals: (N, 3) float32 refined unit normals (the input where not refined).
         info: ``{"refined_fraction": share of the refined points (all N, or ``at``) whose
-        normal was replaced}``.
+        normal the guided fit replaced}``, with the wide fit also ``"wide_fraction"``, the
+        share the wide fit replaced.
 
     Raises:
         ValueError: mismatched shapes, non-finite normals (on the support of ``at``:
@@ -258,7 +362,8 @@ def refine_normals(
     if at is None:
         if not np.isfinite(normals).all():
             raise ValueError("refine_normals: normals contain NaN/inf (stitch every point first)")
-        query_idx = fit_idx = np.arange(n)
+        query_idx = fit_idx = gate_idx = np.arange(n)
+        wide_neighbours = None  # the wide stage queries them in chunks (O(N) memory)
     else:
         if int(options.iterations) != 1:
             raise ValueError("refine_normals: `at` needs refine.iterations == 1, got "
@@ -270,16 +375,23 @@ def refine_normals(
         if neighbours is not None and neighbours.shape != (query_idx.size, k):
             raise ValueError(f"refine_normals: neighbours must be ({query_idx.size}, {k}) "
                              f"(the sorted unique `at`'s), got {neighbours.shape}")
-        # the jet gate takes its quantile over each query point's neighbours' residuals
+        # the jet gate takes its quantile over each query point's neighbours' residuals,
+        # and the wide fit's noise test reads that quantile at each of its neighbours
+        # (queried once: the wide stage reuses the rows of the points it fits)
+        wide_neighbours = None if not options.wide else tree.query(
+            points[query_idx], k=min(int(options.wide_neighbours), n), workers=-1)[1].reshape(
+                query_idx.size, -1)
+        gate_idx = query_idx if not options.wide else np.union1d(query_idx, wide_neighbours)
         fit_idx = query_idx if not two_pass else np.unique(
-            neighbours if neighbours is not None
-            else tree.query(points[query_idx], k=k, workers=-1)[1])
+            neighbours if neighbours is not None and not options.wide
+            else tree.query(points[gate_idx], k=k, workers=-1)[1])
     if neighbours is not None and at is None:
         raise ValueError("refine_normals: neighbours are those of `at`; pass `at` too")
     # without the jet gate the fitted points are `at`, whose neighbourhoods are given
     given = neighbours if neighbours is not None and not two_pass else None
     current = normals.astype(np.float32)
     refined_any = np.zeros(n, dtype=bool)
+    wide_any = np.zeros(n, dtype=bool)
     for _ in range(int(options.iterations)):
         guide = current
         fits = guide.copy()
@@ -298,14 +410,54 @@ def refine_normals(
                 order, options.gate if auto else "plane")
         if two_pass:
             statistic = _neighbour_quantile(points, tree, statistic, k,
-                                            float(options.gate_quantile), query_idx,
-                                            options.chunk_size, neighbours)
+                                            float(options.gate_quantile), gate_idx,
+                                            options.chunk_size,
+                                            None if options.wide else neighbours)
         take = np.zeros(n, dtype=bool)
         take[query_idx] = statistic[query_idx] < options.threshold if auto else True
         current = np.where(take[:, None], fits, guide)
         refined_any |= take
-    return current.astype(np.float32), {
-        "refined_fraction": float(refined_any[query_idx].mean()) if query_idx.size else 0.0}
+        if options.wide:
+            left = ~take[query_idx]
+            wide_any |= _wide_stage(points, tree, guide, statistic, query_idx[left], options,
+                                    current, None if wide_neighbours is None
+                                    else wide_neighbours[left], wide_head)
+    info = {"refined_fraction": float(refined_any[query_idx].mean()) if query_idx.size else 0.0}
+    if options.wide:
+        info["wide_fraction"] = float(wide_any[query_idx].mean()) if query_idx.size else 0.0
+    return current.astype(np.float32), info
+
+
+def _wide_stage(
+    points: np.ndarray, tree: cKDTree, guide: np.ndarray, statistic: np.ndarray,
+    candidates: np.ndarray, options: RefineOptions, out: np.ndarray,
+    given: np.ndarray | None = None, head: WideFit | None = None,
+) -> np.ndarray:
+    """The wide fit at the ``candidates`` (points the clean-surface test left alone) whose
+    ``wide_neighbours`` nearest points' gate ``statistic`` has a median (the lower middle
+    order statistic) of at least ``wide_threshold``: written into ``out``'s rows. Chunks
+    hold about as many neighbours as the fit's (``chunk_size * neighbours``), so memory
+    stays bounded whatever ``wide_neighbours`` is; ``given``: the candidates' (C, k) nearest
+    points, found earlier, instead of a query; ``head``: learned weights instead of the
+    hand-set ones (:func:`refine_normals`). Returns the (N,) mask of the rows fitted."""
+    n = points.shape[0]
+    kw = min(int(options.wide_neighbours), n)
+    rank = (kw - 1) // 2
+    chunk_size = max(1, int(options.chunk_size) * int(options.neighbours) // kw)
+    fitted = np.zeros(n, dtype=bool)
+    for chunk, nbr in _neighbour_chunks(points, tree, candidates, kw, chunk_size, given):
+        nbr = np.asarray(nbr).reshape(len(chunk), kw)
+        noisy = np.partition(statistic[nbr], rank, axis=1)[:, rank] >= options.wide_threshold
+        if noisy.any():
+            rows, near = chunk[noisy], nbr[noisy]
+            if head is not None:
+                out[rows] = head.fit(points[rows], points[near], guide[rows], guide[near])
+            else:
+                out[rows] = wide_fit(points[rows], points[near], guide[rows], guide[near],
+                                     min(int(options.wide_frame_neighbours), kw),
+                                     float(options.wide_tau))
+            fitted[rows] = True
+    return fitted
 
 
 def _index_dtype(n: int) -> type:
