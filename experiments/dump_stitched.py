@@ -92,6 +92,8 @@ def main() -> None:
     ap.add_argument("--split", choices=("train", "val"), required=True)
     ap.add_argument("--meshes", nargs="+", default=None)
     ap.add_argument("--shard", default=None, help="i/n: shapes i, i+n, ... (as evaluate's)")
+    ap.add_argument("--categories", nargs="+", choices=CATEGORIES, default=None,
+                    help="only the clouds of these categories (after --shard)")
     ap.add_argument("--points", type=int, default=100_000)
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--features", action="store_true",
@@ -109,6 +111,8 @@ def main() -> None:
     if args.shard:
         index, count = parse_shard(args.shard)
         shapes = shapes[index::count]
+    if args.categories:
+        shapes = [shape for shape in shapes if shape.category in args.categories]
     if args.no_fit_head:
         with open_dict(cfg):
             cfg.fit_head = False

@@ -7,7 +7,13 @@ Writes ``per_shape.csv``/``results.csv`` in ``evaluate``'s format (``compare_mod
 reads them) with the methods ``mean`` (the dump's raw stitch), ``mean+auto jet h0.08`` (the
 shipped refinement recomputed from the dump: a check that the dump reproduces
 ``evaluate``), ``cloud fit`` (the head; ``--head`` absent: untrained, the hand-set rule)
-and ``cloud fit+auto jet h0.08``. Each method's seconds are its own stage's.
+and ``cloud fit+auto jet h0.08``; with ``--wide K`` also both refinements with the wide fit
+on noisy regions (``refine.wide_neighbours=K``, the other wide settings
+:class:`RefineOptions`' defaults), as ``... wideK``; with ``--wide-head FILE`` (a wide fit
+head, ``train_wide_head.py``) also both with the head's learned weights in the wide fit, as
+``... wideK head``; ``--no-cloud-fit`` scores only the methods on the raw stitch (a
+network without a cloud fit head), ``--cloud-fit-only`` only the head and the methods after it
+(a network with one: what it ships). Each method's seconds are its own stage's.
 """
 
 from __future__ import annotations
@@ -15,6 +21,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -24,9 +31,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from train_cloud_fit import head_from_checkpoint, load_cloud  # noqa: E402
 
 from normalstitch.evaluate import write_csvs  # noqa: E402
-from normalstitch.export import read_cloud_fit  # noqa: E402
+from normalstitch.export import read_cloud_fit, read_wide_head  # noqa: E402
 from normalstitch.metrics.angles import angle_errors_deg, pgp, rmse_deg  # noqa: E402
 from normalstitch.models.cloud_fit import build_cloud_fit  # noqa: E402
+from normalstitch.models.wide_head import build_wide_head  # noqa: E402
 from normalstitch.stitching.evaluation import MethodResult  # noqa: E402
 from normalstitch.stitching.refine import refine_normals  # noqa: E402
 from normalstitch.stitching.refine_options import RefineOptions  # noqa: E402
@@ -54,6 +62,14 @@ def main() -> None:
     ap.add_argument("--tau", type=float, default=0.05)
     ap.add_argument("--hidden", type=int, default=32)
     ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--wide", type=int, default=0,
+                    help="also the refinements with the wide fit over this many neighbours")
+    ap.add_argument("--wide-head", type=Path, default=None, dest="wide_head",
+                    help="with --wide: also the refinements with this wide fit head")
+    ap.add_argument("--no-cloud-fit", action="store_true", dest="no_cloud_fit",
+                    help="only the methods on the raw stitch (no cloud fit head)")
+    ap.add_argument("--cloud-fit-only", action="store_true", dest="cloud_fit_only",
+                    help="skip the refinements of the raw stitch")
     ap.add_argument("--init", default=None,
                     help="no --head: a checkpoint's patch fit head on the stitched features")
     args = ap.parse_args()
@@ -71,15 +87,42 @@ def main() -> None:
                                 "hidden": args.hidden})
     head.eval()
     config_features = head.features
+    wide = replace(SHIPPED, wide_neighbours=args.wide) if args.wide else None
+    wide_head = None
+    if args.wide_head is not None:
+        if wide is None:
+            raise SystemExit("eval_cloud_fit: --wide-head needs --wide K")
+        config, state = read_wide_head(args.wide_head)
+        wide_head = build_wide_head(config)
+        wide_head.load_state_dict(state)
+        wide_head.eval()
     results = []
     for path in sorted(p for d in args.dumps for p in d.glob("*.npz")):
         cloud = load_cloud(path, head.k, config_features)
         # the refinement on the cloud's own coordinates (the head gets centred ones)
         pts, stitched = cloud["tree"].data, cloud["stitched"].numpy()
+        first = len(results)  # this cloud's rows start here
         results.append(result("mean", cloud, stitched, 0.0))
-        t0 = time.perf_counter()
-        refined, _ = refine_normals(pts, stitched, SHIPPED, tree=cloud["tree"])
-        results.append(result("mean+auto jet h0.08", cloud, refined, time.perf_counter() - t0))
+        raw = not args.cloud_fit_only
+        if raw:
+            t0 = time.perf_counter()
+            refined, _ = refine_normals(pts, stitched, SHIPPED, tree=cloud["tree"])
+            results.append(result("mean+auto jet h0.08", cloud, refined, time.perf_counter() - t0))
+        if wide is not None and raw:
+            t0 = time.perf_counter()
+            refined, _ = refine_normals(pts, stitched, wide, tree=cloud["tree"])
+            results.append(result(f"mean+auto jet h0.08 wide{args.wide}", cloud, refined,
+                                  time.perf_counter() - t0))
+        if wide_head is not None and raw:
+            t0 = time.perf_counter()
+            refined, _ = refine_normals(pts, stitched, wide, tree=cloud["tree"], wide_head=wide_head)
+            results.append(result(f"mean+auto jet h0.08 wide{args.wide} head", cloud, refined,
+                                  time.perf_counter() - t0))
+        if args.no_cloud_fit:
+            print(path.stem, " ".join(f"{r.method}={r.rmse:.2f}" for r in results[first:]),
+                  flush=True)
+            write_csvs(results, args.out)
+            continue
         t0 = time.perf_counter()
         with torch.inference_mode():
             fitted = head.forward_graph(cloud["points"], cloud["feat"], cloud["stitched"],
@@ -88,7 +131,18 @@ def main() -> None:
         t0 = time.perf_counter()
         both, _ = refine_normals(pts, fitted, SHIPPED, tree=cloud["tree"])
         results.append(result("cloud fit+auto jet h0.08", cloud, both, time.perf_counter() - t0))
-        print(path.stem, " ".join(f"{r.method}={r.rmse:.2f}" for r in results[-4:]), flush=True)
+        if wide is not None:
+            t0 = time.perf_counter()
+            both, _ = refine_normals(pts, fitted, wide, tree=cloud["tree"])
+            results.append(result(f"cloud fit+auto jet h0.08 wide{args.wide}", cloud, both,
+                                  time.perf_counter() - t0))
+        if wide_head is not None:
+            t0 = time.perf_counter()
+            both, _ = refine_normals(pts, fitted, wide, tree=cloud["tree"], wide_head=wide_head)
+            results.append(result(f"cloud fit+auto jet h0.08 wide{args.wide} head", cloud, both,
+                                  time.perf_counter() - t0))
+        shown = len(results) - first
+        print(path.stem, " ".join(f"{r.method}={r.rmse:.2f}" for r in results[-shown:]), flush=True)
         write_csvs(results, args.out)
 
 
