@@ -102,6 +102,44 @@ evaluation_meshes_val_66:
     relative_to_v3: default 1.5x v3's time (0.65x as fast), fast_fit 0.83x, fast 0.35x
     head_share: about a third of the end-to-end time (network 107.9 s against v3's 70.0-71.7 s, 111.1
       s in all)
+wide_fit:
+  date: '2026-12-25'
+  what: 'the refinement block gains the wide fit on noisy regions (refine.wide_neighbours 256,
+    wide_frame_neighbours 32, wide_tau 0.3, wide_threshold 0.25; docs/stitching.md, "The wide
+    fit on noisy regions"); no weight changed (bit-identical). The file before it: git show
+    2230a87:src/normalstitch/pretrained/default.ckpt'
+  export: python -m normalstitch.export src/normalstitch/pretrained/default.ckpt OUT --set refine.wide_neighbours=256
+  choice: 'on 24 meshes/train clouds (v3''s stitch of angle-block, armadillo, cycloidal, fertility x
+    6 categories), experiments/choose_wide_fit.py: 18.216 -> 18.144 (Med -0.20, High -0.23)'
+  evaluation_meshes_val_66:
+    method: 'the 33 noisy clouds (low, med, high): experiments/dump_stitched.py --split val --ckpt default --categories low med high --shard i/2, then experiments/eval_cloud_fit.py --wide 256; the 33 clean and density-varied clouds not re-run (their stored figures; on fast''s and fast_net''s stitches the wide fit changes them by at most 0.007)'
+    mean+auto jet h0.08: {none: 6.51, low: 9.77, med: 17.93, high: 25.58, gradient: 6.44, stripes: 6.19, average: 12.07}
+    mean+auto jet h0.08 + wide fit: {none: 6.51, low: 9.86, med: 17.44, high: 25.03, gradient: 6.44, stripes: 6.19, average: 11.91}
+    files: experiments/results/wide_fit/ (experiments/results/README.md, "The wide fit on noisy regions")
+wide_head:
+  date: '2026-12-25'
+  what: 'a wide fit head attached (state_dict wide_head.*, hyper_parameters.wide_head {frame_neighbours:
+    32, tau: 0.3, hidden: 32, iterations: 1}): learned per-neighbour weights for the refinement''s
+    wide fit (docs/stitching.md, "The learned wide fit"); no network weight changed (bit-identical).
+    The file before it: the wide_fit entry''s export of git show 2230a87:src/normalstitch/pretrained/default.ckpt'
+  training: '.venv/bin/python experiments/dump_stitched.py --split train --meshes <12 meshes> --categories
+    med high --ckpt v3 --out outputs/stitched/v3_train_noisy, then experiments/train_wide_head.py --dumps
+    outputs/stitched/v3_train outputs/stitched/v3_train_noisy --holdout angle-block fertility --samples
+    20000 --steps 2500 --eval-every 500 --batch 512 --lr 5e-3 --hidden 32 (563,251 wide-stage points of
+    32 training clouds: 14 meshes; 3,424 parameters; 10 CPU minutes on one thread); best held-out step
+    1500'
+  choice: 'on the held-out training meshes angle-block and fertility (12 clouds, 4 noisy): 11.387 ->
+    11.336; among four runs (hidden 16 / 32, one or two iterations, batch 128 / 512, a per-cloud loss
+    weighting), the lowest held-out score'
+  export: python -m normalstitch.export src/normalstitch/pretrained/default.ckpt OUT --wide-head outputs/wide_head_C/wide_head.pt
+  evaluation_meshes_val_66:
+    method: 'the 33 noisy clouds from the stitch dumps of the wide fit''s measurement (outputs/stitched/dflt_val_noisy),
+      experiments/eval_cloud_fit.py --no-cloud-fit --wide 256 --wide-head HEAD; the 33 clean and density-varied
+      clouds keep their figures (the head runs only where the wide stage does, which changed them by at
+      most 0.007 on fast''s and fast_net''s stitches, all of it on truck)'
+    mean+auto jet h0.08 + wide fit: {none: 6.51, low: 9.86, med: 17.44, high: 25.03, gradient: 6.44, stripes: 6.19, average: 11.91}
+    mean+auto jet h0.08 + wide fit head: {none: 6.51, low: 9.85, med: 17.45, high: 24.91, gradient: 6.44, stripes: 6.19, average: 11.89}
+    files: experiments/results/wide_head/ (experiments/results/README.md, "The learned wide fit")
 config:
   paths:
     root_dir: ${ns_root:}

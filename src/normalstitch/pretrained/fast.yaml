@@ -46,3 +46,17 @@ timing_100k_2026_12_25:
   of_v3: 0.43
   cloud_fit_share: 0.129
   file: benchmarks/README.md, "The cloud fit head, faster"
+wide_fit:
+  date: '2026-12-25'
+  what: 'the refinement block gains the wide fit on noisy regions (refine.wide_neighbours 256,
+    wide_frame_neighbours 32, wide_tau 0.3, wide_threshold 0.25; docs/stitching.md, "The wide
+    fit on noisy regions"); no weight changed (bit-identical). The file before it: git show
+    2230a87:src/normalstitch/pretrained/fast.ckpt'
+  export: python -m normalstitch.export src/normalstitch/pretrained/fast.ckpt OUT --set refine.wide_neighbours=256
+  choice: 'on 24 meshes/train clouds (v3''s stitch of angle-block, armadillo, cycloidal, fertility x
+    6 categories), experiments/choose_wide_fit.py: 18.216 -> 18.144 (Med -0.20, High -0.23)'
+  evaluation_meshes_val_66:
+    method: 'the dumps of evaluation_meshes_val_66 (fast_fit''s network stitch with its features), then experiments/eval_cloud_fit.py --init fast_fit --wide 256 (the head on the cloud, then the refinement with and without the wide fit)'
+    mean+auto jet h0.08: {none: 6.62, low: 9.99, med: 18.18, high: 25.91, gradient: 6.54, stripes: 6.34, average: 12.26}
+    mean+auto jet h0.08 + wide fit: {none: 6.62, low: 10.07, med: 17.56, high: 25.19, gradient: 6.54, stripes: 6.34, average: 12.05}
+    files: experiments/results/wide_fit/ (experiments/results/README.md, "The wide fit on noisy regions")

@@ -151,6 +151,20 @@ evaluation_meshes_val_66:
   select:
     fast: {average: 14.44}
     v3: {average: 14.05}
+wide_fit:
+  date: '2026-12-25'
+  what: 'the refinement block gains the wide fit on noisy regions (refine.wide_neighbours 256,
+    wide_frame_neighbours 32, wide_tau 0.3, wide_threshold 0.25; docs/stitching.md, "The wide
+    fit on noisy regions"); no weight changed (bit-identical). The file before it: git show
+    2230a87:src/normalstitch/pretrained/fast_net.ckpt'
+  export: python -m normalstitch.export src/normalstitch/pretrained/fast_net.ckpt OUT --set refine.wide_neighbours=256
+  choice: 'on 24 meshes/train clouds (v3''s stitch of angle-block, armadillo, cycloidal, fertility x
+    6 categories), experiments/choose_wide_fit.py: 18.216 -> 18.144 (Med -0.20, High -0.23)'
+  evaluation_meshes_val_66:
+    method: 'the dumps of batchnorm_recalibration.evaluation_meshes_val_66, then experiments/eval_cloud_fit.py --init fast_fit --wide 256 (the network''s rows)'
+    mean+auto jet h0.08: {none: 6.77, low: 10.15, med: 18.16, high: 25.90, gradient: 6.66, stripes: 6.61, average: 12.37}
+    mean+auto jet h0.08 + wide fit: {none: 6.77, low: 10.24, med: 17.55, high: 25.20, gradient: 6.66, stripes: 6.61, average: 12.17}
+    files: experiments/results/wide_fit/ (experiments/results/README.md, "The wide fit on noisy regions")
 config:
   paths:
     root_dir: ${ns_root:}
