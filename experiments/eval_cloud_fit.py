@@ -7,8 +7,8 @@ Writes ``per_shape.csv``/``results.csv`` in ``evaluate``'s format (``compare_mod
 reads them) with the methods ``mean`` (the dump's raw stitch), ``mean+auto jet h0.08`` (the
 shipped refinement recomputed from the dump: a check that the dump reproduces
 ``evaluate``), ``cloud fit`` (the head; ``--head`` absent: untrained, the hand-set rule)
-and ``cloud fit+auto jet h0.08``; with ``--wide K`` also both refinements with the wide fit
-on noisy regions (``refine.wide_neighbours=K``, the other wide settings
+and ``cloud fit+auto jet h0.08``; with ``--wide K [K ...]`` also both refinements with the
+wide fit on noisy regions for each K (``refine.wide_neighbours=K``, the other wide settings
 :class:`RefineOptions`' defaults), as ``... wideK``; with ``--wide-head FILE`` (a wide fit
 head, ``train_wide_head.py``) also both with the head's learned weights in the wide fit, as
 ``... wideK head``; ``--no-cloud-fit`` scores only the methods on the raw stitch (a
@@ -52,6 +52,26 @@ def result(method: str, cloud: dict, normals: np.ndarray, seconds: float) -> Met
                         timed_points=int(cloud["points"].shape[0]))
 
 
+def refinements(before: str, cloud: dict, normals: np.ndarray,
+                wide: dict[int, RefineOptions], wide_head) -> list[MethodResult]:
+    """The shipped refinement of ``normals`` (N, 3), then with the wide fit at each of
+    ``wide``'s neighbour counts (and with ``wide_head``'s weights when given), each scored
+    and timed on its own."""
+    runs = [("+auto jet h0.08", SHIPPED, None)]
+    for k, options in wide.items():
+        runs.append((f"+auto jet h0.08 wide{k}", options, None))
+        if wide_head is not None:
+            runs.append((f"+auto jet h0.08 wide{k} head", options, wide_head))
+    rows = []
+    # the refinement on the cloud's own coordinates (the head gets centred ones)
+    for suffix, options, head in runs:
+        t0 = time.perf_counter()
+        refined, _ = refine_normals(cloud["tree"].data, normals, options, tree=cloud["tree"],
+                                    wide_head=head)
+        rows.append(result(before + suffix, cloud, refined, time.perf_counter() - t0))
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -62,8 +82,9 @@ def main() -> None:
     ap.add_argument("--tau", type=float, default=0.05)
     ap.add_argument("--hidden", type=int, default=32)
     ap.add_argument("--out", type=Path, required=True)
-    ap.add_argument("--wide", type=int, default=0,
-                    help="also the refinements with the wide fit over this many neighbours")
+    ap.add_argument("--wide", type=int, nargs="+", default=[],
+                    help="also the refinements with the wide fit over this many neighbours "
+                         "(several: one row each)")
     ap.add_argument("--wide-head", type=Path, default=None, dest="wide_head",
                     help="with --wide: also the refinements with this wide fit head")
     ap.add_argument("--no-cloud-fit", action="store_true", dest="no_cloud_fit",
@@ -87,10 +108,12 @@ def main() -> None:
                                 "hidden": args.hidden})
     head.eval()
     config_features = head.features
-    wide = replace(SHIPPED, wide_neighbours=args.wide) if args.wide else None
+    if any(k < 1 for k in args.wide):
+        raise SystemExit(f"eval_cloud_fit: --wide needs neighbour counts >= 1, got {args.wide}")
+    wide = {k: replace(SHIPPED, wide_neighbours=k) for k in args.wide}
     wide_head = None
     if args.wide_head is not None:
-        if wide is None:
+        if not wide:
             raise SystemExit("eval_cloud_fit: --wide-head needs --wide K")
         config, state = read_wide_head(args.wide_head)
         wide_head = build_wide_head(config)
@@ -99,25 +122,11 @@ def main() -> None:
     results = []
     for path in sorted(p for d in args.dumps for p in d.glob("*.npz")):
         cloud = load_cloud(path, head.k, config_features)
-        # the refinement on the cloud's own coordinates (the head gets centred ones)
-        pts, stitched = cloud["tree"].data, cloud["stitched"].numpy()
+        stitched = cloud["stitched"].numpy()
         first = len(results)  # this cloud's rows start here
         results.append(result("mean", cloud, stitched, 0.0))
-        raw = not args.cloud_fit_only
-        if raw:
-            t0 = time.perf_counter()
-            refined, _ = refine_normals(pts, stitched, SHIPPED, tree=cloud["tree"])
-            results.append(result("mean+auto jet h0.08", cloud, refined, time.perf_counter() - t0))
-        if wide is not None and raw:
-            t0 = time.perf_counter()
-            refined, _ = refine_normals(pts, stitched, wide, tree=cloud["tree"])
-            results.append(result(f"mean+auto jet h0.08 wide{args.wide}", cloud, refined,
-                                  time.perf_counter() - t0))
-        if wide_head is not None and raw:
-            t0 = time.perf_counter()
-            refined, _ = refine_normals(pts, stitched, wide, tree=cloud["tree"], wide_head=wide_head)
-            results.append(result(f"mean+auto jet h0.08 wide{args.wide} head", cloud, refined,
-                                  time.perf_counter() - t0))
+        if not args.cloud_fit_only:
+            results += refinements("mean", cloud, stitched, wide, wide_head)
         if args.no_cloud_fit:
             print(path.stem, " ".join(f"{r.method}={r.rmse:.2f}" for r in results[first:]),
                   flush=True)
@@ -128,19 +137,7 @@ def main() -> None:
             fitted = head.forward_graph(cloud["points"], cloud["feat"], cloud["stitched"],
                                         cloud["neighbours"])["normal"].numpy()
         results.append(result("cloud fit", cloud, fitted, time.perf_counter() - t0))
-        t0 = time.perf_counter()
-        both, _ = refine_normals(pts, fitted, SHIPPED, tree=cloud["tree"])
-        results.append(result("cloud fit+auto jet h0.08", cloud, both, time.perf_counter() - t0))
-        if wide is not None:
-            t0 = time.perf_counter()
-            both, _ = refine_normals(pts, fitted, wide, tree=cloud["tree"])
-            results.append(result(f"cloud fit+auto jet h0.08 wide{args.wide}", cloud, both,
-                                  time.perf_counter() - t0))
-        if wide_head is not None:
-            t0 = time.perf_counter()
-            both, _ = refine_normals(pts, fitted, wide, tree=cloud["tree"], wide_head=wide_head)
-            results.append(result(f"cloud fit+auto jet h0.08 wide{args.wide} head", cloud, both,
-                                  time.perf_counter() - t0))
+        results += refinements("cloud fit", cloud, fitted, wide, wide_head)
         shown = len(results) - first
         print(path.stem, " ".join(f"{r.method}={r.rmse:.2f}" for r in results[-shown:]), flush=True)
         write_csvs(results, args.out)
