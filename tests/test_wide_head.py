@@ -60,6 +60,23 @@ def test_the_untrained_head_is_the_hand_set_wide_fit(iterations):
     assert ((moved * guide[at]).sum(axis=1) > 0).all()
 
 
+def test_fit_in_chunks_is_one_forward_over_all_neighbourhoods(monkeypatch):
+    """fit() splits the rows into chunks (and workers): each neighbourhood's normal is what
+    one forward over all of them gives, whatever the chunk size."""
+    import normalstitch.models.wide_head as wide_head_module
+
+    pts, _, guide, at, nb = _neighbourhoods(rows=50)
+    head = _randomised(WideFitHead(frame_neighbours=16, tau=0.3))
+    with torch.no_grad():
+        whole = head(torch.from_numpy((pts[nb] - pts[at][:, None]).astype(np.float32)),
+                     torch.from_numpy(guide[at].astype(np.float32)),
+                     torch.from_numpy(guide[nb].astype(np.float32)))["normal"].numpy()
+    for rows_per_chunk in (7, 50, 128):
+        monkeypatch.setattr(wide_head_module, "_POINTS_PER_CHUNK", rows_per_chunk)
+        got = head.fit(pts[at], pts[nb], guide[at], guide[nb])
+        np.testing.assert_allclose(got, whole, atol=1e-5)
+
+
 def test_the_features_do_not_depend_on_the_in_plane_axes():
     """Rotating the whole neighbourhood (points and normals) rotates the output with it:
     every feature is invariant, so a trained head is rotation-equivariant."""

@@ -51,10 +51,12 @@ WIDE_HEAD_KEYS: dict[str, Any] = {"frame_neighbours": 32, "tau": 0.3, "hidden": 
 EDGE_FEATURES = ("height", "in_plane_distance", "normal_tilt", "normal_radial", "agreement",
                  "misfit_z")
 
-# Neighbourhoods the inference pass fits at once: 512 x 256 edges x 32 hidden floats (the
-# shipped head's width) are 16 MiB a tensor, under glibc's 32 MiB mmap threshold (larger
-# ones are fresh zero-filled mappings, see fit_head).
-_POINTS_PER_CHUNK = 512
+# Neighbourhoods the inference pass fits at once: 128 x 256 edges x 32 hidden floats (the
+# shipped head's width) are 4 MiB a tensor, the size fit_head's chunks settled on. At 512
+# points (16 MiB tensors) the allocator hands out fresh pages the kernel zero-fills on
+# first touch, and the same fits took 1.3-1.5x as long (benchmarks/README.md, "The learned
+# wide fit"). Neighbourhoods are independent, so the chunks change no value.
+_POINTS_PER_CHUNK = 128
 
 # Misfit z-scores are clipped here: a neighbour 8 residuals off the surface is an outlier
 # whatever its exact distance, and unbounded inputs make the MLP's scale arbitrary.
