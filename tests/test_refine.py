@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 
 from normalstitch.stitching.refine import guided_fit, refine_normals, wide_fit
 from normalstitch.stitching.refine_options import RefineOptions
@@ -393,6 +394,34 @@ def test_wide_fit_equals_the_naive_reference():
     assert got.dtype == np.float32
     np.testing.assert_allclose(got, ref, atol=2e-4)  # float32 vs the float64 reference
     assert ((got * guide[at]).sum(axis=1) > 0).all()
+
+
+def test_the_noise_test_is_the_median_of_the_neighbours_statistic():
+    """The wide stage fits exactly the candidates whose wide_neighbours' gate statistic has a
+    median (the lower middle order statistic) of at least wide_threshold: the vectorised
+    count against a per-point sort, on random statistics with ties at the threshold and inf
+    (underdetermined jets), for an even and an odd neighbour count."""
+    from normalstitch.stitching.refine import _wide_stage
+
+    rng = np.random.default_rng(31)
+    pts, gt = _noisy_sphere(1500, 0.02, seed=31)
+    tree = cKDTree(pts)
+    # mostly below the threshold on one side of the sphere, mostly at or above it on the
+    # other, mixed near x = 0: medians on both sides of the threshold, and on it
+    above = rng.random(len(pts)) < 1.0 / (1.0 + np.exp(-6.0 * pts[:, 0]))
+    statistic = np.where(above, rng.choice([0.25, 0.3, np.inf], len(pts)),
+                         rng.choice([0.1, 0.2], len(pts))).astype(np.float32)
+    candidates = rng.choice(len(pts), 300, replace=False)
+    for kw in (48, 49):
+        options = RefineOptions(mode="auto", gate="jet", wide_neighbours=kw, wide_threshold=0.25,
+                                chunk_size=100)
+        out = gt.astype(np.float32).copy()
+        fitted = _wide_stage(pts, tree, gt.astype(np.float32), statistic, candidates, options, out)
+        _, nbr = tree.query(pts[candidates], kw)
+        naive = np.array([np.sort(statistic[row])[(kw - 1) // 2] >= 0.25 for row in nbr])
+        assert 0.1 < naive.mean() < 0.9  # both outcomes occur
+        np.testing.assert_array_equal(fitted[candidates], naive)
+        assert not fitted[np.setdiff1d(np.arange(len(pts)), candidates)].any()
 
 
 def test_wide_fit_on_a_noisy_sphere_beats_the_stitch_and_the_plain_refinement():

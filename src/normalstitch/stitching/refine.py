@@ -445,9 +445,14 @@ def _wide_stage(
     rank = (kw - 1) // 2
     chunk_size = max(1, int(options.chunk_size) * int(options.neighbours) // kw)
     fitted = np.zeros(n, dtype=bool)
+    # the median (order statistic `rank` of kw) is >= the threshold exactly when at most
+    # `rank` of the kw values are below it: a count, a tenth of np.partition's time (a NaN
+    # is not below, as np.partition sorts it last; the jet gate's statistic has none: inf
+    # where a jet is underdetermined)
+    at_least = ~(statistic < options.wide_threshold)
     for chunk, nbr in _neighbour_chunks(points, tree, candidates, kw, chunk_size, given):
         nbr = np.asarray(nbr).reshape(len(chunk), kw)
-        noisy = np.partition(statistic[nbr], rank, axis=1)[:, rank] >= options.wide_threshold
+        noisy = at_least[nbr].sum(axis=1, dtype=np.int32) >= kw - rank
         if noisy.any():
             rows, near = chunk[noisy], nbr[noisy]
             if head is not None:
