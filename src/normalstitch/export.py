@@ -239,6 +239,10 @@ def training_patches(recalibration: BatchNormRecalibration, patch_size: int) -> 
             raise SystemExit(f"export: --recipe {recalibration.recipe} has no training patches")
 
 
+#: The inference-only heads an export attaches: state-dict prefix -> the name errors use.
+_HEAD_NAMES = {"cloud_fit": "cloud fit head", "wide_head": "wide fit head"}
+
+
 def export_checkpoint(src: Path, dst: Path, inference: dict[str, Any] | None = None,
                       cloud_fit: tuple[dict[str, Any], dict[str, torch.Tensor]] | None = None,
                       cloud_fit_from_patch_head: bool = False,
@@ -297,13 +301,13 @@ def export_checkpoint(src: Path, dst: Path, inference: dict[str, Any] | None = N
             check_network_width(cloud_fit[0], model.net.feature_dim)
         except ValueError as exc:
             raise SystemExit(f"export: {src}: {exc}") from None
-        hparams["cloud_fit"] = dict(cloud_fit[0])
-        state = {k: v for k, v in state.items() if not k.startswith("cloud_fit.")}
-        state.update({f"cloud_fit.{k}": v.detach().clone() for k, v in cloud_fit[1].items()})
-    if wide_head is not None:
-        hparams["wide_head"] = dict(wide_head[0])
-        state = {k: v for k, v in state.items() if not k.startswith("wide_head.")}
-        state.update({f"wide_head.{k}": v.detach().clone() for k, v in wide_head[1].items()})
+    # the inference-only heads to attach, each replacing any the source had
+    heads = {name: head for name, head in (("cloud_fit", cloud_fit), ("wide_head", wide_head))
+             if head is not None}
+    for name, (config, head_state) in heads.items():
+        hparams[name] = dict(config)
+        state = {k: v for k, v in state.items() if not k.startswith(f"{name}.")}
+        state.update({f"{name}.{k}": v.detach().clone() for k, v in head_state.items()})
     slim = {
         "state_dict": state,
         "hyper_parameters": hparams,
@@ -322,12 +326,10 @@ def export_checkpoint(src: Path, dst: Path, inference: dict[str, Any] | None = N
         b = again.predict_patches(probe)
         if not all(torch.equal(x, y) for x, y in zip(a, b)):
             raise CheckpointError(f"export of {src}: the written file changes the outputs")
-        if cloud_fit is not None and not all(
-                torch.equal(v, again.state_dict()[f"cloud_fit.{k}"]) for k, v in cloud_fit[1].items()):
-            raise CheckpointError(f"export of {src}: the written cloud fit head differs")
-        if wide_head is not None and not all(
-                torch.equal(v, again.state_dict()[f"wide_head.{k}"]) for k, v in wide_head[1].items()):
-            raise CheckpointError(f"export of {src}: the written wide fit head differs")
+        written = again.state_dict()
+        for name, (_, head_state) in heads.items():
+            if not all(torch.equal(v, written[f"{name}.{k}"]) for k, v in head_state.items()):
+                raise CheckpointError(f"export of {src}: the written {_HEAD_NAMES[name]} differs")
     return slim
 
 

@@ -164,11 +164,11 @@ class WideFitHead(nn.Module):
         of which depends on the frame's in-plane axes."""
         local = torch.matmul(rel, frames)  # (C, k, 3): (z, y, x)
         in_plane = local[..., 1:].square().sum(-1).sqrt()
-        aligned = near * torch.where((near * guide.unsqueeze(-2)).sum(-1, keepdim=True) < 0,
-                                     -1.0, 1.0).to(near.dtype)
+        dot = (near * guide.unsqueeze(-2)).sum(-1)  # (C, k)
+        aligned = near * torch.where(dot.unsqueeze(-1) < 0, -1.0, 1.0).to(near.dtype)
         local_n = torch.matmul(aligned, frames)
         radial = (local_n[..., 1:] * local[..., 1:]).sum(-1) / in_plane.clamp_min(1e-6)
-        agreement = (near * guide.unsqueeze(-2)).sum(-1).abs()
+        agreement = dot.abs()
         return torch.stack([local[..., 0], in_plane, local_n[..., 0], radial, agreement], dim=-1)
 
     @torch.inference_mode()
